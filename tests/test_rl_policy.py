@@ -40,8 +40,9 @@ def test_shipped_policy_loads_with_its_manifest():
 
 
 def test_shipped_policy_reproduces_its_recorded_check_exactly():
+    # the manifest was recorded with the exact fp32 torch network, the path precision="fp32" selects
     m = manifest()
-    got = reproduction_check(validate(m["config"]), load_policy(None))
+    got = reproduction_check(validate(m["config"]), load_policy(None, precision="fp32"))
     want = m["check"]
     for key, value in want.items():
         assert got[key] == value, key
@@ -52,7 +53,7 @@ def test_shipped_policy_reproduces_its_recorded_evaluation_of_case_1_exactly():
     m = manifest()
     cfg = validate(m["config"])
     cfg = cfg.model_copy(update={"rl": cfg.rl.model_copy(update={"cases": [1]})})
-    got = evaluate_controller(cfg, "rl", load_policy(None))
+    got = evaluate_controller(cfg, "rl", load_policy(None, precision="fp32"))
     assert got["1"] == m["final_eval"]["rl"]["1"]
 
 

@@ -11,7 +11,7 @@ import json
 import math
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -58,6 +58,9 @@ class ControllerConfig(_Section):
     name: str = Field("sm", description="controller: sm, crw, rl, potential, minimal")
     timer_s: float = Field(3.0, ge=0, description="walling timer, s")
     policy: str | None = Field(None, description="RL policy checkpoint; None = the shipped policy")
+    precision: Literal["auto", "fp32", "bf16"] = Field(
+        "auto", description="RL policy arithmetic: auto = the fused kernels with a bfloat16 Q/K projection on "
+        "CPUs with AMX, fp32 elsewhere; fp32 = the exact fp32 torch network; bf16 = fused, bfloat16 Q/K")
 
 
 class RunConfig(_Section):

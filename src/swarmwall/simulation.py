@@ -62,7 +62,7 @@ def resolve_policy(cfg: Config, policy: Policy | None) -> Policy | None:
         return policy
     from swarmwall.rl.policy import load_policy  # torch is an optional extra
 
-    return load_policy(cfg.controller.policy)
+    return load_policy(cfg.controller.policy, precision=cfg.controller.precision)
 
 
 def rl_actions(policy: Policy, readings: Readings, uwb_range: float, state: WorldState) -> np.ndarray:

@@ -24,7 +24,9 @@ HERE = Path(__file__).resolve().parent
 OUT = HERE / "trajectories.npz"
 REPRODUCE_OUT = HERE / "reproduce.npz"
 REPORT_OUT = HERE / "report.json"
-REPRODUCE_ARGS = ["--reps", "3", "--steps", "80", "--sweep-step", "45", "--chunk-reps", "2"]
+# The RL rows were recorded with the exact fp32 torch network, which --precision fp32 (the
+# controller.precision of sets_for) pins; the default, "auto", may run bfloat16 arithmetic.
+REPRODUCE_ARGS = ["--reps", "3", "--steps", "80", "--sweep-step", "45", "--chunk-reps", "2", "--precision", "fp32"]
 # report.json fields that describe the run rather than its results
 VOLATILE = ("generated", "timing", "directory")
 REPS = np.array([0, 3, 17, 99])
@@ -49,7 +51,7 @@ CASES += [
 
 def sets_for(ctrl: str, case: int, timer: float, extra: list[str], steps: int) -> list[str]:
     return [f'controller.name="{ctrl}"', f"run.case={case}", f"controller.timer_s={timer}",
-            f"run.steps={steps}", "run.seed=5"] + extra
+            f"run.steps={steps}", "run.seed=5", 'controller.precision="fp32"'] + extra
 
 
 def record() -> dict[str, np.ndarray]:

@@ -9,7 +9,7 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, ensure_writable_dir, guarded
+from swarmwall.commands.common import ConfigOpt, PrecisionOpt, SetOpt, build_config, ensure_writable_dir, guarded
 from swarmwall.config import Config
 
 REPORT_STEPS = (100, 300, 1000, 5000)
@@ -59,7 +59,7 @@ def register(app: typer.Typer) -> None:
         reps: Annotated[int | None, typer.Option(help="replications")] = None,
         steps: Annotated[int | None, typer.Option(help="steps per replication")] = None,
         seed: Annotated[int | None, typer.Option(help="master seed")] = None,
-        precision: Annotated[str, typer.Option(help="policy arithmetic: fp32 or bf16")] = "fp32",
+        precision: PrecisionOpt = None,
         out: Annotated[Path | None, typer.Option("--out", "-o", help="also write evaluate.json / .csv here")] = None,
         config: ConfigOpt = None,
         set_: SetOpt = None,
@@ -73,16 +73,15 @@ def register(app: typer.Typer) -> None:
         from rich.table import Table
 
         from swarmwall.experiments.store import atomic_write_bytes, git_commit, versions, write_json
-        from swarmwall.rl.policy import PRECISIONS, load_policy
+        from swarmwall.rl.policy import load_policy
         from swarmwall.simulation import run
 
-        if precision not in PRECISIONS:
-            raise UserError(f"--precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
         cfg = build_config(config, set_, run__case=case, controller__timer_s=timer, run__reps=reps,
-                           run__steps=steps, run__seed=seed, controller__policy=policy)
+                           run__steps=steps, run__seed=seed, controller__policy=policy,
+                           controller__precision=precision)
         if out is not None:
             ensure_writable_dir(out)
-        pol = load_policy(cfg.controller.policy, precision=precision)
+        pol = load_policy(cfg.controller.policy, precision=cfg.controller.precision)
         console = Console(stderr=True)
         rolls = {}
         walls = {}
@@ -119,7 +118,8 @@ def register(app: typer.Typer) -> None:
             lines = [",".join(cols)] + [",".join("" if r[c] is None else str(r[c]) for c in cols) for r in rows]
             atomic_write_bytes(out / "evaluate.csv", ("\n".join(lines) + "\n").encode())
             write_json(out / "evaluate.json", {
-                "command": "evaluate", "policy": cfg.controller.policy or "shipped", "precision": precision,
+                "command": "evaluate", "policy": cfg.controller.policy or "shipped", "precision": pol.precision,
+                "backend": pol.backend,
                 "config": cfg.to_dict(), "reps": np.arange(cfg.run.reps), "rows": rows,
                 "wall_time_s": walls, "git_commit": git_commit(), "versions": versions()})
             console.print(f"table in {out / 'evaluate.csv'} and {out / 'evaluate.json'}")

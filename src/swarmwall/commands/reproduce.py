@@ -17,7 +17,15 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, ensure_writable_dir, guarded
+from swarmwall.commands.common import (
+    ConfigOpt,
+    PrecisionOpt,
+    SetOpt,
+    UserError,
+    build_config,
+    ensure_writable_dir,
+    guarded,
+)
 from swarmwall.experiments import runner as _runner
 from swarmwall.experiments.grid import (
     DEFAULT_CONTROLLERS,
@@ -134,6 +142,7 @@ def register(app: typer.Typer) -> None:
         chunk_reps: Annotated[int, typer.Option(help="replications per chunk (the unit of resume / Ray "
                                                 "tasks)")] = 25,
         policy: Annotated[str | None, typer.Option(help="RL policy checkpoint (default: shipped)")] = None,
+        precision: PrecisionOpt = None,
         seed: Annotated[int | None, typer.Option(help="master seed")] = None,
         threads: Annotated[int | None, typer.Option(help="numba + torch threads, local executor "
                                                            "(default: all cores)")] = None,
@@ -146,7 +155,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Run the paper's grid (cases 1-5 x sm/rl x timer 0/3 s + crw) and swarm-size sweep into OUT,
         resumably; then draw the figures and write report.md / report.html."""
-        base = build_config(config, set_, run__seed=seed, controller__policy=policy)
+        base = build_config(config, set_, run__seed=seed, controller__policy=policy, controller__precision=precision)
         if quick:
             reps = QUICK_REPS if reps is None else reps
             steps = QUICK_STEPS if steps is None else steps

@@ -11,7 +11,15 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, ensure_writable_dir, guarded
+from swarmwall.commands.common import (
+    ConfigOpt,
+    PrecisionOpt,
+    SetOpt,
+    UserError,
+    build_config,
+    ensure_writable_dir,
+    guarded,
+)
 from swarmwall.config import Config
 from swarmwall.controllers import get_controller
 from swarmwall.experiments.store import (
@@ -22,7 +30,7 @@ from swarmwall.experiments.store import (
     write_npz,
     write_table,
 )
-from swarmwall.simulation import Rollout, run
+from swarmwall.simulation import Rollout, resolve_policy, run
 from swarmwall.viz.draw import snapshot_figure
 
 SUMMARY_STEPS = (0, 100, 300, 1000, 5000)
@@ -39,7 +47,8 @@ def summary_table(roll: Rollout, title: str) -> Table:
     return table
 
 
-def write_rollout(out: Path, cfg: Config, roll: Rollout, wall: float, save_positions: bool) -> None:
+def write_rollout(out: Path, cfg: Config, roll: Rollout, wall: float, save_positions: bool,
+                  policy_info: dict | None = None) -> None:
     labels = {"controller": cfg.controller.name, "timer_s": float(cfg.controller.timer_s), "case": cfg.run.case}
     write_table(out / "metrics.parquet", metrics_table(roll.metrics, roll.names, roll.reps, labels))
     if save_positions and roll.positions is not None:
@@ -48,7 +57,7 @@ def write_rollout(out: Path, cfg: Config, roll: Rollout, wall: float, save_posit
     write_json(out / "manifest.json", {
         "command": "simulate", "config": cfg.to_dict(), "seed": cfg.run.seed,
         "reps": roll.reps, "steps": cfg.run.steps, "metrics": roll.names, "wall_time_s": round(wall, 3),
-        "versions": versions(), "git_commit": git_commit(),
+        "versions": versions(), "git_commit": git_commit(), **({"policy": policy_info} if policy_info else {}),
     })
 
 
@@ -66,13 +75,14 @@ def register(app: typer.Typer) -> None:
         policy: Annotated[str | None, typer.Option(help="RL policy checkpoint (default: shipped)")] = None,
         save_positions: Annotated[bool, typer.Option("--save-positions", help="write positions.npz")] = False,
         save_every: Annotated[int, typer.Option(help="keep positions every K steps")] = 10,
+        precision: PrecisionOpt = None,
         config: ConfigOpt = None,
         set_: SetOpt = None,
     ) -> None:
         """Simulate one controller on one layout; write metrics.parquet, manifest.json, snapshot.png."""
         cfg = build_config(config, set_, controller__name=controller, run__case=case,
                            controller__timer_s=timer, run__reps=reps, run__steps=steps, run__seed=seed,
-                           controller__policy=policy)
+                           controller__policy=policy, controller__precision=precision)
         get_controller(cfg.controller.name)
         if save_every < 1:
             raise UserError("--save-every must be >= 1")
@@ -84,9 +94,12 @@ def register(app: typer.Typer) -> None:
         with Progress(*columns, console=console, transient=True) as bar:
             task = bar.add_task(f"{cfg.controller.name} case {cfg.run.case}", total=cfg.run.steps)
             # positions are always kept for the snapshot; only written when asked
-            roll = run(cfg, save_every=save_every, progress=lambda k: bar.advance(task, k))
+            pol = resolve_policy(cfg, None)
+            roll = run(cfg, policy=pol, save_every=save_every, progress=lambda k: bar.advance(task, k))
         wall = time.perf_counter() - t0
-        write_rollout(out, cfg, roll, wall, save_positions)
+        info = None if pol is None else {"precision": getattr(pol, "precision", None),
+                                         "backend": getattr(pol, "backend", None)}
+        write_rollout(out, cfg, roll, wall, save_positions, info)
         first = roll.positions[0, 0]
         last = roll.positions[0, -1]
         snapshot_figure([(f"step {int(roll.frames[0])}", first), (f"step {int(roll.frames[-1])}", last)],

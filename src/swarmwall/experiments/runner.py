@@ -70,7 +70,7 @@ def default_policy_loader(cfg: Config) -> Policy:
             f"the RL cells need the trained policy, but swarmwall.rl.policy cannot be imported ({err}); "
             "install the 'rl' extra, or leave RL out with --controllers sm,crw") from None
     try:
-        return load_policy(cfg.controller.policy)
+        return load_policy(cfg.controller.policy, precision=cfg.controller.precision)
     except Exception as err:  # whatever the loader raises (its own errors included), one line
         which = cfg.controller.policy or "the shipped policy"
         raise ExperimentError(f"cannot load RL policy {which}: {err}; pass --policy PATH, or leave RL "
@@ -454,13 +454,14 @@ def _policy_info(policy: Any, source: str | None) -> dict[str, Any]:
     came from ``swarmwall.rl`` (an injected callable has none)."""
     info: dict[str, Any] = {"class": type(policy).__name__}
     try:
-        from swarmwall.rl.policy import GreedyPolicy, resolve_path
+        from swarmwall.rl.policy import is_loaded_policy, resolve_path
 
-        if isinstance(policy, GreedyPolicy):
+        if is_loaded_policy(policy):
             path = resolve_path(source)
             info["file"] = str(path)
             info["sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
             info["precision"] = policy.precision
+            info["backend"] = policy.backend
     except Exception:  # informational only; the fingerprint is what the digest uses
         pass
     return info

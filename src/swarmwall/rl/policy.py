@@ -1,7 +1,11 @@
 """Greedy policies from trained Q-networks, for ``simulate --controller rl`` and evaluation.
 
 ``load_policy(None)`` loads the policy shipped in ``swarmwall/policies/``; a path may name a policy
-file, a training checkpoint, or a run directory holding either.
+file, a training checkpoint, or a run directory holding either. Its ``precision`` picks the
+arithmetic: "fp32" is this module's ``GreedyPolicy``, the exact fp32 torch network (folded) that the
+recorded results were made with; "bf16" and "auto" (the default: bf16 where the CPU has AMX, fp32
+elsewhere) are ``rl.fused.FusedPolicy``. Both kinds carry ``precision`` and ``backend`` ("torch" or
+"fused") for the manifests.
 """
 
 from __future__ import annotations
@@ -30,7 +34,8 @@ from swarmwall.rl.network import QNetwork  # noqa: E402
 # Observations per forward pass: bounds the (rows, heads, K, K) attention intermediates at a few
 # tens of MB while keeping each matmul large enough to run at full speed.
 CHUNK = 8192
-PRECISIONS = ("fp32", "bf16")
+PRECISIONS = ("fp32", "bf16")  # of GreedyPolicy
+LOAD_PRECISIONS = ("auto", "fp32", "bf16")  # of load_policy / controller.precision
 # Torch intra-op threads of a policy call. One: the policy alternates with the numba step
 # kernels, and torch's OpenMP workers keep spinning after a call, stealing the cores the kernels'
 # threads need; inside `simulate` (100 x 60 robots, case 3) one torch thread gave 22 k
@@ -64,6 +69,8 @@ class GreedyPolicy:
     ``precision="bf16"`` also runs the Q/K projection in bfloat16; docs/benchmarks.md reports how
     often its actions agree with fp32.
     """
+
+    backend = "torch"
 
     def __init__(self, net: QNetwork, precision: str = "fp32", fold: bool = True,
                  threads: int | None = POLICY_THREADS):
@@ -195,8 +202,25 @@ def load_network(path: str | Path | None) -> tuple[QNetwork, dict]:
     return network_from_payload(data, str(p)), meta
 
 
-def load_policy(path: str | Path | None = None, precision: str = "fp32",
-                threads: int | None = POLICY_THREADS) -> GreedyPolicy:
-    """The greedy policy of ``path`` (None: the shipped one)."""
+def make_policy(net: QNetwork, precision: str = "auto"):
+    """The greedy policy of ``net`` in one of LOAD_PRECISIONS (see the module docstring)."""
+    if precision not in LOAD_PRECISIONS:
+        raise ValueError(f"precision must be one of {', '.join(LOAD_PRECISIONS)}, got {precision!r}")
+    if precision == "fp32":
+        return GreedyPolicy(net)
+    from swarmwall.rl.fused import FusedPolicy, default_precision
+
+    return FusedPolicy(net, default_precision() if precision == "auto" else precision)
+
+
+def is_loaded_policy(policy) -> bool:
+    """Whether ``policy`` is one that ``load_policy`` makes (not an injected callable)."""
+    from swarmwall.rl.fused import FusedPolicy
+
+    return isinstance(policy, GreedyPolicy | FusedPolicy)
+
+
+def load_policy(path: str | Path | None = None, precision: str = "auto"):
+    """The greedy policy of ``path`` (None: the shipped one) in ``precision`` (LOAD_PRECISIONS)."""
     net, _ = load_network(path)
-    return GreedyPolicy(net, precision, threads=threads)
+    return make_policy(net, precision)

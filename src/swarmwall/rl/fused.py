@@ -1,0 +1,328 @@
+"""Fused greedy inference of the folded Q-network: one GEMM for the Q/K projection of all present
+tokens, everything else in numba kernels that run in the step kernels' threading layer.
+
+The eval-mode network is folded as in ``policy._fold`` (BatchNorm into the token embedding,
+1/sqrt(d) into the query projection, value, output projection and head into one map per head),
+and restructured without changing the function:
+
+- only present tokens are embedded and projected (padded ones never influence the output), so a
+  robot with c sensed neighbours costs c tokens, not K;
+- the key bias is dropped: it adds q_i . b_k to every score of query i, a term that depends only on
+  the query, and the softmax over keys is invariant to it;
+- the per-robot part (c x c scores per head, softmax, the pooled weights beta, the weighted sum of
+  the embedded tokens and the folded head map) is one numba ``prange`` over robots, which recomputes
+  the embedding of its tokens (3 inputs each) instead of reading it back.
+
+The Q/K projection is the only large product, (V tokens, 128) x (128, 256): it runs through torch
+with one thread (``precision="bf16"``: bfloat16 inputs and outputs on the AMX units, whose
+results the kernel widens to fp32; ``"fp32"``: an fp32 GEMM), so torch's OpenMP pool never wakes.
+``default_precision()`` is bf16 where the CPU has AMX and fp32 elsewhere, detected once
+(``has_amx``).
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import numba
+import numpy as np
+from numba import prange
+
+from swarmwall.rl import require_torch
+
+torch = require_torch()
+
+FUSED_PRECISIONS = ("fp32", "bf16")
+# Reassociation lets LLVM vectorise the dot products (another summation order, as any BLAS has).
+_FAST = {"reassoc", "contract"}
+
+
+@functools.cache
+def has_amx() -> bool:
+    """Whether this CPU has the AMX bfloat16 tile units (Linux ``/proc/cpuinfo`` flags) and torch
+    can use them through oneDNN; the one place that decides the default precision."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+    line = next((ln for ln in flags.splitlines() if ln.startswith("flags")), "")
+    have = set(line.split(":", 1)[-1].split())
+    return {"amx_bf16", "amx_tile"} <= have and torch.backends.mkldnn.is_available()
+
+
+def default_precision() -> str:
+    """bf16 where the CPU has AMX, fp32 elsewhere."""
+    return "bf16" if has_amx() else "fp32"
+
+
+def fold_arrays(net) -> dict[str, np.ndarray]:
+    """The eval-mode network (``QNetwork``) as the arrays of the fused kernels.
+
+    Returns w_e (3, H) and b_e (H,) the token embedding with BatchNorm folded in; w_qk (H, 2H) the
+    query (scaled by 1/sqrt(d)) and key projections, head n's query in columns n*d..(n+1)*d and its
+    key in H + n*d..; b_q (H,) the scaled query bias; a (heads, H, A) the value, output and head
+    projections of each head's pooled token sum; c (A,) their bias (paid when anyone is sensed);
+    b_head (A,) the head's bias (all a robot that senses nobody gets). All float32.
+    """
+    with torch.no_grad():
+        hid, nh = net.hidden, net.heads
+        d = hid // nh
+        bn = net.norm
+        s = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+        w_e = (net.embed.weight * s[:, None]).T
+        b_e = (net.embed.bias - bn.running_mean) * s + bn.bias
+        w_in, b_in = net.attn.in_proj_weight, net.attn.in_proj_bias
+        w_qk = torch.cat([w_in[:hid] * d ** -0.5, w_in[hid:2 * hid]]).T
+        b_q = b_in[:hid] * d ** -0.5
+        w_v, b_v = w_in[2 * hid:].view(nh, d, hid), b_in[2 * hid:]
+        w_ho = net.head.weight @ net.attn.out_proj.weight  # (A, H)
+        a = torch.einsum("and,ndh->nha", w_ho.view(-1, nh, d), w_v)
+        c = w_ho @ b_v + net.head.weight @ net.attn.out_proj.bias
+        out = {"w_e": w_e, "b_e": b_e, "w_qk": w_qk, "b_q": b_q, "a": a, "c": c, "b_head": net.head.bias}
+        return {k: np.ascontiguousarray(v.detach().double().numpy(), np.float32) for k, v in out.items()}
+
+
+@numba.njit(parallel=True, cache=True, fastmath=_FAST)
+def _embed_present(x, m, offsets, w_e, b_e, h, h_bits, out_bf16):
+    """Embed the present tokens of x (M, K, 3) (mask m (M, K)) into h (V, H) float32, robot r's
+    at rows offsets[r]..offsets[r + 1]; with ``out_bf16`` also write them rounded to bfloat16
+    (nearest even) into out_bf16 (V, H) uint16, reading h's bits through h_bits (h viewed as uint32)."""
+    mm, k = m.shape
+    hid = w_e.shape[1]
+    for r in prange(mm):
+        row = offsets[r]
+        for j in range(k):
+            if not m[r, j]:
+                continue
+            x0, x1, x2 = x[r, j, 0], x[r, j, 1], x[r, j, 2]
+            for u in range(hid):
+                v = x0 * w_e[0, u] + x1 * w_e[1, u] + x2 * w_e[2, u] + b_e[u]
+                h[row, u] = v if v > 0.0 else np.float32(0.0)
+            if out_bf16.shape[0] > 0:
+                for u in range(hid):
+                    bits = h_bits[row, u]
+                    out_bf16[row, u] = np.uint16((bits + np.uint32(0x7FFF) + ((bits >> 16) & np.uint32(1))) >> 16)
+            row += 1
+
+
+# Lanes of the per-robot key vectors: K <= 8 sensed neighbours fit one 8-wide vector.
+LANES = 8
+_LOG2E = np.float32(1.4426950408889634)
+_LN2_HI = np.float32(0.693359375)
+_LN2_LO = np.float32(-2.12194440e-4)
+
+
+@numba.njit(cache=True, fastmath=_FAST, inline="always")
+def _exp_lanes(x, k_bits, scale):
+    """exp of x (L,) float32 in place, for x <= 0 (softmax arguments): Cody-Waite range
+    reduction and the degree-6 polynomial of the Cephes expf (relative error ~1e-7), written so
+    that it vectorises (libm's exp does not); 2^k is built in k_bits (int32) and read through its
+    float32 view ``scale``. Arguments below -87 give exp(-87)."""
+    for j in range(x.shape[0]):
+        v = max(x[j], np.float32(-87.0))
+        kf = np.floor(v * _LOG2E + np.float32(0.5))
+        f = v - kf * _LN2_HI - kf * _LN2_LO
+        y = np.float32(1.9875691500e-4)
+        y = y * f + np.float32(1.3981999507e-3)
+        y = y * f + np.float32(8.3334519073e-3)
+        y = y * f + np.float32(4.1665795894e-2)
+        y = y * f + np.float32(1.6666665459e-1)
+        y = y * f + np.float32(5.0000001201e-1)
+        x[j] = y * f * f + f + np.float32(1.0)
+        k_bits[j] = (np.int32(kf) + np.int32(127)) << 23
+    for j in range(x.shape[0]):
+        x[j] *= scale[j]
+
+
+@numba.njit(cache=True, fastmath=_FAST, inline="always")
+def _softmax_pool(e, cnt, lane, inv, beta, k_bits, scale):
+    """beta[j] = inv * sum_i softmax(e[i, :cnt])[j] over the rows i < cnt of the scores e
+    (LANES + 1, LANES), overwritten; lanes >= cnt get 0. k_bits, scale: _exp_lanes' buffers of
+    e.size elements."""
+    for i in range(cnt):
+        best = np.float32(-3.0e38)
+        for j in range(cnt):
+            best = max(best, e[i, j])
+        for j in range(LANES):
+            e[i, j] -= best
+    flat = e.reshape(-1)
+    _exp_lanes(flat[:cnt * LANES], k_bits, scale)
+    for j in range(LANES):
+        beta[j] = 0.0
+    for i in range(cnt):
+        tot = np.float32(0.0)
+        for j in range(LANES):
+            e[i, j] *= lane[j]
+            tot += e[i, j]
+        w = inv / tot
+        for j in range(LANES):
+            beta[j] += e[i, j] * w
+
+
+@numba.njit(parallel=True, cache=True, fastmath=_FAST)
+def _attend(offsets, h, qk32, qk16, b_q, a_t, c, b_head, heads, q_out, n_chunks):
+    """Q-values q_out (M, A) from the embedded present tokens h (V, H) and their Q/K projections,
+    fp32 qk32 (V, 2H) or, when qk32 has no rows, bfloat16 bits qk16 (V, 2H) uint16; a_t (A,
+    heads * H) is the folded head map, head n's rows at n*H..(n+1)*H. At most LANES tokens per robot."""
+    mm = offsets.shape[0] - 1
+    hid = h.shape[1]
+    n_chunks = max(1, min(mm, n_chunks))
+    for ch in prange(n_chunks):
+        # per-chunk buffers; q is the fp32 view of the uint32 buffer the bf16 bits widen into
+        q_bits = np.zeros((LANES + 1, hid), np.uint32)  # + 1: the padding query of an odd count
+        q = q_bits.view(np.float32)
+        kt_bits = np.zeros((hid, LANES), np.uint32)  # keys, transposed: feature x token
+        kt = kt_bits.view(np.float32)
+        e = np.empty((LANES + 1, LANES), np.float32)
+        k_bits = np.empty((LANES + 1) * LANES, np.int32)
+        scale = k_bits.view(np.float32)
+        lane = np.empty(LANES, np.float32)
+        beta = np.empty(LANES, np.float32)
+        g = np.empty(heads * hid, np.float32)
+        for r in range(ch * mm // n_chunks, (ch + 1) * mm // n_chunks):
+            _attend_robot(r, offsets, h, qk32, qk16, b_q, a_t, c, b_head, heads, q_out,
+                          q_bits, q, kt_bits, kt, e, k_bits, scale, lane, beta, g)
+
+
+@numba.njit(cache=True, fastmath=_FAST, inline="always")
+def _attend_robot(r, offsets, h, qk32, qk16, b_q, a_t, c, b_head, heads, q_out,
+                  q_bits, q, kt_bits, kt, e, k_bits, scale, lane, beta, g):
+    hid = h.shape[1]
+    d = hid // heads
+    n_act = b_head.shape[0]
+    o = offsets[r]
+    cnt = offsets[r + 1] - o
+    for t in range(n_act):
+        q_out[r, t] = b_head[t]
+    if cnt == 0:
+        return
+    if qk32.shape[0] == 0:
+        for i in range(cnt):
+            for u in range(hid):
+                q_bits[i, u] = np.uint32(qk16[o + i, u]) << 16
+            for u in range(hid):
+                kt_bits[u, i] = np.uint32(qk16[o + i, hid + u]) << 16
+    else:
+        for i in range(cnt):
+            for u in range(hid):
+                q[i, u] = qk32[o + i, u]
+            for u in range(hid):
+                kt[u, i] = qk32[o + i, hid + u]
+    for i in range(cnt):
+        for u in range(hid):
+            q[i, u] += b_q[u]
+    for j in range(LANES):
+        lane[j] = np.float32(1.0) if j < cnt else np.float32(0.0)
+    inv = np.float32(1.0) / np.float32(cnt)
+    for n in range(heads):
+        for i in range(0, cnt, 2):
+            # scores of queries i and i + 1 (a padding row when i + 1 == cnt) against all key lanes,
+            # in scalars so that they stay in registers (two independent FMA chains)
+            a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = np.float32(0.0)
+            b0 = b1 = b2 = b3 = b4 = b5 = b6 = b7 = np.float32(0.0)
+            for f in range(n * d, (n + 1) * d):
+                qa = q[i, f]
+                qb = q[i + 1, f]
+                k0, k1, k2, k3 = kt[f, 0], kt[f, 1], kt[f, 2], kt[f, 3]
+                k4, k5, k6, k7 = kt[f, 4], kt[f, 5], kt[f, 6], kt[f, 7]
+                a0 += qa * k0
+                a1 += qa * k1
+                a2 += qa * k2
+                a3 += qa * k3
+                a4 += qa * k4
+                a5 += qa * k5
+                a6 += qa * k6
+                a7 += qa * k7
+                b0 += qb * k0
+                b1 += qb * k1
+                b2 += qb * k2
+                b3 += qb * k3
+                b4 += qb * k4
+                b5 += qb * k5
+                b6 += qb * k6
+                b7 += qb * k7
+            e[i, 0], e[i, 1], e[i, 2], e[i, 3], e[i, 4], e[i, 5], e[i, 6], e[i, 7] = a0, a1, a2, a3, a4, a5, a6, a7
+            e[i + 1, 0], e[i + 1, 1], e[i + 1, 2], e[i + 1, 3] = b0, b1, b2, b3
+            e[i + 1, 4], e[i + 1, 5], e[i + 1, 6], e[i + 1, 7] = b4, b5, b6, b7
+        _softmax_pool(e, cnt, lane, inv, beta, k_bits, scale)
+        for u in range(hid):
+            g[n * hid + u] = 0.0
+        for j in range(cnt):
+            bj = beta[j]
+            for u in range(hid):
+                g[n * hid + u] += bj * h[o + j, u]
+    for t in range(n_act):
+        acc = c[t]
+        for u in range(heads * hid):
+            acc += g[u] * a_t[t, u]
+        q_out[r, t] += acc
+
+
+class FusedPolicy:
+    """argmax_a Q(obs, a) of a ``QNetwork`` in eval mode through the fused kernels.
+
+    Call with tokens (B, N, K, 3) float32 and mask (B, N, K) bool (any leading shape); returns int8
+    actions of the leading shape, like ``policy.GreedyPolicy``. ``precision``: "fp32" or "bf16"
+    (the Q/K projection's inputs and outputs in bfloat16), default ``default_precision()``.
+    Observations of more than LANES neighbour slots go through the folded torch network
+    (``policy.GreedyPolicy``) in the same precision.
+    """
+
+    backend = "fused"
+
+    def __init__(self, net, precision: str | None = None):
+        precision = precision or default_precision()
+        if precision not in FUSED_PRECISIONS:
+            raise ValueError(f"precision must be one of {FUSED_PRECISIONS}, got {precision!r}")
+        self.precision = precision
+        self.net = net.eval()
+        f = fold_arrays(self.net)
+        self._f = f
+        self._heads = int(net.heads)
+        self._hid = int(net.hidden)
+        self._a_t = np.ascontiguousarray(f["a"].transpose(2, 0, 1).reshape(f["a"].shape[2], -1))
+        w = torch.from_numpy(f["w_qk"])
+        self._w_qk = w.to(torch.bfloat16) if precision == "bf16" else w
+
+    def q_values(self, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """Q-values (..., A) float32."""
+        tok = np.ascontiguousarray(tokens, np.float32)
+        msk = np.ascontiguousarray(mask, np.bool_)
+        lead = tok.shape[:-2]
+        k = tok.shape[-2]
+        if k > LANES:
+            from swarmwall.rl.policy import GreedyPolicy
+
+            return GreedyPolicy(self.net, self.precision).q_values(tok, msk)
+        x = tok.reshape(-1, k, 3)
+        m = msk.reshape(-1, k)
+        offsets = np.zeros(m.shape[0] + 1, np.int64)
+        np.cumsum(m.sum(axis=1), out=offsets[1:])
+        v = int(offsets[-1])
+        f = self._f
+        h = np.empty((v, self._hid), np.float32)
+        bf16 = self.precision == "bf16"
+        h16 = np.empty((v if bf16 else 0, self._hid), np.uint16)
+        _embed_present(x, m, offsets, f["w_e"], f["b_e"], h, h.view(np.uint32), h16)
+        empty32 = np.empty((0, 2 * self._hid), np.float32)
+        empty16 = np.empty((0, 2 * self._hid), np.uint16)
+        old = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            if v == 0:
+                qk32, qk16 = np.zeros((1, 2 * self._hid), np.float32), empty16
+            elif bf16:
+                prod = torch.from_numpy(h16.view(np.int16)).view(torch.bfloat16) @ self._w_qk
+                qk32, qk16 = empty32, prod.view(torch.int16).numpy().view(np.uint16)
+            else:
+                qk32, qk16 = (torch.from_numpy(h) @ self._w_qk).numpy(), empty16
+        finally:
+            torch.set_num_threads(old)
+        out = np.empty((m.shape[0], f["b_head"].shape[0]), np.float32)
+        _attend(offsets, h, qk32, qk16, f["b_q"], self._a_t, f["c"], f["b_head"], self._heads, out,
+                64 * numba.get_num_threads())
+        return out.reshape(*lead, out.shape[1])
+
+    def __call__(self, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        return self.q_values(tokens, mask).argmax(axis=-1).astype(np.int8)
