@@ -1,13 +1,20 @@
-"""RL costs on this machine: training steps/s, and batched inference inside ``simulate``.
+"""RL costs on this machine, every inference backend side by side in one run, and training.
 
-    python benchmarks/bench_rl.py [--policy PATH] [--train-steps 3000] [--sim-steps 50] [--json]
+    python benchmarks/bench_rl.py [--policy PATH] [--sim-steps 20] [--train-steps 1000] [--json]
+                                  [--skip-train] [--skip-onnx]
 
-Inference: ``simulation.run`` of 100 replications x 60 robots with the RL controller, the policy
-wrapped to time its own calls; "decisions" are the free robots' (timer == 0) queries it answers.
-Variants: the network's own forward, the folded fp32 form (the default), the folded form with a
-bfloat16 Q/K projection, each with 1 and 2 torch threads (the policy's ``threads``). The bf16
-agreement is measured on the observations of those rollouts. Training: ``rl.train`` with the
-paper config for ``--train-steps`` steps after a warm-up, evaluations off.
+Inference (the issue's workload: ``simulation.run`` of 100 replications x 60 robots, case 3,
+timer 0 s, so every robot decides every step), for each backend: robot-steps/s of the whole
+simulation, the policy's share of it, and decisions/s of the policy alone on one step's 6,000
+observations. Backends: ``torch_fp32`` (the folded torch network, ``precision="fp32"``, the exact
+path), ``torch_bf16`` (same, bfloat16 Q/K), ``fused_fp32`` and ``fused_bf16`` (rl/fused.py), and
+``onnxruntime_fp32`` (the folded network exported to ONNX, CPU execution provider, one intra-op
+thread, spinning off) when onnxruntime is installed. The SM's agent-steps/s is measured in the same
+run (``swarmwall.benchmark.time_steps``). Agreement: the greedy actions of every backend against
+the fp32 torch network's own forward on the observations of the torch_fp32 rollouts, with the
+fp32 Q-gap (best minus second best) of the disagreements and its quantiles over all observations.
+
+Training: ``rl.benchmark.train_rate``, steps/s of the paper config after the warm-up.
 """
 
 from __future__ import annotations
@@ -15,84 +22,135 @@ from __future__ import annotations
 import argparse
 import json
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
+import torch
 
-from swarmwall.config import load_config
+from swarmwall.benchmark import time_steps
+from swarmwall.rl.benchmark import decision_rate, inference_config, simulate_rate, train_rate
+from swarmwall.rl.fused import FusedPolicy, has_amx
 from swarmwall.rl.policy import GreedyPolicy, load_network
-from swarmwall.simulation import run
 
 
-class Timed:
-    def __init__(self, pol):
-        self.pol, self.seconds, self.decisions, self.obs = pol, 0.0, 0, []
+class _FoldedDense(torch.nn.Module):
+    """The folded eval-mode network on padded (M, K, 3) tokens with dense, exportable ops."""
+
+    def __init__(self, net):
+        super().__init__()
+        from swarmwall.rl.fused import fold_arrays
+
+        f = {k: torch.from_numpy(v) for k, v in fold_arrays(net).items()}
+        self.heads, self.hid = net.heads, net.hidden
+        for k, v in f.items():
+            self.register_buffer(k, v)
+
+    def forward(self, x, m):
+        mm, k, _ = x.shape
+        nh, d = self.heads, self.hid // self.heads
+        mf = m.to(x.dtype)
+        h = torch.relu(x @ self.w_e + self.b_e) * mf[..., None]  # (M, K, H)
+        qk = h @ self.w_qk  # (M, K, 2H)
+        q = (qk[..., :self.hid] + self.b_q).reshape(mm, k, nh, d).transpose(1, 2)
+        kk = qk[..., self.hid:].reshape(mm, k, nh, d).transpose(1, 2)
+        s = q @ kk.transpose(-1, -2) + (mf[:, None, None, :] - 1.0) * 1e9  # (M, nh, K, K)
+        att = torch.softmax(s, dim=-1)
+        count = mf.sum(dim=1, keepdim=True)
+        qw = mf / count.clamp(min=1.0)
+        beta = (att * qw[:, None, :, None]).sum(dim=2)  # (M, nh, K)
+        g = beta @ h  # (M, nh, H)
+        out = torch.einsum("mnh,nha->ma", g, self.a)
+        return out + (count > 0).to(x.dtype) * self.c + self.b_head
+
+
+class OnnxPolicy:
+    precision, backend = "fp32", "onnxruntime"
+
+    def __init__(self, net, path: Path):
+        import onnxruntime as ort
+
+        model = _FoldedDense(net.eval())
+        x, m = torch.zeros(4, 7, 3), torch.ones(4, 7, dtype=torch.bool)
+        torch.onnx.export(model, (x, m), str(path), input_names=["x", "m"], output_names=["q"],
+                          dynamic_axes={"x": {0: "n"}, "m": {0: "n"}, "q": {0: "n"}}, dynamo=False)
+        opt = ort.SessionOptions()
+        opt.intra_op_num_threads = 1
+        opt.inter_op_num_threads = 1
+        opt.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        self.session = ort.InferenceSession(str(path), opt, providers=["CPUExecutionProvider"])
+
+    def q_values(self, tokens, mask):
+        k = mask.shape[-1]
+        q = self.session.run(None, {"x": np.ascontiguousarray(tokens, np.float32).reshape(-1, k, 3),
+                                    "m": np.ascontiguousarray(mask, bool).reshape(-1, k)})[0]
+        return q.reshape(*mask.shape[:-1], -1)
 
     def __call__(self, tokens, mask):
-        t0 = time.perf_counter()
-        out = self.pol(tokens, mask)
-        self.seconds += time.perf_counter() - t0
-        self.decisions += int(np.prod(out.shape))
-        if len(self.obs) < 20:
-            self.obs.append((tokens.reshape(-1, *tokens.shape[-2:]).copy(), mask.reshape(-1, mask.shape[-1]).copy()))
-        return out
+        return self.q_values(tokens, mask).argmax(axis=-1).astype(np.int8)
 
 
-def inference(policy_path, sim_steps: int) -> dict:
-    net, _ = load_network(policy_path)
-    cfg = load_config(None, ["controller.name=rl", "run.case=3", "run.reps=100", f"run.steps={sim_steps}"])
-    res = {}
-    obs = None
-    for threads in (1, 2):
-        for name, pol in (("reference", GreedyPolicy(net, fold=False, threads=threads)),
-                          ("folded_fp32", GreedyPolicy(net, threads=threads)),
-                          ("folded_bf16", GreedyPolicy(net, "bf16", threads=threads))):
-            run(cfg.model_copy(update={"run": cfg.run.model_copy(update={"steps": 2, "reps": 100})}), policy=pol)
-            timed = Timed(pol)
-            t0 = time.perf_counter()
-            run(cfg, policy=timed)
-            wall = time.perf_counter() - t0
-            res[f"{name}_threads{threads}"] = {
-                "policy_decisions_per_s": timed.decisions / timed.seconds,
-                "simulate_robot_steps_per_s": 100 * 60 * sim_steps / wall, "policy_share": timed.seconds / wall}
-            obs = obs or timed.obs
-    tok = np.concatenate([o[0] for o in obs])
-    mask = np.concatenate([o[1] for o in obs])
-    ref = GreedyPolicy(net, fold=False)(tok, mask)
-    res["agreement_folded_fp32"] = float((GreedyPolicy(net)(tok, mask) == ref).mean())
-    res["agreement_bf16"] = float((GreedyPolicy(net, "bf16")(tok, mask) == ref).mean())
-    res["agreement_observations"] = int(len(tok))
+def backends(net, tmp: Path, onnx: bool) -> dict:
+    out = {"torch_fp32": GreedyPolicy(net), "torch_bf16": GreedyPolicy(net, "bf16"),
+           "fused_fp32": FusedPolicy(net, "fp32"), "fused_bf16": FusedPolicy(net, "bf16")}
+    if onnx:
+        try:
+            out["onnxruntime_fp32"] = OnnxPolicy(net, tmp / "folded.onnx")
+        except Exception as err:  # a missing extra or a failed export: reported, not fatal
+            print(f"onnxruntime skipped: {type(err).__name__}: {str(err).splitlines()[0][:200]}")
+    return out
+
+
+def agreement(net, pols: dict, tok: np.ndarray, mask: np.ndarray) -> dict:
+    with torch.inference_mode():
+        ref = net.eval()(torch.from_numpy(tok), torch.from_numpy(mask)).numpy()
+    best = ref.argmax(axis=1)
+    top2 = np.sort(ref, axis=1)[:, -2:]
+    gap = top2[:, 1] - top2[:, 0]
+    res = {"observations": int(len(tok)),
+           "fp32_q_gap_quantiles": {str(q): float(np.quantile(gap, q)) for q in (0.001, 0.01, 0.05, 0.5)}}
+    for name, pol in pols.items():
+        q = pol.q_values(tok, mask)
+        differ = q.argmax(axis=1) != best
+        res[name] = {"agreement": float(1.0 - differ.mean()), "disagreements": int(differ.sum()),
+                     "max_abs_q_error": float(np.abs(q - ref).max()),
+                     "q_gap_of_disagreements": sorted(float(g) for g in gap[differ])[:50],
+                     "gap_rank_of_worst_disagreement": float((gap < gap[differ].max()).mean()) if differ.any()
+                     else None}
     return res
 
 
-def training(steps: int) -> dict:
-    from swarmwall.rl.train import train
-
-    cfg = load_config(None, [f"rl.total_steps={steps + 1500}", "rl.eval_every=10000000",
-                             "rl.checkpoint_every=10000000"])
+def inference(policy_path, sim_steps: int, onnx: bool) -> dict:
+    net, _ = load_network(policy_path)
+    sm = 100 * 60 / time_steps("sm", 3, 100, 30, 50, 3, extra=False)
+    res: dict = {"sm_agent_steps_per_s": sm, "amx": has_amx()}
+    n = inference_config(1).run.reps * inference_config(1).n_robots
     with tempfile.TemporaryDirectory() as d:
-        marks = {}
-
-        def on_progress(pr):
-            marks[pr.step] = time.perf_counter()
-
-        train(cfg, Path(d), on_progress=on_progress, progress_every=500, final_eval=False)
-    # from step 1500 on: JIT compiled, replay warm, one gradient update per step
-    return {"train_steps_per_s": steps / (marks[steps + 1500] - marks[1500]), "measured_steps": steps}
+        pols = backends(net, Path(d), onnx)
+        obs = None
+        for name, pol in pols.items():
+            sim, rec = simulate_rate(pol, sim_steps, keep=sim_steps if obs is None else 0)
+            if obs is None:
+                obs = rec.observations()
+            sim["share_of_sm"] = sim["robot_steps_per_s"] / sm
+            sim["decisions_per_s"] = decision_rate(pol, obs[0][-n:], obs[1][-n:])
+            res[name] = sim
+            print(name, json.dumps(sim), flush=True)
+        res["agreement"] = agreement(net, pols, *obs)
+    return res
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--policy", default=None)
-    ap.add_argument("--train-steps", type=int, default=3000)
-    ap.add_argument("--sim-steps", type=int, default=50)
+    ap.add_argument("--sim-steps", type=int, default=20)
+    ap.add_argument("--train-steps", type=int, default=1000)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--skip-train", action="store_true")
+    ap.add_argument("--skip-onnx", action="store_true")
     a = ap.parse_args()
-    res = {"inference": inference(a.policy, a.sim_steps)}
+    res = {"inference": inference(a.policy, a.sim_steps, not a.skip_onnx)}
     if not a.skip_train:
-        res["training"] = training(a.train_steps)
+        res["training"] = {"train_steps_per_s": train_rate(a.train_steps), "measured_steps": a.train_steps}
     print(json.dumps(res, indent=None if a.json else 2))
 
 

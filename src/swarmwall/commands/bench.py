@@ -16,10 +16,25 @@ def register(app: typer.Typer) -> None:
     def bench(
         json_out: Annotated[bool, typer.Option("--json", help="print one JSON object on the last line")] = False,
         repeats: Annotated[int, typer.Option(help="timed runs per figure (median)")] = 5,
+        rl: Annotated[bool, typer.Option("--rl/--no-rl", help="also the RL policy, simulate --controller rl and "
+                                         "training (needs torch)")] = True,
+        train_steps: Annotated[int, typer.Option(help="RL training steps timed after the warm-up; 0 = skip")] = 1000,
     ) -> None:
-        """Agent-steps per second of the SM controller (case 3, 100 x 60 robots) and per-step scaling."""
+        """Agent-steps per second of the SM controller (case 3, 100 x 60 robots) and per-step scaling;
+        with --rl (default, when torch is installed) the RL rates under ``rl``."""
         from swarmwall.benchmark import run_benchmarks
 
-        res = run_benchmarks(repeats=repeats, echo=(None if json_out else typer.echo))
+        echo = None if json_out else typer.echo
+        res = run_benchmarks(repeats=repeats, echo=echo)
+        if rl:
+            try:
+                import torch  # noqa: F401
+            except ImportError:
+                (echo or (lambda _m: None))("RL skipped: torch is not installed")
+            else:
+                from swarmwall.rl.benchmark import rl_benchmarks
+
+                res["rl"] = rl_benchmarks(train_steps=train_steps, echo=echo)
+                res["rl"]["share_of_sm_agent_steps"] = res["rl"]["robot_steps_per_s"] / res["agent_steps_per_s"]
         if json_out:
             typer.echo(json.dumps(res))

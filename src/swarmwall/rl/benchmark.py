@@ -1,0 +1,109 @@
+"""RL throughput: the policy alone, ``simulate --controller rl``, and training (``swarmwall bench``,
+benchmarks/bench_rl.py, docs/benchmarks.md).
+
+The inference workload is the issue's: 100 replications x 60 robots, case 3, timer 0 s, so every
+robot decides every step.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from swarmwall.config import Config, load_config
+from swarmwall.simulation import run
+
+INFERENCE_SETS = ['controller.name="rl"', "run.case=3", "controller.timer_s=0.0", "run.reps=100"]
+
+
+class Recorder:
+    """Wraps a policy: seconds spent in it, decisions answered, and (up to ``keep`` calls) copies
+    of the observations it saw, tokens (n, K, 3) and mask (n, K)."""
+
+    def __init__(self, policy: Callable, keep: int = 0):
+        self.policy, self.keep = policy, keep
+        self.seconds, self.decisions = 0.0, 0
+        self.obs: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def __call__(self, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        t0 = time.perf_counter()
+        out = self.policy(tokens, mask)
+        self.seconds += time.perf_counter() - t0
+        self.decisions += int(np.prod(out.shape))
+        if len(self.obs) < self.keep:
+            k = mask.shape[-1]
+            self.obs.append((tokens.reshape(-1, k, 3).copy(), mask.reshape(-1, k).copy()))
+        return out
+
+    def observations(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.concatenate([t for t, _ in self.obs]), np.concatenate([m for _, m in self.obs])
+
+
+def inference_config(steps: int) -> Config:
+    return load_config(None, INFERENCE_SETS + [f"run.steps={steps}"])
+
+
+def simulate_rate(policy: Callable, steps: int, keep: int = 0) -> tuple[dict, Recorder]:
+    """robot_steps_per_s of ``simulation.run`` on the inference workload with ``policy`` (after a
+    2-step warm-up), the policy's share of the time, and the Recorder (``keep`` calls observed)."""
+    cfg = inference_config(steps)
+    run(inference_config(2), policy=policy)
+    rec = Recorder(policy, keep)
+    t0 = time.perf_counter()
+    run(cfg, policy=rec)
+    wall = time.perf_counter() - t0
+    return {"robot_steps_per_s": cfg.run.reps * cfg.n_robots * steps / wall,
+            "policy_share": rec.seconds / wall}, rec
+
+
+def decision_rate(policy: Callable, tokens: np.ndarray, mask: np.ndarray, repeats: int = 5) -> float:
+    """Decisions per second of ``policy`` alone on one batch (tokens (n, K, 3)), best of ``repeats``."""
+    policy(tokens, mask)
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        policy(tokens, mask)
+        best = min(best, time.perf_counter() - t0)
+    return len(tokens) / best
+
+
+def train_rate(steps: int, warmup: int | None = None, sets: list[str] | None = None) -> float:
+    """Training steps per second of the paper config over ``steps`` steps after ``warmup``
+    (default: learning_starts + 500, so JIT, replay and the gradient updates are all running),
+    evaluations and checkpoints off."""
+    from swarmwall.rl.train import train
+
+    base = load_config(None, sets or [])
+    warmup = base.rl.learning_starts + 500 if warmup is None else warmup
+    cfg = load_config(None, (sets or []) + [f"rl.total_steps={warmup + steps}", "rl.eval_every=100000000",
+                                            "rl.checkpoint_every=100000000"])
+    marks: dict[int, float] = {}
+    with tempfile.TemporaryDirectory() as d:
+        train(cfg, Path(d), on_progress=lambda pr: marks.__setitem__(pr.step, time.perf_counter()),
+              progress_every=100, final_eval=False)
+    return steps / (marks[warmup + steps] - marks[warmup])
+
+
+def rl_benchmarks(sim_steps: int = 20, train_steps: int = 1000, echo: Callable[[str], None] | None = None) -> dict:
+    """The ``rl`` entry of ``swarmwall bench --json``: the default policy (``load_policy()``)."""
+    from swarmwall.rl.policy import load_policy
+
+    say = echo or (lambda _msg: None)
+    pol = load_policy(None)
+    sim, rec = simulate_rate(pol, sim_steps, keep=sim_steps)
+    tok, mask = rec.observations()
+    n = inference_config(1).run.reps * inference_config(1).n_robots
+    res = {"policy_precision": pol.precision, "policy_backend": pol.backend,
+           "robot_steps_per_s": sim["robot_steps_per_s"], "policy_share_of_simulate": sim["policy_share"],
+           "decisions_per_s": decision_rate(pol, tok[-n:], mask[-n:])}
+    say(f"RL ({pol.backend}, {pol.precision}), case 3, timer 0 s, 100 reps x 60 robots: "
+        f"{res['robot_steps_per_s'] / 1e3:.0f} k robot-steps/s; policy alone {res['decisions_per_s'] / 1e3:.0f} "
+        "k decisions/s")
+    if train_steps > 0:
+        res["train_steps_per_s"] = train_rate(train_steps)
+        say(f"  training, paper config: {res['train_steps_per_s']:.0f} steps/s")
+    return res
