@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from swarmwall.config import load_config
-from swarmwall.experiments.grid import Chunk, build_plan, sweep_sizes
+from swarmwall.experiments.plan import Chunk, build_plan, sweep_sizes
 from swarmwall.experiments.runner import ExperimentError, default_policy_loader, simulate_chunk
 
 

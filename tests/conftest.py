@@ -4,4 +4,7 @@ import os
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 os.environ.setdefault("MPLBACKEND", "Agg")
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as the CLI does; see swarmwall.cli.main
+
+# Before any test module imports torch: importing the package applies its thread policy
+# (swarmwall.runtime), exactly as for the CLI and library users.
+import swarmwall  # noqa: E402, F401

@@ -21,7 +21,7 @@ from swarmwall.cli import build_app
 from swarmwall.config import load_config
 from swarmwall.experiments import runner as runner_mod
 from swarmwall.experiments.executors import LocalExecutor
-from swarmwall.experiments.grid import Chunk, ExperimentError, Plan, build_plan, sweep_sizes
+from swarmwall.experiments.plan import Chunk, ExperimentError, Plan, build_plan, sweep_sizes
 from swarmwall.experiments.runner import Runner, read_cell, simulate_chunk
 
 # A tiny evaluation: small swarms so a chunk takes a fraction of a second.

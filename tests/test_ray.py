@@ -10,7 +10,7 @@ import pytest
 
 from swarmwall.config import load_config
 from swarmwall.experiments.executors import LocalExecutor, RayExecutor
-from swarmwall.experiments.grid import build_plan
+from swarmwall.experiments.plan import build_plan
 from swarmwall.experiments.runner import Runner
 
 ray = pytest.importorskip("ray")

@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 from swarmwall.cli import build_app
 from swarmwall.config import load_config
 from swarmwall.experiments.executors import LocalExecutor
-from swarmwall.experiments.grid import build_plan
+from swarmwall.experiments.plan import build_plan
 from swarmwall.experiments.report import fmt_ci, verdict, write_report
 from swarmwall.experiments.runner import Runner
 from swarmwall.metrics.settling import bootstrap_mean_ci, settling_time

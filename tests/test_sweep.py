@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 
 from swarmwall.cli import build_app
 from swarmwall.config import load_config
-from swarmwall.experiments.grid import ExperimentError
+from swarmwall.experiments.plan import ExperimentError
 from swarmwall.experiments.runner import cell_array
 from swarmwall.experiments.sweep import SUMMARY_METRICS, build_sweep_plan, parse_values
 from swarmwall.simulation import run

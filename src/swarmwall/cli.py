@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import importlib
-import os
 
 import typer
 
@@ -31,10 +30,7 @@ def build_app() -> typer.Typer:
 
 
 def main() -> None:
-    # Spinning OpenMP threads make every parallel kernel launch wait for a time slice whenever
-    # other processes share the cores (3-7x slower measured on a loaded 2-core machine); passive
-    # waiting costs microseconds per launch on an idle one. Must precede the first kernel launch.
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    # The thread policy (swarmwall.runtime) was applied when the package was imported.
     build_app()()
 
 

@@ -15,9 +15,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-
-class ConfigError(ValueError):
-    """A configuration problem, phrased as one line for the user."""
+from swarmwall.errors import ConfigError
 
 
 class _Section(BaseModel):

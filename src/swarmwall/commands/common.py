@@ -10,16 +10,13 @@ from typing import Annotated, Any
 
 import typer
 
-from swarmwall.config import Config, ConfigError, load_config
+from swarmwall.config import Config, load_config
+from swarmwall.errors import SwarmwallError, UserError
 
 EXIT_USAGE = 2
 
 ConfigOpt = Annotated[Path | None, typer.Option("--config", "-c", help="TOML config file (default: the paper's)")]
 SetOpt = Annotated[list[str] | None, typer.Option("--set", "-s", help="override, e.g. --set sensing.sigma_d=0.1")]
-
-
-class UserError(Exception):
-    """An error caused by the user's input or environment: printed as one line, exit code 2."""
 
 
 def fail(message: str) -> None:
@@ -32,12 +29,9 @@ def guarded(fn: Callable[..., Any]) -> Callable[..., Any]:
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        from swarmwall.controllers import UnknownControllerError
-        from swarmwall.world.layouts import LayoutError
-
         try:
             return fn(*args, **kwargs)
-        except (UserError, ConfigError, LayoutError, UnknownControllerError) as err:
+        except SwarmwallError as err:
             fail(str(err))
         except PermissionError as err:
             fail(f"permission denied: {err.filename or err}")

@@ -72,7 +72,7 @@ def register(app: typer.Typer) -> None:
         from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
         from rich.table import Table
 
-        from swarmwall.experiments.store import atomic_write_bytes, git_commit, versions, write_json
+        from swarmwall.io import git_commit, versions, write_csv, write_json
         from swarmwall.rl.policy import PRECISIONS, load_policy
         from swarmwall.simulation import run
 
@@ -116,8 +116,7 @@ def register(app: typer.Typer) -> None:
                       f"network), SM {walls['sm']:.1f} s")
         if out is not None:
             cols = ["controller", "metric", "statistic", "step", "value", "lo", "hi"]
-            lines = [",".join(cols)] + [",".join("" if r[c] is None else str(r[c]) for c in cols) for r in rows]
-            atomic_write_bytes(out / "evaluate.csv", ("\n".join(lines) + "\n").encode())
+            write_csv(out / "evaluate.csv", rows, cols)
             write_json(out / "evaluate.json", {
                 "command": "evaluate", "policy": cfg.controller.policy or "shipped", "precision": precision,
                 "config": cfg.to_dict(), "reps": np.arange(cfg.run.reps), "rows": rows,

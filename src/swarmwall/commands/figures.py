@@ -20,7 +20,7 @@ def register(app: typer.Typer) -> None:
         report: Annotated[bool, typer.Option("--report/--no-report", help="also write report.md/.html")] = True,
     ) -> None:
         """Draw the figures (and write the report) of DIR from its Parquet files; never simulates."""
-        from swarmwall.experiments.grid import ExperimentError
+        from swarmwall.experiments.plan import ExperimentError
         from swarmwall.viz.figures import make_figures
 
         if not out.is_dir():

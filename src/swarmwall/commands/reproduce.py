@@ -19,7 +19,7 @@ from rich.progress import (
 
 from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, ensure_writable_dir, guarded
 from swarmwall.experiments import runner as _runner
-from swarmwall.experiments.grid import (
+from swarmwall.experiments.plan import (
     DEFAULT_CONTROLLERS,
     PAPER_CASES,
     PAPER_TIMERS,

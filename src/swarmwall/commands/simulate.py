@@ -14,14 +14,8 @@ from rich.table import Table
 from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, ensure_writable_dir, guarded
 from swarmwall.config import Config
 from swarmwall.controllers import get_controller
-from swarmwall.experiments.store import (
-    git_commit,
-    metrics_table,
-    versions,
-    write_json,
-    write_npz,
-    write_table,
-)
+from swarmwall.experiments.store import metrics_table
+from swarmwall.io import git_commit, versions, write_json, write_npz, write_table
 from swarmwall.simulation import Rollout, run
 from swarmwall.viz.draw import snapshot_figure
 

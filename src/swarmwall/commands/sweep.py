@@ -12,7 +12,7 @@ from rich.console import Console
 from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, ensure_writable_dir, guarded
 from swarmwall.commands.reproduce import RichProgress, _csv, make_executor
 from swarmwall.experiments import runner as _runner
-from swarmwall.experiments.grid import ExperimentError
+from swarmwall.experiments.plan import ExperimentError
 from swarmwall.experiments.sweep import build_sweep_plan, parse_values, summarize, summary_markdown, sweep_figure
 
 DEFAULT_CONTROLLERS = "sm,crw,potential,minimal"

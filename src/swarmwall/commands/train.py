@@ -24,7 +24,7 @@ def curve_figure(curve: list[dict], evals: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from swarmwall.experiments.store import atomic_write_bytes
+    from swarmwall.io import atomic_write_bytes
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
     steps = np.array([r["step"] for r in curve])
@@ -81,7 +81,7 @@ def register(app: typer.Typer) -> None:
         from rich.console import Console
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-        from swarmwall.experiments.store import git_commit, versions, write_json
+        from swarmwall.io import git_commit, versions, write_json
         from swarmwall.rl.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, load
         from swarmwall.rl.train import train as run_training
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from swarmwall.controllers import crw, minimal, potential, rl, sm
+from swarmwall.errors import UnknownControllerError
 
 CRW_ID = 0
 SM_ID = 1
@@ -37,10 +38,6 @@ CONTROLLERS: dict[str, ControllerSpec] = {
     "minimal": ControllerSpec("minimal", MINIMAL_ID, minimal.STATES, False,
                               "ternary line-of-sight sensor to wheel speeds (Mitrano et al. 2019 baseline)"),
 }
-
-
-class UnknownControllerError(ValueError):
-    pass
 
 
 def get_controller(name: str) -> ControllerSpec:

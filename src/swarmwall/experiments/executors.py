@@ -8,7 +8,8 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
-from swarmwall.experiments.grid import Chunk, ExperimentError, Plan
+from swarmwall import runtime
+from swarmwall.experiments.plan import Chunk, ExperimentError, Plan
 from swarmwall.experiments.runner import ChunkResult, Progress, simulate_chunk, warm_up
 from swarmwall.simulation import Policy
 
@@ -31,39 +32,16 @@ class LocalExecutor:
 
     def run(self, plan: Plan, chunks: list[Chunk], policy: Policy | None,
             progress: Progress) -> Iterator[ChunkResult]:
-        import sys
-
-        import numba
-
-        before = numba.get_num_threads()
-        torch = sys.modules.get("torch")  # only if the RL policy brought it in
-        torch_before = torch.get_num_threads() if torch is not None else None
-        if self.threads is not None:
-            numba.set_num_threads(max(1, min(self.threads, numba.config.NUMBA_NUM_THREADS)))
-            if torch is not None:
-                torch.set_num_threads(max(1, self.threads))
-        try:
+        with runtime.threads(numba=self.threads, torch=self.threads):
             warm_up(plan, chunks, policy)
             for ch in chunks:
                 progress.chunk_started(ch)
                 yield simulate_chunk(plan, ch, policy, progress=lambda k, ch=ch: progress.steps(ch, k))
-        finally:
-            numba.set_num_threads(before)
-            if torch is not None:
-                torch.set_num_threads(torch_before)
 
 
 def _ray_task(plan: Plan, chunk: Chunk, policy: Policy | None, threads: int) -> ChunkResult:
     """Body of a Ray task: pin the kernels' threads to the task's CPUs, then simulate."""
-    import numba
-
-    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
-    try:
-        import torch
-
-        torch.set_num_threads(threads)
-    except ImportError:
-        pass
+    runtime.set_threads(numba=threads, torch=threads)
     return simulate_chunk(plan, chunk, policy)
 
 

@@ -25,9 +25,9 @@ from typing import Any
 
 import numpy as np
 
-from swarmwall.experiments.grid import GRID, SWEEP, Cell
+from swarmwall.experiments.plan import GRID, SWEEP, Cell
 from swarmwall.experiments.runner import ExperimentError, cell_array
-from swarmwall.experiments.store import atomic_write_bytes, write_json
+from swarmwall.io import atomic_write_bytes, write_json
 from swarmwall.metrics.settling import _settling_rows, bootstrap_mean_ci
 
 HULL = ["coverage_a", "coverage_b", "mixing"]

@@ -1,4 +1,4 @@
-"""Run a :class:`~swarmwall.experiments.grid.Plan` into an output directory, resumably.
+"""Run a :class:`~swarmwall.experiments.plan.Plan` into an output directory, resumably.
 
 Layout of ``DIR``::
 
@@ -35,7 +35,7 @@ import pyarrow.parquet as pq
 
 from swarmwall.config import Config
 from swarmwall.controllers import get_controller
-from swarmwall.experiments.grid import (
+from swarmwall.experiments.plan import (
     Chunk,
     ExperimentError,
     Plan,
@@ -45,7 +45,8 @@ from swarmwall.experiments.grid import (
     identity_matches,
     plan_digest,
 )
-from swarmwall.experiments.store import git_commit, metrics_table, versions, write_json, write_npz, write_table
+from swarmwall.experiments.store import metrics_table
+from swarmwall.io import git_commit, versions, write_json, write_npz, write_table
 from swarmwall.simulation import Policy, run
 
 FORMAT = 1

@@ -1,6 +1,6 @@
 """Parameter sweeps: any config value against controllers and layouts, on the reproduce runner.
 
-A sweep is a :class:`~swarmwall.experiments.grid.Plan` whose cells are :class:`ParamCell` s: one per
+A sweep is a :class:`~swarmwall.experiments.plan.Plan` whose cells are :class:`ParamCell` s: one per
 (controller, case, value), each the base config with ``param = value`` applied first and the
 cell's own fields (controller, case, reps, steps, seed) after. So a sweep directory is written,
 resumed and executed (local or Ray) exactly like a ``reproduce`` directory, by the same
@@ -27,9 +27,9 @@ import numpy as np
 import pyarrow as pa
 
 from swarmwall.config import Config, ConfigError, apply_overrides, validate
-from swarmwall.experiments.grid import Cell, ExperimentError, Plan
+from swarmwall.experiments.plan import Cell, ExperimentError, Plan
 from swarmwall.experiments.runner import cell_array
-from swarmwall.experiments.store import write_table
+from swarmwall.io import write_table
 
 PARAM = "param"
 # Plan axes of the sweep itself; sweeping them through --param would be ambiguous.

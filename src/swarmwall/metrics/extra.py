@@ -1,6 +1,6 @@
 """Segregation and wall metrics beyond the paper's, from true positions, per replication row.
 
-All run on one cell list per row (``world.grid``), so each costs O(N) per step, and all are exact:
+All run on one cell list per row (``spatial.cell_list``), so each costs O(N) per step, and all are exact:
 the tests compare them with direct NumPy/SciPy computations.
 
 - ``hull_overlap``: the Santos et al. hull-intersection sum, sum over pairs of swarms of
@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from swarmwall.world import grid
+from swarmwall.spatial import cell_list
 
 EXTRA_METRICS = ("hull_overlap", "n_clusters", "knn_same", "n_contacts", "gap", "n_stationary")
 HULL_OVERLAP, N_CLUSTERS, KNN_SAME, N_CONTACTS, GAP, N_STATIONARY = range(6)
@@ -34,14 +34,14 @@ HULL_OVERLAP, N_CLUSTERS, KNN_SAME, N_CONTACTS, GAP, N_STATIONARY = range(6)
 
 @njit(cache=True)
 def metric_grid(pos, b, p):
-    """The cell list of row ``b`` for the metrics (``grid.make``'s tuple).
+    """The cell list of row ``b`` for the metrics (``cell_list.make``'s tuple).
 
     Cells are at least as wide as the cluster and contact distances (so pair searches need only the
     3 x 3 block) and about half the spacing that holds ``knn`` robots at the mean density."""
     n = pos.shape[1]
     cell = max(p.cluster_dist, 2.0 * p.radius + p.contact_tol)
-    cell = max(cell, 0.5 * np.sqrt(p.knn * p.arena * p.arena / n), grid.min_cell_side(p.arena, n))
-    return grid.make(pos, b, cell)
+    cell = max(cell, 0.5 * np.sqrt(p.knn * p.arena * p.arena / n), cell_list.min_cell_side(p.arena, n))
+    return cell_list.make(pos, b, cell)
 
 
 @njit(cache=True)
@@ -56,7 +56,7 @@ def hull_overlap(cov_a, cov_b, mixing):
 def knn_same_robot(pos, b, i, swarm, g, best_d2, best_j):
     """Fraction of nestmates among robot ``i``'s K = len(best_d2) nearest robots (0 if alone), by
     the cell list ``g`` (``all_pairs_extras`` does it for small N)."""
-    cnt = grid.knn(pos, b, i, g, np.inf, swarm, -1, best_d2, best_j)
+    cnt = cell_list.knn(pos, b, i, g, np.inf, swarm, -1, best_d2, best_j)
     if cnt == 0:
         return 0.0
     same = 0
@@ -261,7 +261,7 @@ def gap_chunk(pos, b, swarm, g, dt, dmin, chunk):
             lb = (d - 1) * cell * (1.0 - 1e-9)
             if d > 1 and lb * lb >= best:
                 continue
-            cnt = grid.knn_from(pos, b, i, g, best, swarm, 0, best_d2, best_j, d)
+            cnt = cell_list.knn_from(pos, b, i, g, best, swarm, 0, best_d2, best_j, d)
             if cnt > 0:
                 best = best_d2[0]
     return best

@@ -12,7 +12,7 @@ def require_torch():
     try:
         import torch
     except ImportError:
-        from swarmwall.commands.common import UserError
+        from swarmwall.errors import UserError
 
         raise UserError("the RL controller needs PyTorch: pip install 'swarmwall[rl]'") from None
     return torch

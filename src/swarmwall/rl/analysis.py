@@ -18,7 +18,7 @@ import numpy as np
 
 from swarmwall.config import Config, load_config
 from swarmwall.controllers.rl import MODES
-from swarmwall.experiments.store import atomic_write_bytes
+from swarmwall.io import atomic_write_bytes
 from swarmwall.rl.policy import load_policy
 from swarmwall.simulation import run
 

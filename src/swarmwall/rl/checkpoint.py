@@ -22,18 +22,14 @@ from typing import Any
 
 import torch
 
-from swarmwall.commands.common import UserError
-from swarmwall.experiments.store import atomic_write_bytes
+from swarmwall.errors import CheckpointError
+from swarmwall.io import atomic_write_bytes
 
 CHECKPOINT_FORMAT = "swarmwall-dqn-checkpoint"
 POLICY_FORMAT = "swarmwall-dqn-policy"
 VERSION = 1
 CHECKPOINT_NAME = "checkpoint.pt"
 POLICY_NAME = "policy.pt"
-
-
-class CheckpointError(UserError):
-    """A checkpoint or policy file that cannot be used (missing, damaged, foreign, unsafe)."""
 
 
 def save(path: Path, payload: dict[str, Any]) -> None:

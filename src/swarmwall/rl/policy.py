@@ -7,12 +7,12 @@ file, a training checkpoint, or a run directory holding either.
 from __future__ import annotations
 
 import json
-from contextlib import contextmanager
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
+from swarmwall import runtime
 from swarmwall.rl import require_torch
 
 torch = require_torch()  # the entry point of `simulate --controller rl`: a one-line error without torch
@@ -31,23 +31,8 @@ from swarmwall.rl.network import QNetwork  # noqa: E402
 # tens of MB while keeping each matmul large enough to run at full speed.
 CHUNK = 8192
 PRECISIONS = ("fp32", "bf16")
-# Torch intra-op threads of a policy call. One: the policy alternates with the numba step
-# kernels, and torch's OpenMP workers keep spinning after a call, stealing the cores the kernels'
-# threads need; inside `simulate` (100 x 60 robots, case 3) one torch thread gave 22 k
-# robot-steps/s and two gave 6 k on this 2-core machine.
-POLICY_THREADS = 1
-
-
-@contextmanager
-def torch_threads(n: int):
-    """Run a block with ``n`` torch intra-op threads (restored after). Recorded evaluations use one
-    thread, so that their numbers do not depend on how a BLAS splits work between threads."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(old)
+# Torch intra-op threads of a policy call: see swarmwall.runtime.
+POLICY_THREADS = runtime.POLICY_THREADS
 
 
 class GreedyPolicy:
@@ -97,9 +82,7 @@ class GreedyPolicy:
         return out.reshape(*lead, -1).numpy()
 
     def __call__(self, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        if self.threads is None:
-            return self.q_values(tokens, mask).argmax(axis=-1).astype(np.int8)
-        with torch_threads(self.threads):
+        with runtime.torch_threads(self.threads):
             return self.q_values(tokens, mask).argmax(axis=-1).astype(np.int8)
 
 

@@ -180,7 +180,7 @@ def evaluate_controller(cfg: Config, controller: str, policy: Callable | None) -
     """Mean coverage ((A + B) / 2) and mixing, over steps 1..eval_steps and at the last step, of
     ``rl.eval_reps`` replications (ids 0..R-1, seed ``run.seed``) of each training case, with one
     torch thread (exactly reproducible)."""
-    from swarmwall.rl.policy import torch_threads
+    from swarmwall.runtime import torch_threads
     from swarmwall.simulation import run
 
     out = {}
@@ -204,7 +204,7 @@ CHECK = {"case": 3, "reps": 2, "steps": 200}
 def reproduction_check(cfg: Config, policy: Callable) -> dict:
     """A short, exactly reproducible evaluation recorded in a policy's manifest (a test replays it):
     CHECK's case, replications 0..reps-1, seed ``run.seed``; final and mean metrics as float64."""
-    from swarmwall.rl.policy import torch_threads
+    from swarmwall.runtime import torch_threads
     from swarmwall.simulation import run
 
     c = cfg.model_copy(update={
@@ -262,7 +262,7 @@ def policy_payload(cfg: Config, net: QNetwork, step: int) -> dict:
 
 
 def write_curve(out: Path, rows: list[dict], name: str) -> None:
-    from swarmwall.experiments.store import atomic_write_bytes
+    from swarmwall.io import atomic_write_bytes
 
     if not rows:
         return

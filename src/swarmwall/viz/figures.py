@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmwall.experiments.grid import GRID, SWEEP, Cell
+from swarmwall.experiments.plan import GRID, SWEEP, Cell
 from swarmwall.experiments.runner import ExperimentError, OutputDir, cell_array, read_snapshot
 from swarmwall.viz.draw import COLOURS, draw_swarms
 

@@ -19,14 +19,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from swarmwall.config import Config
+from swarmwall.errors import VideoError
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")  # no banner on stdout
 
 FORMATS = (".mp4", ".gif")
-
-
-class VideoError(ValueError):
-    """Bad render request (unknown extension, bad sizes)."""
 
 
 @dataclass
@@ -59,9 +56,10 @@ def check_request(out: Path, steps: int, every: int, fps: int, size: int) -> str
 
 
 def render(cfg: Config, out: Path | str, steps: int, every: int = 1, fps: int = 30, size: int = 480,
-           progress: Callable[[int], None] | None = None) -> RenderResult:
+           progress: Callable[[int], None] | None = None, policy=None) -> RenderResult:
     """Simulate replication 0 of ``cfg`` and write its video to ``out`` (.mp4 or .gif).
 
+    ``policy``: what the RL controller's free robots ask (needed for that controller only);
     ``progress(1)`` is called after each frame is written.
     """
     out = Path(out)
@@ -72,7 +70,7 @@ def render(cfg: Config, out: Path | str, steps: int, every: int = 1, fps: int = 
     from swarmwall.viz.scene import DrawOptions, LiveWorld, Scene, surface_to_array
 
     pygame.font.init()
-    world = LiveWorld(cfg)
+    world = LiveWorld(cfg, policy=policy)
     scene = Scene(cfg, size=size, panel=size // 2)
     surface = scene.new_surface()
     opts = DrawOptions(info=[("controller", cfg.controller.name), ("case", str(cfg.run.case)),

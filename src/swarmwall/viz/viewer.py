@@ -24,7 +24,7 @@ import numpy as np
 
 from swarmwall.config import Config, ConfigError, apply_overrides, validate
 from swarmwall.controllers import CONTROLLERS, get_controller
-from swarmwall.experiments.store import atomic_write_bytes
+from swarmwall.io import atomic_write_bytes
 from swarmwall.simulation import resolve_policy
 from swarmwall.viz.scene import DrawOptions, LiveWorld, Scene, png_bytes
 from swarmwall.world.layouts import LAYOUTS, LayoutError

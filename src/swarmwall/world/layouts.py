@@ -18,16 +18,13 @@ import numpy as np
 from numba import njit, prange
 
 from swarmwall import rng
+from swarmwall.errors import LayoutError
 from swarmwall.world.state import WorldState, swarm_ids
 
 RECT = 0
 CIRCLE = 1
 PAPER_ARENA = 10.0
 MAX_TRIES = 2000
-
-
-class LayoutError(ValueError):
-    """The layout cannot be generated (unknown name, or the robots do not fit)."""
 
 
 @dataclass(frozen=True)

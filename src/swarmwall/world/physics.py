@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from swarmwall.world import grid
+from swarmwall.spatial import cell_list
 from swarmwall.world.sensing import wrap_angle
 
 
@@ -114,8 +114,8 @@ def resolve_overlaps_grid(b, pos, radius, arena, iters, margin):
     dmin = 2.0 * radius
     d2min = dmin * dmin
     # wider cells are fine (more candidates per cell); they keep the cell count below ~16 N
-    cell = max(dmin + 2.0 * margin, grid.min_cell_side(arena, n))
-    nc = grid.grid_size(arena, cell)
+    cell = max(dmin + 2.0 * margin, cell_list.min_cell_side(arena, n))
+    nc = cell_list.grid_size(arena, cell)
     start = np.empty(nc * nc + 1, np.int64)
     items = np.empty(n, np.int64)
     cellx = np.empty(n, np.int64)
@@ -126,7 +126,7 @@ def resolve_overlaps_grid(b, pos, radius, arena, iters, margin):
     worst = 0.0
     for _ in range(iters):
         worst = 0.0
-        grid.build(pos, b, cell, nc, start, items, cellx, celly)
+        cell_list.build(pos, b, cell, nc, start, items, cellx, celly)
         for i in range(n):
             ref[i, 0] = pos[b, i, 0]
             ref[i, 1] = pos[b, i, 1]
@@ -137,7 +137,7 @@ def resolve_overlaps_grid(b, pos, radius, arena, iters, margin):
             while fresh:
                 fresh = False
                 if stale:
-                    grid.build(pos, b, cell, nc, start, items, cellx, celly)
+                    cell_list.build(pos, b, cell, nc, start, items, cellx, celly)
                     for q in range(n):
                         ref[q, 0] = pos[b, q, 0]
                         ref[q, 1] = pos[b, q, 1]

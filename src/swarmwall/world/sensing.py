@@ -12,7 +12,7 @@ import numpy as np
 from numba import njit, prange
 
 from swarmwall import rng
-from swarmwall.world import grid
+from swarmwall.spatial import cell_list
 
 TWO_PI = 2.0 * np.pi
 
@@ -56,14 +56,14 @@ def sense_grid(pos, b, p):
     """The cell list of row ``b`` for sensing, or empty arrays when N < ``p.grid_min`` (brute force).
 
     Cells hold about K robots at the arena's mean density (never wider than the UWB range), so the
-    ring search of ``grid.knn`` stops after a few cells around the robot."""
+    ring search of ``cell_list.knn`` stops after a few cells around the robot."""
     n = pos.shape[1]
     if n < p.grid_min:
         e = np.empty(1, np.int64)
         f = np.empty(1)
         return e, e, e, e, f, f, 1.0, 0
     cell = min(p.uwb_range, np.sqrt(p.k * p.arena * p.arena / n))
-    return grid.make(pos, b, max(cell, grid.min_cell_side(p.arena, n)))
+    return cell_list.make(pos, b, max(cell, cell_list.min_cell_side(p.arena, n)))
 
 
 @njit(cache=True, error_model="numpy")
@@ -77,7 +77,7 @@ def sense_robot(b, i, rep, seed, step, pos, heading, swarm, moving, p, g, best_d
     xi = pos[b, i, 0]
     yi = pos[b, i, 1]
     if g[7] > 0:
-        cnt = grid.knn(pos, b, i, g, r2, swarm, -1, best_d2, best_j)
+        cnt = cell_list.knn(pos, b, i, g, r2, swarm, -1, best_d2, best_j)
     else:
         cnt = 0
         for j in range(n):
@@ -88,7 +88,7 @@ def sense_robot(b, i, rep, seed, step, pos, heading, swarm, moving, p, g, best_d
             d2 = dx * dx + dy * dy
             # in index order a tie never displaces a kept robot, so a strict test suffices here
             if d2 < r2 and (cnt < k or d2 < best_d2[k - 1]):
-                cnt = grid.insert_topk(best_d2, best_j, cnt, k, d2, j)
+                cnt = cell_list.insert_topk(best_d2, best_j, cnt, k, d2, j)
     out = 0
     base = rng.key(seed, rep, step, i, rng.NOISE, 0)
     lbase = rng.key(seed, rep, step, i, rng.LOSS, 0)

@@ -19,6 +19,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from swarmwall import runtime
 from swarmwall.controllers import (
     CRW_ID,
     MAX_STATES,
@@ -259,18 +260,9 @@ def _wide(state: WorldState, p: KernelParams) -> bool:
 
 
 def _launch(kernel, wide: bool, batch: int, *args) -> None:
-    """Run a row-parallel kernel with at most one numba thread per row: surplus threads only spin
-    at the kernel's barrier, and on a loaded machine that made a one-row step ~25x slower."""
-    threads = numba.get_num_threads()
-    cap = threads if wide else max(1, min(threads, batch))
-    if cap == threads:
+    """Run a kernel under the thread policy of ``runtime.row_threads``."""
+    with runtime.row_threads(batch, wide):
         kernel(*args)
-        return
-    numba.set_num_threads(cap)
-    try:
-        kernel(*args)
-    finally:
-        numba.set_num_threads(threads)
 
 
 def sense(state: WorldState, p: KernelParams) -> Readings:

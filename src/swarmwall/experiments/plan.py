@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from swarmwall.config import Config, validate
+from swarmwall.errors import ExperimentError
 
 GRID = "grid"
 SWEEP = "sweep"
@@ -35,10 +36,6 @@ DEFAULT_CONTROLLERS = ("sm", "rl", "crw")
 SWEEP_CASE = 1
 SWEEP_REPS = 2
 SNAPSHOT_STEP = 1000
-
-
-class ExperimentError(Exception):
-    """A problem with an experiment's inputs or output directory, phrased as one line."""
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from helpers import noiseless_params
 from swarmwall.config import load_config
 from swarmwall.controllers import get_controller
 from swarmwall.simulation import make_state
-from swarmwall.world import grid
+from swarmwall.spatial import cell_list
 from swarmwall.world import step as step_module
 from swarmwall.world.params import kernel_params
 from swarmwall.world.physics import resolve_overlaps, resolve_overlaps_row
@@ -43,12 +43,12 @@ def test_knn_matches_brute_force(pts, cell, k, rmax, other):
     pos = np.asarray(pts, float)[None]
     n = pos.shape[1]
     swarm = (np.arange(n) % 3 == 0).astype(np.int8)
-    g = grid.make(pos, 0, cell)
+    g = cell_list.make(pos, 0, cell)
     assert sorted(g[1].tolist()) == list(range(n))
     best_d2 = np.empty(k)
     best_j = np.empty(k, np.int64)
     for i in range(n):
-        cnt = grid.knn(pos, 0, i, g, rmax * rmax, swarm, 0 if other else -1, best_d2, best_j)
+        cnt = cell_list.knn(pos, 0, i, g, rmax * rmax, swarm, 0 if other else -1, best_d2, best_j)
         want = brute_knn(pos[0], i, k, rmax * rmax, swarm if other else None)
         assert best_j[:cnt].tolist() == want
 

@@ -1,0 +1,1 @@
+"""Spatial indexing below the world and the metrics: cell lists for O(N) neighbour searches."""
