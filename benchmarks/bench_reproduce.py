@@ -18,8 +18,9 @@ import time
 import numpy as np
 
 from swarmwall.config import load_config
+from swarmwall.experiments.chunks import simulate_chunk
 from swarmwall.experiments.plan import Chunk, build_plan, sweep_sizes
-from swarmwall.experiments.runner import ExperimentError, default_policy_loader, simulate_chunk
+from swarmwall.experiments.policy_id import ExperimentError, default_policy_loader
 
 
 def time_chunk(plan, chunk, policy, steps: int) -> float:

@@ -4,7 +4,8 @@
                                      [--sizes 60,200,...] [--threshold]
 
 For every N (two equal swarms, case 3, arena side 10 m * sqrt(N / 60) so the density is the paper's)
-it times ``sense`` and ``advance`` separately, with all metrics (the paper's and the extra ones) and
+it times the steps of a ``simulation.Session`` and their sensing share, with all metrics (the paper's and the
+extra ones) and
 with the paper's only, on all kernel threads; the median of ``--repeats`` timed runs after a warm-up.
 ``--threshold`` also times the brute-force searches against the cell lists around ``grid_min``
 (both give identical results; this only chooses the faster). Results go to a JSON file and a plot.
@@ -24,41 +25,34 @@ import numba
 import numpy as np
 
 from swarmwall.config import load_config
-from swarmwall.controllers import get_controller
-from swarmwall.simulation import make_state
-from swarmwall.world.params import kernel_params
-from swarmwall.world.step import advance, sense
+from swarmwall.simulation import Session
 
 ROOT = Path(__file__).resolve().parents[1]
 SIZES = (60, 200, 500, 1000, 2000, 5000, 10_000, 20_000)
 
 
 def world(n: int, controller: str, sets: tuple[str, ...] = ()):
-    cfg = load_config(None, [f"world.robots_a={n // 2}", f"world.robots_b={n - n // 2}",
-                             f"world.arena={10.0 * math.sqrt(n / 60.0)}", f'controller.name="{controller}"',
-                             *sets])
-    return cfg, kernel_params(cfg), get_controller(controller).id
+    return load_config(None, [f"world.robots_a={n // 2}", f"world.robots_b={n - n // 2}",
+                              f"world.arena={10.0 * math.sqrt(n / 60.0)}", f'controller.name="{controller}"',
+                              "run.case=3", *sets])
 
 
 def time_one(n: int, controller: str = "sm", reps: int = 1, extra: bool = True, repeats: int = 5,
              steps: int | None = None, sets: tuple[str, ...] = ()) -> dict:
     """Median seconds per step (total, sensing) of ``reps`` replications of ``n`` robots."""
-    cfg, p, cid = world(n, controller, sets)
     steps = steps or max(10, min(200, 200_000 // n))
-    state = make_state(cfg, reps, 3)
+    session = Session(world(n, controller, sets), reps, extra=extra)
     for _ in range(3):  # compile / load the cache, and leave the initial layout
-        state, _ = advance(state, sense(state, p), p, cid, None, extra)
+        session.step()
+    start = session.state
     runs = []
     for _ in range(repeats):
-        s = state
-        t_sense = 0.0
+        session.reset(start)
+        sense0 = session.seconds["sense"]
         t0 = time.perf_counter()
         for _ in range(steps):
-            a = time.perf_counter()
-            r = sense(s, p)
-            t_sense += time.perf_counter() - a
-            s, _ = advance(s, r, p, cid, None, extra)
-        runs.append(((time.perf_counter() - t0) / steps, t_sense / steps))
+            session.step()
+        runs.append(((time.perf_counter() - t0) / steps, (session.seconds["sense"] - sense0) / steps))
     total = statistics.median(r[0] for r in runs)
     sensing = statistics.median(r[1] for r in runs)
     return {"robots": n, "controller": controller, "reps": reps, "extra_metrics": extra, "steps": steps,

@@ -95,7 +95,7 @@ def evaluate(cfg, steps: int, seed: int, choose) -> tuple[float, float]:
     for _ in range(steps):
         obs, rew, _, _, info = v.step(choose(obs) if choose is not None else None)
         total += float(rew.mean())
-    return total / steps, 100 * float(info["metrics"][0, 2])
+    return total / steps, 100 * float(info["metrics"]["mixing"][0])
 
 
 def main() -> None:

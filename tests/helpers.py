@@ -1,12 +1,46 @@
-"""Hand-built worlds for controller tests."""
+"""Shared test helpers: tiny configs, a stand-in policy, hand-built worlds, a policy's return."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from swarmwall.config import load_config
+from swarmwall.config import Config, load_config
 from swarmwall.world.params import kernel_params
 from swarmwall.world.state import WorldState
+
+TINY_ROBOTS = 6  # per swarm: a chunk of a tiny plan takes a fraction of a second
+
+
+def tiny_config(*sets: str, robots: int | tuple[int, int] = TINY_ROBOTS) -> Config:
+    """A small validated config: ``robots`` per swarm (or (A, B)), then ``sets`` ("key=value",
+    values in TOML syntax)."""
+    a, b = (robots, robots) if isinstance(robots, int) else robots
+    return load_config(None, [f"world.robots_a={a}", f"world.robots_b={b}", *sets])
+
+
+def standin_policy(tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """A deterministic stand-in for the trained network: wall next to a close non-nestmate, avoid a
+    farther one, otherwise spread out from nestmates, random-walk when alone. tokens (..., K, 3),
+    mask (..., K) -> modes (...) int8."""
+    other = mask & (tokens[..., 2] < 0.5)
+    near = (other & (tokens[..., 0] < 0.3)).any(axis=-1)
+    act = np.where(mask.any(axis=-1), 0, 3)
+    act = np.where(other.any(axis=-1), 1, act)
+    return np.where(near, 2, act).astype(np.int8)
+
+
+def policy_return(cfg: Config, policy, case: int, reps: int, steps: int) -> float:
+    """Mean per-robot undiscounted training reward of ``policy`` (the RL controller) over ``steps``
+    steps of replications 0..reps-1 of ``case``."""
+    from swarmwall.simulation import Session
+    from swarmwall.world.reward import reward
+
+    session = Session(cfg.replace(**{"controller.name": "rl", "run.case": case}), reps, policy, extra=False)
+    total = 0.0
+    for _ in range(steps):
+        res = session.step()
+        total += reward(cfg, res.metrics, res.readings, res.state).astype(np.float64)
+    return float(np.mean(total))
 
 
 def noiseless_params(**overrides):

@@ -84,8 +84,9 @@ def test_vector_env_equals_simulate(controller):
         obs, rew, term, trunc, info = v.step(None)
         assert rew.shape == (3, 21) and rew.dtype == np.float32
         seen.append(info["metrics"])
-    assert v.metric_names == roll.names
-    np.testing.assert_array_equal(np.stack(seen, axis=1), roll.metrics)
+    assert v.metric_names == roll.names == list(seen[0])
+    for name in roll.names:
+        np.testing.assert_array_equal(np.stack([m[name] for m in seen], axis=1), roll.metric(name), err_msg=name)
     np.testing.assert_array_equal(v.state.pos, roll.final.pos)
     assert trunc.all() and not term.any()
     assert obs["tokens"].shape == (3, 21, cfg.sensing.k, 3) and obs["mask"].dtype == bool
@@ -105,7 +106,8 @@ def test_vector_env_rl_equals_simulate_with_a_fixed_policy():
     for _ in range(40):
         obs, _, _, _, info = v.step(policy(obs["tokens"], obs["mask"]))  # the caller decides
         seen.append(info["metrics"])
-    np.testing.assert_array_equal(np.stack(seen, axis=1), roll.metrics)
+    for name in roll.names:
+        np.testing.assert_array_equal(np.stack([m[name] for m in seen], axis=1), roll.metric(name), err_msg=name)
     v2 = make_vec(2, cfg, max_steps=100, policy=policy)  # or the env asks the policy
     v2.reset()
     for _ in range(40):

@@ -20,9 +20,11 @@ from typer.testing import CliRunner
 from swarmwall.cli import build_app
 from swarmwall.config import load_config
 from swarmwall.experiments import runner as runner_mod
+from swarmwall.experiments.chunks import simulate_chunk
 from swarmwall.experiments.executors import LocalExecutor
 from swarmwall.experiments.plan import Chunk, ExperimentError, Plan, build_plan, sweep_sizes
-from swarmwall.experiments.runner import Runner, read_cell, simulate_chunk
+from swarmwall.experiments.results import read_cell
+from swarmwall.experiments.runner import Runner
 
 # A tiny evaluation: small swarms so a chunk takes a fraction of a second.
 TINY = ["world.robots_a=6", "world.robots_b=6"]

@@ -27,7 +27,8 @@ def test_rollout_matches_the_recording(label):
     from swarmwall.simulation import run
 
     _, ctrl, case, timer, extra, reps, steps = record.CASES[LABELS.index(label)]
-    roll = run(load_config(None, record.sets_for(ctrl, case, timer, extra, steps)), reps=reps)
+    cfg = load_config(None, record.sets_for(ctrl, case, timer, extra, steps))
+    roll = run(cfg, reps=reps, policy=record.policy(cfg))
     recorded = {k.split("/", 2)[2]: GOLDEN[k] for k in GOLDEN.files if k.startswith(f"{label}/metric/")}
     assert sorted(recorded) == sorted(roll.names)
     for j, name in enumerate(roll.names):

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import pickle
+import os
 
 import numpy as np
 import pytest
@@ -83,14 +83,17 @@ def test_resume_ends_where_an_uninterrupted_run_does(tmp_path):
 
 
 def test_pickled_object_in_checkpoint_is_refused(tmp_path):
-    class Evil:
+    marker = tmp_path / "unpickled"
+
+    class Evil:  # unpickling it would create ``marker``
         def __reduce__(self):
-            return (print, ("pwned",))
+            return (os.mkdir, (str(marker),))
 
     bad = tmp_path / "evil.pt"
     torch.save({"format": ck.CHECKPOINT_FORMAT, "version": ck.VERSION, "net": Evil()}, bad)
     with pytest.raises(ck.CheckpointError, match="other than tensors"):
         ck.load(bad, ck.CHECKPOINT_FORMAT)
+    assert not marker.exists()  # refused before any object was built
     junk = tmp_path / "junk.pt"
     junk.write_bytes(b"not a checkpoint at all")
     with pytest.raises(ck.CheckpointError, match="not a readable checkpoint"):
@@ -99,13 +102,13 @@ def test_pickled_object_in_checkpoint_is_refused(tmp_path):
     torch.save({"weights": torch.zeros(3)}, foreign)
     with pytest.raises(ck.CheckpointError, match="not a swarmwall"):
         ck.load(foreign, ck.CHECKPOINT_FORMAT)
-    assert pickle  # the stdlib pickle is what torch's weights_only unpickler guards against
 
 
 def test_tiny_run_lowers_td_loss_and_beats_a_random_policy(tmp_path):
+    from helpers import policy_return
     from swarmwall.rl.policy import GreedyPolicy
     from swarmwall.rl.replay import ReplayBuffer
-    from swarmwall.rl.train import init_network, policy_return, td_loss
+    from swarmwall.rl.train import init_network, td_loss
 
     cfg = small_cfg("rl.total_steps=2000", "rl.cases=[3]", "rl.buffer_size=5000", "rl.target_every=100",
                     "rl.eps_steps=1000", "rl.learning_starts=200")

@@ -133,12 +133,13 @@ def test_live_world_is_the_simulated_world():
     cfg = load_config(None, ["run.steps=40", "run.seed=11", "run.case=3"])
     roll = run(cfg, reps=1)
     w = LiveWorld(cfg)
-    seen = [w.metrics.copy()]
+    seen = [w.metrics]
     for _ in range(40):
         w.advance(1)
-        seen.append(w.metrics.copy())
-    assert w.metric_names == roll.names
-    np.testing.assert_array_equal(np.array(seen), roll.metrics[0])
+        seen.append(w.metrics)
+    assert w.metric_names == roll.names == list(seen[0])
+    for name in roll.names:
+        np.testing.assert_array_equal([m[name] for m in seen], roll.metric(name)[0], err_msg=name)
     np.testing.assert_array_equal(w.state.pos, roll.final.pos)
 
 
@@ -152,7 +153,7 @@ def test_rl_controller_shows_modes(monkeypatch, tmp_path):
         other = (mask & (tokens[..., 2] == 0)).any(-1)
         return np.where(other, rl.STANDSTILL, rl.RANDOM_WALK)
 
-    monkeypatch.setattr(viewer_mod, "resolve_policy", lambda cfg, _: policy)
+    monkeypatch.setattr(viewer_mod, "resolve_policy", lambda cfg: policy)
     cfg = load_config(None, ['controller.name="rl"', "run.case=3"])
     v = Viewer(cfg, size=240, panel=200, max_fps=0, shots_dir=tmp_path)
     try:

@@ -12,10 +12,7 @@ from collections.abc import Callable
 import numba
 
 from swarmwall.config import load_config
-from swarmwall.controllers import get_controller
-from swarmwall.simulation import make_state
-from swarmwall.world.params import kernel_params
-from swarmwall.world.step import advance, sense
+from swarmwall.simulation import Session
 
 
 def time_steps(controller: str, case: int, reps: int, robots_per_swarm: int, steps: int, repeats: int,
@@ -25,17 +22,16 @@ def time_steps(controller: str, case: int, reps: int, robots_per_swarm: int, ste
     n = 2 * robots_per_swarm
     arena = arena if arena is not None else 10.0 * math.sqrt(n / 60.0)
     cfg = load_config(None, [f"world.robots_a={robots_per_swarm}", f"world.robots_b={robots_per_swarm}",
-                             f"world.arena={arena}", f"controller.name=\"{controller}\""])
-    p = kernel_params(cfg)
-    cid = get_controller(controller).id
-    state = make_state(cfg, reps, case)
-    state, _ = advance(state, sense(state, p), p, cid, extra=extra)  # compile / load the cache
+                             f"world.arena={arena}", f"controller.name=\"{controller}\"", f"run.case={case}"])
+    session = Session(cfg, reps, extra=extra)
+    session.step()  # compile / load the cache
+    start = session.state
     times = []
     for _ in range(repeats):
-        s = state
+        session.reset(start)
         t0 = time.perf_counter()
         for _ in range(steps):
-            s, _ = advance(s, sense(s, p), p, cid, extra=extra)
+            session.step()
         times.append((time.perf_counter() - t0) / steps)
     return statistics.median(times)
 

@@ -1,18 +1,26 @@
-"""Run a batch of replications of one (controller, layout, timer) setting to the end.
+"""The stepper: :class:`Session` runs a batch of replications of one config, and every front end
+(``simulate``, ``reproduce``, the viewer and video, the environments, RL training and evaluation,
+the benchmarks) drives it; nothing else calls the step kernels.
 
-This is the one rollout loop every front end uses (``simulate``, experiments, RL evaluation, the
-vector env's reference); none of them steps the world any other way.
+A session owns what a rollout needs besides the state: the kernel parameters, the controller
+spec, the metric columns it reports (by name), the policy that free robots (``timer == 0``) ask
+when no actions are given, whether the extra metrics are computed, and the thread policy of the
+kernels. ``reset()`` and ``step()`` return a :class:`StepResult` (state, readings, metrics by
+name); ``run()`` records a whole rollout into a preallocated (B, T + 1, M) array.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
+from swarmwall import runtime
 from swarmwall.config import Config
 from swarmwall.controllers import get_controller
+from swarmwall.errors import SwarmwallError
 from swarmwall.world.layouts import initial_state
 from swarmwall.world.params import kernel_params
 from swarmwall.world.state import Readings, WorldState
@@ -21,6 +29,27 @@ from swarmwall.world.step import advance, metric_columns, sense, state_metrics
 # A policy maps RL observations to modes: (tokens (B, N, K, 3) float32, mask (B, N, K) bool) ->
 # actions (B, N) integer. Only rows/robots that are free to decide matter; others are ignored.
 Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
+Metrics = Mapping[str, np.ndarray]
+
+
+class PolicyRequired(SwarmwallError, ValueError):
+    """A controller that decides through a policy was given none (and no actions)."""
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """The state after a reset or a step, what the robots sense in it, and its metrics.
+
+    Attributes:
+        state: the world state.
+        readings: the readings of ``state`` (what the robots decide from at the next step).
+        metrics: name -> (B,) float64 value of each metric in ``state`` (fractions in [0, 1] and
+            robot counts); names as in :attr:`Session.names`.
+    """
+
+    state: WorldState
+    readings: Readings
+    metrics: dict[str, np.ndarray]
 
 
 @dataclass
@@ -29,7 +58,7 @@ class Rollout:
 
     Attributes:
         metrics: (B, T + 1, M) float64, metrics at steps 0..T (step 0 is the initial layout),
-            columns ``names``; fractions in [0, 1] and robot counts.
+            columns ``names``; fractions in [0, 1] and robot counts. Read them with :meth:`metric`.
         names: metric column names.
         reps: (B,) int64 replication indices.
         frames: (F,) int64 step index of each saved position frame.
@@ -46,72 +75,167 @@ class Rollout:
     swarm: np.ndarray
     final: WorldState
 
+    def metric(self, name: str) -> np.ndarray:
+        """(B, T + 1) values of metric ``name`` at steps 0..T."""
+        try:
+            return self.metrics[..., self.names.index(name)]
+        except ValueError:
+            raise KeyError(f"no metric {name!r} in this rollout (it has {', '.join(self.names)})") from None
+
 
 def make_state(cfg: Config, reps: np.ndarray | int, case: int | str | None = None) -> WorldState:
+    """The initial layout of ``case`` (default ``cfg.run.case``) for replications ``reps`` (ids, or
+    a count meaning 0..reps-1)."""
     w = cfg.world
     return initial_state(cfg.run.case if case is None else case, w.robots_a, w.robots_b, w.arena, w.radius,
                          cfg.run.seed, reps)
 
 
-def resolve_policy(cfg: Config, policy: Policy | None) -> Policy | None:
-    """The policy the controller needs (the given one, else the configured or shipped one), or
-    None for controllers that take no policy (a given one is then ignored, never evaluated)."""
-    if not get_controller(cfg.controller.name).needs_policy:
-        return None
-    if policy is not None:
-        return policy
-    from swarmwall.rl.policy import load_policy  # torch is an optional extra
+class Session:
+    """B replications of ``cfg`` (``cfg.controller.name`` on layout ``cfg.run.case``) stepped together.
 
-    return load_policy(cfg.controller.policy)
+    Args:
+        cfg: the configuration.
+        reps: replication ids (B,) or a count (0..reps-1); default ``cfg.run.reps``.
+        policy: for controllers that need one (``ControllerSpec.needs_policy``), what free robots ask
+            when :meth:`step` gets no actions; ignored (never evaluated) for the others.
+        extra: also compute the extra metrics (``metrics.extra``); off, only the paper's metrics and
+            the state counts are reported (RL training needs no more).
+        state: start from this state instead of the initial layout (its rows give the replications).
 
+    Attributes:
+        names: the metric names reported, in the column order of :meth:`run`'s array.
+        state, readings, metrics: the current :class:`StepResult`'s fields.
+        seconds: wall seconds spent so far in sensing ("sense") and in the rest of the steps
+            ("advance"), for the benchmarks.
+    """
 
-def rl_actions(policy: Policy, readings: Readings, uwb_range: float, state: WorldState) -> np.ndarray:
-    """Modes from the policy for the robots free to decide (timer == 0); others get 0 (ignored)."""
-    tokens, mask = readings.tokens(uwb_range)
-    free = state.timer == 0
-    actions = np.zeros(state.timer.shape, np.int8)
-    if free.any():
-        actions[free] = np.asarray(policy(tokens[free][None], mask[free][None])).reshape(-1)
-    return actions
+    def __init__(self, cfg: Config, reps: np.ndarray | int | None = None, policy: Policy | None = None, *,
+                 extra: bool = True, state: WorldState | None = None):
+        self.cfg = cfg
+        self.spec = get_controller(cfg.controller.name)
+        self.params = kernel_params(cfg)
+        self.policy = policy if self.spec.needs_policy else None
+        self.extra = bool(extra)
+        columns = metric_columns(self.spec.name, extra=self.extra)
+        self.names = [n for n, _ in columns]
+        self._cols = np.array([j for _, j in columns])
+        self._reps = cfg.run.reps if reps is None else reps
+        self.seconds = {"sense": 0.0, "advance": 0.0}
+        self.reset(state)
+
+    # --- one step at a time ---------------------------------------------------------------------
+    def reset(self, state: WorldState | None = None) -> StepResult:
+        """Back to the initial layout of the session's replications (or to ``state``)."""
+        self.state = make_state(self.cfg, self._reps) if state is None else state
+        self.readings = sense(self.state, self.params)
+        self._row = state_metrics(self.state, self.params)[:, self._cols]
+        return self.result
+
+    def step(self, actions: np.ndarray | None = None) -> StepResult:
+        """One step of every replication.
+
+        ``actions`` (B, N) integer modes for controllers that take them (committed robots ignore
+        theirs); None asks the session's policy for the free robots (controllers with a policy).
+        """
+        self._advance(actions)
+        return self.result
+
+    @property
+    def result(self) -> StepResult:
+        return StepResult(self.state, self.readings, self.metrics)
+
+    @property
+    def metrics(self) -> dict[str, np.ndarray]:
+        """Name -> (B,) metrics of the current state."""
+        return {n: self._row[:, j] for j, n in enumerate(self.names)}
+
+    @property
+    def batch(self) -> int:
+        return self.state.batch
+
+    def observation(self) -> tuple[np.ndarray, np.ndarray]:
+        """What the RL policy sees now: tokens (B, N, K, 3) float32 and mask (B, N, K) bool."""
+        return self.readings.tokens(self.params.uwb_range)
+
+    def _policy_actions(self) -> np.ndarray:
+        """Modes from the policy for the robots free to decide (timer == 0); others get 0 (ignored)."""
+        tokens, mask = self.observation()
+        free = self.state.timer == 0
+        actions = np.zeros(self.state.timer.shape, np.int8)
+        if free.any():
+            # one world: one torch thread (a pool of them would only spin against the kernels)
+            with runtime.threads(torch=runtime.POLICY_THREADS if self.batch == 1 else None):
+                actions[free] = np.asarray(self.policy(tokens[free][None], mask[free][None])).reshape(-1)
+        return actions
+
+    def _advance(self, actions: np.ndarray | None) -> np.ndarray:
+        """Step once; returns (and keeps) the step's (B, M) metric row in ``names`` order."""
+        t0 = time.perf_counter()
+        if actions is None and self.spec.needs_policy:
+            if self.policy is None:
+                raise PolicyRequired(f"controller {self.spec.name!r} needs actions (B, N) or a policy")
+            actions = self._policy_actions()
+        self.state, m = advance(self.state, self.readings, self.params, self.spec.id, actions, self.extra)
+        t1 = time.perf_counter()
+        self.readings = sense(self.state, self.params)
+        self.seconds["advance"] += t1 - t0
+        self.seconds["sense"] += time.perf_counter() - t1
+        self._row = m[:, self._cols]
+        return self._row
+
+    # --- whole rollouts -------------------------------------------------------------------------
+    def _advance_many(self, n: int, out: np.ndarray) -> None:
+        """Take ``n`` steps without actions, their metrics into ``out`` (B, n, M).
+
+        The one place a whole-rollout kernel plugs in (for controllers without a policy): it must
+        leave ``state``, ``readings`` and the last metric row as ``n`` calls of :meth:`step` would.
+        """
+        for j in range(n):
+            out[:, j] = self._advance(None)
+
+    def run(self, steps: int | None = None, save_every: int = 0,
+            progress: Callable[[int], None] | None = None) -> Rollout:
+        """Take ``steps`` steps (default ``cfg.run.steps``) from the current state, recording them.
+
+        ``save_every`` > 0 keeps positions every that many steps (and always the first and last);
+        ``progress(k)`` is called after every ``k`` steps taken.
+        """
+        steps = self.cfg.run.steps if steps is None else int(steps)
+        if self.spec.needs_policy and self.policy is None:
+            raise PolicyRequired(f"controller {self.spec.name!r} needs a policy")
+        out = np.empty((self.batch, steps + 1, len(self.names)))
+        out[:, 0] = self._row
+        frames: list[int] = []
+        saved: list[np.ndarray] = []
+        tick = max(1, steps // 200)
+        marks = {steps} | set(range(tick, steps + 1, tick))
+        if save_every > 0:
+            marks |= set(range(save_every, steps + 1, save_every))
+            frames.append(0)
+            saved.append(self.state.pos.astype(np.float32))
+        done = 0
+        for t in sorted(marks):
+            if t == 0:
+                continue
+            self._advance_many(t - done, out[:, done + 1:t + 1])
+            done = t
+            if save_every > 0 and (t % save_every == 0 or t == steps) and frames[-1] != t:
+                frames.append(t)
+                saved.append(self.state.pos.astype(np.float32))
+            if progress is not None and (t % tick == 0 or t == steps):
+                progress(tick if t % tick == 0 else t % tick)
+        positions = np.stack(saved, axis=1) if saved else None
+        return Rollout(out, list(self.names), self.state.reps.copy(), np.array(frames, np.int64), positions,
+                       self.state.swarm.copy(), self.state)
 
 
 def run(cfg: Config, reps: np.ndarray | int | None = None, policy: Policy | None = None,
         save_every: int = 0, progress: Callable[[int], None] | None = None) -> Rollout:
     """Simulate ``cfg.run.steps`` steps of ``reps`` replications (default ``cfg.run.reps``) of
-    ``cfg.controller.name`` on layout ``cfg.run.case``.
+    ``cfg.controller.name`` on layout ``cfg.run.case``: ``Session(cfg, reps, policy).run(...)``.
 
     ``save_every`` > 0 keeps positions every that many steps (and always the first and last);
     ``progress(k)`` is called after every ``k`` steps taken.
     """
-    spec = get_controller(cfg.controller.name)
-    policy = resolve_policy(cfg, policy)
-    p = kernel_params(cfg)
-    state = make_state(cfg, cfg.run.reps if reps is None else reps)
-    steps = cfg.run.steps
-    columns = metric_columns(spec.name)
-    names = [name for name, _ in columns]
-    idx = np.array([j for _, j in columns])
-    out = np.empty((state.batch, steps + 1, len(idx)))
-    out[:, 0] = state_metrics(state, p)[:, idx]
-    frames: list[int] = []
-    saved: list[np.ndarray] = []
-
-    def keep(t: int) -> None:
-        if save_every > 0:
-            frames.append(t)
-            saved.append(state.pos.astype(np.float32))
-
-    keep(0)
-    tick = max(1, steps // 200)
-    for t in range(1, steps + 1):
-        readings = sense(state, p)
-        actions = rl_actions(policy, readings, p.uwb_range, state) if policy is not None else None
-        state, metrics = advance(state, readings, p, spec.id, actions)
-        out[:, t] = metrics[:, idx]
-        if save_every > 0 and (t % save_every == 0 or t == steps) and frames[-1] != t:
-            keep(t)
-        if progress is not None and (t % tick == 0 or t == steps):
-            progress(tick if t % tick == 0 else t % tick)
-    positions = np.stack(saved, axis=1) if saved else None
-    return Rollout(out, names, state.reps.copy(), np.array(frames, np.int64), positions, state.swarm.copy(),
-                   state)
+    return Session(cfg, reps, policy).run(save_every=save_every, progress=progress)

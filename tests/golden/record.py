@@ -52,6 +52,15 @@ def sets_for(ctrl: str, case: int, timer: float, extra: list[str], steps: int) -
             f"run.steps={steps}", "run.seed=5"] + extra
 
 
+def policy(cfg):
+    """The shipped policy for the RL controller, None for the others."""
+    if cfg.controller.name != "rl":
+        return None
+    from swarmwall.rl.policy import policy_for
+
+    return policy_for(cfg)
+
+
 def record() -> dict[str, np.ndarray]:
     from swarmwall.config import load_config
     from swarmwall.simulation import run
@@ -59,7 +68,7 @@ def record() -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
     for label, ctrl, case, timer, extra, reps, steps in CASES:
         cfg = load_config(None, sets_for(ctrl, case, timer, extra, steps))
-        roll = run(cfg, reps=reps)
+        roll = run(cfg, reps=reps, policy=policy(cfg))
         for j, name in enumerate(roll.names):
             out[f"{label}/metric/{name}"] = roll.metrics[:, :, j]
         for field in ("pos", "heading", "vel", "ctrl", "timer", "moving", "still"):

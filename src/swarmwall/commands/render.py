@@ -51,9 +51,10 @@ def register(app: typer.Typer) -> None:
         from swarmwall.viz.video import render as render_video
         from swarmwall.viz.viewer import PolicyUnavailable, load_world
 
+        policy = None
         if get_controller(cfg.controller.name).needs_policy:
             try:
-                load_world(cfg)  # fail before the progress bar, with a one-line message
+                policy = load_world(cfg).policy  # fail before the progress bar, with a one-line message
             except PolicyUnavailable as err:
                 raise UserError(str(err)) from None
         console = Console(stderr=True)
@@ -62,7 +63,8 @@ def register(app: typer.Typer) -> None:
                    TextColumn("{task.completed}/{task.total} frames"), TimeRemainingColumn())
         with Progress(*columns, console=console, transient=True) as bar:
             task = bar.add_task(f"render {out.name}", total=n)
-            res = render_video(cfg, out, steps, every, fps, size, progress=lambda k: bar.advance(task, k))
+            res = render_video(cfg, out, steps, every, fps, size, progress=lambda k: bar.advance(task, k),
+                               policy=policy)
         kb = res.path.stat().st_size / 1024
         console.print(f"wrote {res.path}: {res.frames} frames (steps 0..{res.steps} every {every}), "
                       f"{res.size[0]}x{res.size[1]}, {kb:.0f} KiB")

@@ -47,7 +47,7 @@ def _csv(text: str | None, cast, what: str) -> tuple | None:
     return items
 
 
-class RichProgress(_runner.Progress):
+class RichProgress(_runner.ChunkProgress):
     """Two bars: the whole plan in agent-steps (with ETA and cells done), the running chunk in steps."""
 
     def __init__(self, console: Console):

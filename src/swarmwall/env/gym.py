@@ -50,7 +50,7 @@ class MultiRobotWallingEnv(gymnasium.Env):
         return {"tokens": obs["tokens"][0], "mask": obs["mask"][0].astype(np.int8)}
 
     def _info(self, info: dict[str, Any]) -> dict[str, Any]:
-        return {"metrics": dict(zip(self._vec.metric_names, info["metrics"][0].tolist(), strict=True)),
+        return {"metrics": {name: float(v[0]) for name, v in info["metrics"].items()},
                 "committed": info["committed"][0], "mode": info["mode"][0], "rep": int(info["reps"][0])}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

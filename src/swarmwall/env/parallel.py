@@ -75,7 +75,7 @@ class SwarmWallParallelEnv(ParallelEnv):
         return {a: {"tokens": tok[i], "mask": mask[i]} for a, i in self._index.items()}
 
     def _infos(self, info: dict[str, Any]) -> dict[str, dict[str, Any]]:
-        metrics = {name: float(v) for name, v in zip(self._vec.metric_names, info["metrics"][0], strict=True)}
+        metrics = {name: float(v[0]) for name, v in info["metrics"].items()}
         committed = info["committed"][0]
         mode = info["mode"][0]
         names = self.states

@@ -1,5 +1,5 @@
-"""The batched native environment: E worlds of N robots each, stepped together through the shared
-step kernel, with arrays shaped (envs, robots, ...). PettingZoo and Gymnasium wrap this class.
+"""The batched native environment: E worlds of N robots each, stepped together by one
+``simulation.Session``, with arrays shaped (envs, robots, ...). PettingZoo and Gymnasium wrap this class.
 
 Observation of every robot: its neighbour tokens (K, 3) float32 = (d / UWB range, AoA / pi,
 same-swarm bit), noisy, nearest first, and the mask (K,) bool of present neighbours (empty slots
@@ -30,12 +30,10 @@ import numpy as np
 
 from swarmwall.config import Config, apply_overrides, load_config, validate
 from swarmwall.controllers import get_controller, rl
-from swarmwall.simulation import Policy, make_state, rl_actions
-from swarmwall.viz.scene import kernel_threads
-from swarmwall.world.params import kernel_params
+from swarmwall.simulation import Policy, Session
 from swarmwall.world.reward import reward
 from swarmwall.world.state import Readings, WorldState, swarm_ids
-from swarmwall.world.step import advance, metric_columns, sense, state_metrics
+from swarmwall.world.step import metric_columns
 
 N_ACTIONS = rl.N_ACTIONS
 
@@ -63,7 +61,7 @@ class VecEnv:
 
     Attributes:
         num_envs: E. n_agents: N robots per world (swarm A first). k: neighbour slots K.
-        swarm: (N,) int8 swarm of each robot. metric_names: columns of ``info["metrics"]``.
+        swarm: (N,) int8 swarm of each robot. metric_names: the names of ``info["metrics"]``.
     """
 
     def __init__(self, num_envs: int, cfg: Config | None = None, *, case: int | str | None = None,
@@ -74,7 +72,6 @@ class VecEnv:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.cfg = env_config(cfg, case=case, controller=controller, timer_s=timer_s, overrides=overrides)
         self.spec = get_controller(self.cfg.controller.name)
-        self.p = kernel_params(self.cfg)
         self.num_envs = int(num_envs)
         self.n_agents = self.cfg.n_robots
         self.k = self.cfg.sensing.k
@@ -84,28 +81,37 @@ class VecEnv:
         self.seed = int(self.cfg.run.seed if seed is None else seed)
         self.policy = policy
         self.autoreset = autoreset
-        cols = metric_columns(self.spec.name)
-        self.metric_names = [name for name, _ in cols]
-        self._cols = np.array([j for _, j in cols])
+        self.metric_names = [name for name, _ in metric_columns(self.spec.name)]
         self._next_rep = 0
-        self.state: WorldState | None = None
-        self.readings: Readings | None = None
-        self.metrics: np.ndarray | None = None  # (E, M) of the current state
+        self.session: Session | None = None
         self.episode_step = 0
         self.swarm = swarm_ids(self.cfg.world.robots_a, self.cfg.world.robots_b)
 
     # --- helpers --------------------------------------------------------------------------------
+    @property
+    def state(self) -> WorldState | None:
+        return None if self.session is None else self.session.state
+
+    @property
+    def readings(self) -> Readings | None:
+        return None if self.session is None else self.session.readings
+
+    @property
+    def metrics(self) -> dict[str, np.ndarray] | None:
+        """Name -> (E,) metrics of the current state."""
+        return None if self.session is None else self.session.metrics
+
     @property
     def reps(self) -> np.ndarray:
         """(E,) replication index of each world in the current episode."""
         return self.state.reps.copy()
 
     def _obs(self) -> dict[str, np.ndarray]:
-        tokens, mask = self.readings.tokens(self.p.uwb_range)
+        tokens, mask = self.session.observation()
         return {"tokens": tokens, "mask": mask}
 
     def _info(self) -> dict[str, Any]:
-        return {"metrics": self.metrics.copy(), "committed": self.state.timer > 0,
+        return {"metrics": {name: v.copy() for name, v in self.metrics.items()}, "committed": self.state.timer > 0,
                 "mode": self.state.ctrl.copy(), "reps": self.state.reps.copy(), "step": self.episode_step}
 
     def _check_actions(self, actions) -> np.ndarray | None:
@@ -137,10 +143,7 @@ class VecEnv:
         self._next_rep += self.num_envs
         cfg = self.cfg if self.seed == self.cfg.run.seed else self.cfg.model_copy(
             update={"run": self.cfg.run.model_copy(update={"seed": self.seed})})
-        with kernel_threads(self.num_envs):
-            self.state = make_state(cfg, reps)
-            self.readings = sense(self.state, self.p)
-            self.metrics = state_metrics(self.state, self.p)[:, self._cols]
+        self.session = Session(cfg, reps, self.policy)
         self.episode_step = 0
         return self._obs(), self._info()
 
@@ -152,23 +155,17 @@ class VecEnv:
 
         Returns:
             obs (dict as in ``reset``), rewards (E, N) float32, terminated (E,) bool (always False),
-            truncated (E,) bool, info: "metrics" (E, M) of the step (``metric_names``), "committed"
-            (E, N), "mode" (E, N) controller state codes, "reps", "step"; on an autoreset also
-            "final_obs" (the last observation of the finished episode) and "final_reps".
+            truncated (E,) bool, info: "metrics" (name -> (E,) of the step, names ``metric_names``),
+            "committed" (E, N), "mode" (E, N) controller state codes, "reps", "step"; on an autoreset
+            also "final_obs" (the last observation of the finished episode) and "final_reps".
         """
-        if self.state is None:
+        if self.session is None:
             raise RuntimeError("call reset() before step()")
         if self.episode_step >= self.max_steps:
             raise RuntimeError("the episode has ended; call reset()")
-        a = self._check_actions(actions)
-        with kernel_threads(self.num_envs):
-            if a is None and self.policy is not None and self.spec.needs_policy:
-                a = rl_actions(self.policy, self.readings, self.p.uwb_range, self.state)
-            self.state, m = advance(self.state, self.readings, self.p, self.spec.id, a)
-            self.readings = sense(self.state, self.p)
-        self.metrics = m[:, self._cols]
+        res = self.session.step(self._check_actions(actions))
         self.episode_step += 1
-        rewards = reward(self.cfg, m, self.readings, self.state)
+        rewards = reward(self.cfg, res.metrics, res.readings, res.state)
         obs = self._obs()
         info = self._info()
         done = self.episode_step >= self.max_steps
@@ -213,7 +210,8 @@ class WorldRenderer:
 
         opts = DrawOptions(info=[("controller", self.cfg.controller.name), ("case", str(self.cfg.run.case)),
                                  ("seed", str(vec.seed)), ("rep", str(int(vec.state.reps[0])))])
-        self.scene.draw(self.surface, vec.state, vec.readings, vec.metrics[0], opts)
+        metrics = {name: float(v[0]) for name, v in vec.metrics.items()}
+        self.scene.draw(self.surface, vec.state, vec.readings, metrics, opts)
         if self.mode == "rgb_array":
             return surface_to_array(self.surface)
         if self.window is None:

@@ -9,8 +9,9 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 from swarmwall import runtime
+from swarmwall.experiments.chunks import ChunkResult, simulate_chunk, warm_up
 from swarmwall.experiments.plan import Chunk, ExperimentError, Plan
-from swarmwall.experiments.runner import ChunkResult, Progress, simulate_chunk, warm_up
+from swarmwall.experiments.runner import ChunkProgress
 from swarmwall.simulation import Policy
 
 
@@ -31,7 +32,7 @@ class LocalExecutor:
         self.threads = threads
 
     def run(self, plan: Plan, chunks: list[Chunk], policy: Policy | None,
-            progress: Progress) -> Iterator[ChunkResult]:
+            progress: ChunkProgress) -> Iterator[ChunkResult]:
         with runtime.threads(numba=self.threads, torch=self.threads):
             warm_up(plan, chunks, policy)
             for ch in chunks:
@@ -70,7 +71,7 @@ class RayExecutor:
         self.cpus_per_task = cpus_per_task
 
     def run(self, plan: Plan, chunks: list[Chunk], policy: Policy | None,
-            progress: Progress) -> Iterator[ChunkResult]:
+            progress: ChunkProgress) -> Iterator[ChunkResult]:
         ray = import_ray()
         started = False
         if not ray.is_initialized():

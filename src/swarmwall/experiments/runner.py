@@ -1,11 +1,7 @@
 """Run a :class:`~swarmwall.experiments.plan.Plan` into an output directory, resumably.
 
-Layout of ``DIR``::
-
-    manifest.json                     config, plan, digest, policy, versions, commit, wall times
-    cells/<cell id>/<chunk id>.parquet  tidy rows (one per replication and step) of one chunk
-    cells/<cell id>/<chunk id>.json     the chunk's digest and wall time
-    cells/<cell id>/snapshot.npz        positions of replication 0 at the snapshot steps (grid cells)
+The directory's layout and readers are in ``experiments.results``, chunk simulation in
+``experiments.chunks``, the RL policy's identity in ``experiments.policy_id``.
 
 A chunk is written snapshot -> meta -> Parquet, each file atomically (temporary name + rename), and
 counts as done only when its Parquet file exists and its meta's digest matches the plan. So a kill
@@ -21,20 +17,13 @@ kernel calls (never at the same time), so the two thread pools take turns instea
 from __future__ import annotations
 
 import errno
-import hashlib
 import os
-import time
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, Protocol
 
-import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
-
-from swarmwall.config import Config
 from swarmwall.controllers import get_controller
+from swarmwall.experiments.chunks import ChunkResult
 from swarmwall.experiments.plan import (
     Chunk,
     ExperimentError,
@@ -45,119 +34,11 @@ from swarmwall.experiments.plan import (
     identity_matches,
     plan_digest,
 )
-from swarmwall.experiments.store import metrics_table
+from swarmwall.experiments.policy_id import PolicyLoader, default_policy_loader, policy_fingerprint, policy_info
+from swarmwall.experiments.results import CELLS, FORMAT, LOCK, MANIFEST, SNAPSHOT, OutputDir
+from swarmwall.experiments.results import cell_array, read_cell, read_snapshot  # noqa: F401 (moving importers)
 from swarmwall.io import git_commit, versions, write_json, write_npz, write_table
-from swarmwall.simulation import Policy, run
-
-FORMAT = 1
-MANIFEST = "manifest.json"
-CELLS = "cells"
-SNAPSHOT = "snapshot.npz"
-LOCK = ".lock"
-
-PolicyLoader = Callable[[Config], Policy]
-
-
-def default_policy_loader(cfg: Config) -> Policy:
-    """The policy of ``cfg.controller.policy`` (None = the shipped one), via ``swarmwall.rl``.
-
-    Any failure is an :class:`ExperimentError` saying how to proceed: RL cells never silently fall
-    back to another controller.
-    """
-    try:
-        from swarmwall.rl.policy import load_policy
-    except ImportError as err:
-        raise ExperimentError(
-            f"the RL cells need the trained policy, but swarmwall.rl.policy cannot be imported ({err}); "
-            "install the 'rl' extra, or leave RL out with --controllers sm,crw") from None
-    try:
-        return load_policy(cfg.controller.policy)
-    except Exception as err:  # whatever the loader raises (its own errors included), one line
-        which = cfg.controller.policy or "the shipped policy"
-        raise ExperimentError(f"cannot load RL policy {which}: {err}; pass --policy PATH, or leave RL "
-                              "out with --controllers sm,crw") from None
-
-
-def policy_fingerprint(policy: Policy, k: int, n_obs: int = 512) -> str:
-    """A behavioural digest of ``policy``: the hash of its greedy actions on fixed observations.
-
-    It identifies the policy whatever it is (a checkpoint, an injected callable), so a DIR whose RL
-    rows came from another policy is refused like any other changed config.
-    """
-    rng = np.random.Generator(np.random.PCG64(20251022))
-    tokens = np.empty((1, n_obs, k, 3), np.float32)
-    tokens[..., 0] = rng.uniform(0.0, 1.0, (1, n_obs, k))
-    tokens[..., 1] = rng.uniform(-1.0, 1.0, (1, n_obs, k))
-    tokens[..., 2] = rng.integers(0, 2, (1, n_obs, k))
-    n_valid = rng.integers(0, k + 1, n_obs)
-    mask = np.arange(k)[None, None, :] < n_valid[None, :, None]
-    tokens[~mask] = 0.0
-    actions = np.asarray(policy(tokens, mask)).astype(np.int64).reshape(-1)
-    if actions.shape != (n_obs,):
-        raise ExperimentError(f"the RL policy returned {actions.size} actions for {n_obs} robots")
-    return hashlib.sha256(actions.tobytes()).hexdigest()[:16]
-
-
-@dataclass
-class ChunkResult:
-    """What simulating a chunk produces; the driver writes it (executors never touch DIR)."""
-
-    chunk: Chunk
-    table: pa.Table
-    snapshot: dict[str, np.ndarray] | None
-    wall_s: float
-
-
-def simulate_chunk(plan: Plan, chunk: Chunk, policy: Policy | None,
-                   progress: Callable[[int], None] | None = None) -> ChunkResult:
-    """Simulate one chunk: tidy rows (label columns, rep, step, metrics) and, for the chunk holding
-    replication 0 of a grid cell, positions of that replication at the plan's snapshot steps.
-
-    ``progress(k)`` is called after every ``k`` steps of the chunk.
-    """
-    cell = chunk.cell
-    cfg = cell.config(plan.base)
-    if not get_controller(cell.controller).needs_policy:
-        policy = None  # simulation.run would otherwise evaluate it every step for nothing
-    elif policy is None:
-        raise ExperimentError(f"cell {cell.id} needs an RL policy")
-    t0 = time.perf_counter()
-    snapshot = None
-    if chunk.has_snapshot:
-        frames = plan.snapshot_frames(cell.steps)
-        # Kept frames of the full run come from ``save_every``; step 1 (and any other early frame)
-        # comes from a short run of replication 0 alone, which is the same trajectory because a
-        # replication depends only on (seed, rep).
-        late = [f for f in frames if f > 1]
-        every = int(np.gcd.reduce(late)) if late else 0
-        roll = run(cfg, reps=chunk.reps, policy=policy, save_every=every, progress=progress)
-        kept = {int(t): roll.positions[0, j] for j, t in enumerate(roll.frames)} if every else {}
-        early = [f for f in frames if f not in kept]
-        if early:
-            head = run(cfg.model_copy(update={"run": cfg.run.model_copy(update={"steps": max(max(early), 1)})}),
-                       reps=np.array([chunk.start], np.int64), policy=policy, save_every=1)
-            kept.update({int(t): head.positions[0, j] for j, t in enumerate(head.frames)})
-        snapshot = {"steps": np.array(frames, np.int64),
-                    "positions": np.stack([kept[f] for f in frames]).astype(np.float32),
-                    "swarm": roll.swarm, "rep": np.int64(chunk.start)}
-    else:
-        roll = run(cfg, reps=chunk.reps, policy=policy, progress=progress)
-    table = metrics_table(roll.metrics, roll.names, roll.reps, cell.labels())
-    return ChunkResult(chunk, table, snapshot, time.perf_counter() - t0)
-
-
-def warm_up(plan: Plan, chunks: list[Chunk], policy: Policy | None) -> None:
-    """Compile / load the kernels of every controller among ``chunks`` (one step of one replication),
-    so that the first chunk's wall time measures simulation, not JIT."""
-    from dataclasses import replace
-
-    seen = set()
-    for ch in chunks:
-        if ch.cell.controller in seen:
-            continue
-        seen.add(ch.cell.controller)
-        cell = replace(ch.cell, steps=2, reps=1)
-        simulate_chunk(plan, Chunk(cell, 0, 1), policy)
+from swarmwall.simulation import Policy
 
 
 class Executor(Protocol):
@@ -166,10 +47,10 @@ class Executor(Protocol):
     name: str
 
     def run(self, plan: Plan, chunks: list[Chunk], policy: Policy | None,
-            progress: Progress) -> Iterable[ChunkResult]: ...
+            progress: ChunkProgress) -> Iterable[ChunkResult]: ...
 
 
-class Progress:
+class ChunkProgress:
     """Callbacks of a run; the default does nothing (the CLI draws rich bars)."""
 
     def start(self, plan: Plan, done: list[Chunk], pending: list[Chunk]) -> None: ...
@@ -179,48 +60,6 @@ class Progress:
     def steps(self, chunk: Chunk, k: int) -> None: ...
 
     def chunk_done(self, chunk: Chunk, wall_s: float) -> None: ...
-
-
-class OutputDir:
-    """The files of one output directory (reading and writing)."""
-
-    def __init__(self, root: Path):
-        self.root = Path(root)
-
-    @property
-    def manifest_path(self) -> Path:
-        return self.root / MANIFEST
-
-    def cell_dir(self, cell_id: str) -> Path:
-        return self.root / CELLS / cell_id
-
-    def chunk_paths(self, chunk: Chunk) -> tuple[Path, Path]:
-        d = self.cell_dir(chunk.cell.id)
-        return d / f"{chunk.id}.parquet", d / f"{chunk.id}.json"
-
-    def snapshot_path(self, cell_id: str) -> Path:
-        return self.cell_dir(cell_id) / SNAPSHOT
-
-    def read_manifest(self) -> dict[str, Any] | None:
-        import json
-
-        try:
-            return json.loads(self.manifest_path.read_text())
-        except FileNotFoundError:
-            return None
-        except (OSError, ValueError) as err:
-            raise ExperimentError(f"cannot read {self.manifest_path}: {err}") from None
-
-    def chunk_meta(self, chunk: Chunk) -> dict[str, Any] | None:
-        import json
-
-        parquet, meta = self.chunk_paths(chunk)
-        if not parquet.exists():
-            return None
-        try:
-            return json.loads(meta.read_text())
-        except (OSError, ValueError):
-            return None
 
 
 def _write_failed(err: OSError, root: Path, n_done: int) -> ExperimentError:
@@ -245,7 +84,7 @@ class Runner:
             self.policy = policy if policy is not None else (policy_loader or default_policy_loader)(plan.base)
             self.fingerprint = policy_fingerprint(self.policy, plan.base.sensing.k)
         self.digest = plan_digest(plan, self.fingerprint)
-        self._policy_info = _policy_info(self.policy, plan.base.controller.policy) if self.policy else None
+        self._policy_info = policy_info(self.policy, plan.base.controller.policy) if self.policy else None
         self._walls: dict[tuple[str, str], float | None] = {}
         self._started = _now()
         # Timings are only comparable with the machine's load: other jobs share the cores.
@@ -344,10 +183,10 @@ class Runner:
                     f.unlink(missing_ok=True)
 
     # -- running ----------------------------------------------------------------------------
-    def run(self, executor: Executor, progress: Progress | None = None) -> dict[str, Any]:
+    def run(self, executor: Executor, progress: ChunkProgress | None = None) -> dict[str, Any]:
         """Run every pending chunk with ``executor``; return the final manifest."""
         with self.lock():
-            return self._run(executor, progress or Progress())
+            return self._run(executor, progress or ChunkProgress())
 
     def lock(self):
         """An exclusive lock on DIR for the whole run: two runs into one directory would each
@@ -374,7 +213,7 @@ class Runner:
 
         return held()
 
-    def _run(self, executor: Executor, progress: Progress) -> dict[str, Any]:
+    def _run(self, executor: Executor, progress: ChunkProgress) -> dict[str, Any]:
         done, pending = self.prepare()
         # Cheap cells first: SM / CRW finish (and can be looked at) long before the RL cells, whose
         # network inference dominates the run time.
@@ -450,53 +289,3 @@ def _now() -> str:
     return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
 
-def _policy_info(policy: Any, source: str | None) -> dict[str, Any]:
-    """What identifies the policy beyond its fingerprint: its file and that file's sha256 when it
-    came from ``swarmwall.rl`` (an injected callable has none)."""
-    info: dict[str, Any] = {"class": type(policy).__name__}
-    try:
-        from swarmwall.rl.policy import GreedyPolicy, resolve_path
-
-        if isinstance(policy, GreedyPolicy):
-            path = resolve_path(source)
-            info["file"] = str(path)
-            info["sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
-            info["precision"] = policy.precision
-    except Exception:  # informational only; the fingerprint is what the digest uses
-        pass
-    return info
-
-
-# -- reading stored results ------------------------------------------------------------------------
-
-def read_cell(out: Path, cell_id: str, columns: list[str] | None = None) -> pa.Table:
-    """All rows of one cell, sorted by (rep, step)."""
-    d = OutputDir(out).cell_dir(cell_id)
-    files = sorted(d.glob("r*.parquet"))
-    if not files:
-        raise ExperimentError(f"no results for cell {cell_id} in {out}")
-    table = pa.concat_tables([pq.read_table(f, columns=columns) for f in files])
-    if columns is None or ("rep" in columns and "step" in columns):
-        table = table.sort_by([("rep", "ascending"), ("step", "ascending")])
-    return table
-
-
-def cell_array(out: Path, cell_id: str, names: list[str]) -> tuple[np.ndarray, np.ndarray]:
-    """(reps (R,), values (R, T + 1, len(names))) of one cell, from its Parquet files."""
-    t = read_cell(out, cell_id, ["rep", "step", *names])
-    reps = t.column("rep").to_numpy()
-    steps = t.column("step").to_numpy()
-    uniq = np.unique(reps)
-    t1 = int(steps.max()) + 1
-    if len(reps) != len(uniq) * t1 or not np.array_equal(steps, np.tile(np.arange(t1), len(uniq))):
-        raise ExperimentError(f"cell {cell_id} in {out} has missing or duplicate rows")
-    vals = np.stack([t.column(n).to_numpy().astype(np.float64) for n in names], axis=-1)
-    return uniq, vals.reshape(len(uniq), t1, len(names))
-
-
-def read_snapshot(out: Path, cell_id: str) -> dict[str, np.ndarray] | None:
-    p = OutputDir(out).snapshot_path(cell_id)
-    if not p.exists():
-        return None
-    with np.load(p) as z:
-        return {k: z[k] for k in z.files}

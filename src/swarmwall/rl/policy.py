@@ -183,3 +183,13 @@ def load_policy(path: str | Path | None = None, precision: str = "fp32",
     """The greedy policy of ``path`` (None: the shipped one)."""
     net, _ = load_network(path)
     return GreedyPolicy(net, precision, threads=threads)
+
+
+def policy_for(cfg, policy=None):
+    """The policy ``cfg``'s controller needs: ``policy`` if given, else ``cfg.controller.policy``
+    (None: the shipped one); None for controllers that take no policy."""
+    from swarmwall.controllers import get_controller
+
+    if not get_controller(cfg.controller.name).needs_policy:
+        return None
+    return policy if policy is not None else load_policy(cfg.controller.policy)

@@ -31,26 +31,24 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numba
 import numpy as np
 import torch
 from numba import njit
 from torch.nn import functional as F
 
-from swarmwall import rng
+from swarmwall import rng, runtime
 from swarmwall.config import Config
-from swarmwall.controllers import RL_ID
 from swarmwall.controllers.rl import N_ACTIONS
+from swarmwall.io import atomic_write_bytes
 from swarmwall.rl.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, POLICY_FORMAT, POLICY_NAME, VERSION
 from swarmwall.rl.checkpoint import save as save_file
 from swarmwall.rl.network import QNetwork, build_network
 from swarmwall.rl.policy import GreedyPolicy
 from swarmwall.rl.replay import ReplayBuffer
+from swarmwall.simulation import Metrics, Session, run
 from swarmwall.world.layouts import initial_state
-from swarmwall.world.params import kernel_params
 from swarmwall.world.reward import reward
 from swarmwall.world.state import WorldState
-from swarmwall.world.step import advance, sense
 
 TRAIN_REP_BASE = 2**40
 # Sub-keys of the counter RNG and of the torch generator seeds.
@@ -180,21 +178,18 @@ def evaluate_controller(cfg: Config, controller: str, policy: Callable | None) -
     """Mean coverage ((A + B) / 2) and mixing, over steps 1..eval_steps and at the last step, of
     ``rl.eval_reps`` replications (ids 0..R-1, seed ``run.seed``) of each training case, with one
     torch thread (exactly reproducible)."""
-    from swarmwall.runtime import torch_threads
-    from swarmwall.simulation import run
-
     out = {}
     for case in cfg.rl.cases:
         c = cfg.model_copy(update={
             "controller": cfg.controller.model_copy(update={"name": controller}),
             "run": cfg.run.model_copy(update={"case": case, "steps": cfg.rl.eval_steps, "reps": cfg.rl.eval_reps}),
         })
-        with torch_threads(1):
+        with runtime.torch_threads(1):
             roll = run(c, policy=policy)
-        m = roll.metrics[:, 1:, :3]
-        cov = m[..., :2].mean(axis=-1)
-        out[str(case)] = {"coverage": float(cov.mean()), "mixing": float(m[..., 2].mean()),
-                          "coverage_final": float(cov[:, -1].mean()), "mixing_final": float(m[:, -1, 2].mean())}
+        cov = np.stack([roll.metric("coverage_a")[:, 1:], roll.metric("coverage_b")[:, 1:]], axis=-1).mean(axis=-1)
+        mixing = roll.metric("mixing")[:, 1:]
+        out[str(case)] = {"coverage": float(cov.mean()), "mixing": float(mixing.mean()),
+                          "coverage_final": float(cov[:, -1].mean()), "mixing_final": float(mixing[:, -1].mean())}
     return out
 
 
@@ -204,14 +199,11 @@ CHECK = {"case": 3, "reps": 2, "steps": 200}
 def reproduction_check(cfg: Config, policy: Callable) -> dict:
     """A short, exactly reproducible evaluation recorded in a policy's manifest (a test replays it):
     CHECK's case, replications 0..reps-1, seed ``run.seed``; final and mean metrics as float64."""
-    from swarmwall.runtime import torch_threads
-    from swarmwall.simulation import run
-
     c = cfg.model_copy(update={
         "controller": cfg.controller.model_copy(update={"name": "rl"}),
         "run": cfg.run.model_copy(update={"case": CHECK["case"], "steps": CHECK["steps"], "reps": CHECK["reps"]}),
     })
-    with torch_threads(1):
+    with runtime.torch_threads(1):
         roll = run(c, policy=policy)
     m = roll.metrics
     out = {"case": CHECK["case"], "reps": list(range(CHECK["reps"])), "steps": CHECK["steps"], "seed": cfg.run.seed,
@@ -222,27 +214,191 @@ def reproduction_check(cfg: Config, policy: Callable) -> dict:
     return out
 
 
-def policy_return(cfg: Config, policy: Callable, case: int, reps: int, steps: int) -> float:
-    """Mean per-robot undiscounted return of ``policy`` over ``steps`` steps of ``reps``
-    replications (ids 0..reps-1) of ``case``, with the training reward."""
-    w = cfg.world
-    p = kernel_params(cfg)
-    state = initial_state(case, w.robots_a, w.robots_b, w.arena, w.radius, cfg.run.seed, reps)
-    readings = sense(state, p)
-    total = np.zeros((state.batch, state.n_robots))
-    for _ in range(steps):
-        tokens, mask = readings.tokens(p.uwb_range)
-        actions = np.asarray(policy(tokens, mask), np.int8).reshape(state.batch, state.n_robots)
-        state, metrics = advance(state, readings, p, RL_ID, actions)
-        readings = sense(state, p)
-        total += reward(cfg, metrics, readings, state)
-    return float(total.mean())
+# --- the training state -----------------------------------------------------------------------------
+
+@dataclass
+class OpenTransitions:
+    """Every robot's open semi-Markov transition: from its last decision to its next one.
+
+    Attributes (B worlds, N robots, K tokens):
+        obs: (B, N, K, 3) float32 and mask: (B, N, K) bool, the observation it decided on.
+        act: (B, N) int64, the mode it chose.
+        ret: (B, N) float64, sum_j gamma^j r_{t+j} over the steps since the decision.
+        disc: (B, N) float64, gamma^k for the k steps since the decision.
+        has: (B, N) bool, whether the robot has an open transition.
+    """
+
+    obs: np.ndarray
+    mask: np.ndarray
+    act: np.ndarray
+    ret: np.ndarray
+    disc: np.ndarray
+    has: np.ndarray
+
+    FIELDS = ("obs", "mask", "act", "ret", "disc", "has")
+
+    @classmethod
+    def empty(cls, b: int, n: int, k: int) -> OpenTransitions:
+        return cls(np.zeros((b, n, k, 3), np.float32), np.zeros((b, n, k), bool), np.zeros((b, n), np.int64),
+                   np.zeros((b, n)), np.ones((b, n)), np.zeros((b, n), bool))
+
+    def close(self, which: np.ndarray, tokens: np.ndarray, mask: np.ndarray, replay: ReplayBuffer) -> None:
+        """Store the transitions of the robots ``which`` (B, N) bool, ending at ``tokens``/``mask``."""
+        if which.any():
+            replay.add(self.obs[which], self.mask[which], self.act[which], self.ret[which], tokens[which],
+                       mask[which], self.disc[which])
+
+    def start(self, free: np.ndarray, tokens: np.ndarray, mask: np.ndarray, actions: np.ndarray) -> None:
+        """Open a transition for every robot in ``free`` (B, N) bool that decided ``actions``."""
+        self.obs[free], self.mask[free], self.act[free] = tokens[free], mask[free], actions[free]
+        self.ret[free], self.disc[free], self.has[free] = 0.0, 1.0, True
+
+    def accumulate(self, r: np.ndarray, gamma: float) -> None:
+        """Add the step's rewards (B, N) float64 to every open transition."""
+        self.ret += np.where(self.has, self.disc * r, 0.0)
+        self.disc = np.where(self.has, self.disc * gamma, self.disc)
+
+    def pack(self) -> dict[str, torch.Tensor]:
+        return {f: torch.from_numpy(getattr(self, f).copy()) for f in self.FIELDS}
+
+    @classmethod
+    def unpack(cls, d: dict) -> OpenTransitions:
+        return cls(**{f: d[f].numpy().copy() for f in cls.FIELDS})
+
+
+@dataclass
+class EpisodeStats:
+    """Sums over the current episode: per-robot mean return, loss and number of updates, mean
+    coverage of A and B, mixing (the learning curve's row is made from them)."""
+
+    sums: np.ndarray = field(default_factory=lambda: np.zeros(5))
+
+    def add_step(self, r: np.ndarray, metrics: Metrics) -> None:
+        self.sums[0] += r.mean()
+        self.sums[3] += coverage_mean(metrics)
+        self.sums[4] += metrics["mixing"].mean()
+
+    def add_loss(self, loss: float) -> None:
+        self.sums[1] += loss
+        self.sums[2] += 1
+
+    def row(self, steps: int) -> dict:
+        s = self.sums
+        return {"loss": float(s[1] / s[2]) if s[2] else math.nan, "return": float(s[0]),
+                "coverage": float(s[3] / steps), "mixing": float(s[4] / steps)}
+
+
+def coverage_mean(metrics: Metrics) -> float:
+    """Mean of coverage A and B over the worlds."""
+    return float(np.stack([metrics["coverage_a"], metrics["coverage_b"]], axis=1).mean())
+
+
+@dataclass
+class TrainState:
+    """Everything training carries from one step to the next; :meth:`pack` and :meth:`unpack` are
+    the checkpoint, so that ``--resume`` continues exactly.
+
+    ``session`` steps the ``num_envs`` training worlds of episode ``episode`` (layouts ``cases``);
+    ``step`` counts training steps, ``ep_t`` the steps of the current episode, ``wall_s`` the wall
+    seconds of earlier runs; ``curve`` and ``evals`` are the rows of the learning curve and the
+    periodic evaluations so far.
+    """
+
+    net: QNetwork
+    target: QNetwork
+    opt: torch.optim.Optimizer
+    replay: ReplayBuffer
+    gen_sample: torch.Generator
+    gen_dropout: torch.Generator
+    session: Session
+    cases: list[int]
+    open: OpenTransitions
+    stats: EpisodeStats
+    step: int = 0
+    episode: int = 0
+    ep_t: int = 0
+    wall_s: float = 0.0
+    curve: list[dict] = field(default_factory=list)
+    evals: list[dict] = field(default_factory=list)
+
+    @classmethod
+    def fresh(cls, cfg: Config) -> TrainState:
+        rl = cfg.rl
+        net = init_network(cfg)
+        target = build_network(rl)
+        target.load_state_dict(net.state_dict())
+        target.eval()
+        gen_dropout = make_generator(cfg.run.seed, _SEED_DROPOUT)
+        net.drop.generator = gen_dropout
+        worlds, cases = episode_worlds(cfg, 0)
+        return cls(net=net, target=target, opt=torch.optim.Adam(net.parameters(), lr=rl.lr, fused=True),
+                   replay=ReplayBuffer(rl.buffer_size, cfg.sensing.k),
+                   gen_sample=make_generator(cfg.run.seed, _SEED_SAMPLE), gen_dropout=gen_dropout,
+                   session=Session(training_config(cfg), extra=False, state=worlds), cases=cases,
+                   open=OpenTransitions.empty(worlds.batch, cfg.n_robots, cfg.sensing.k), stats=EpisodeStats())
+
+    def new_episode(self, cfg: Config) -> None:
+        """The next episode's worlds; every open transition was closed at the truncation."""
+        self.episode += 1
+        self.ep_t = 0
+        self.stats = EpisodeStats()
+        self.open.has[:] = False
+        worlds, self.cases = episode_worlds(cfg, self.episode)
+        self.session.reset(worlds)
+
+    def pack(self, cfg: Config, wall_s: float) -> dict:
+        rl = cfg.rl
+        return {
+            "format": CHECKPOINT_FORMAT, "version": VERSION, "config": cfg.digest(),
+            "net": self.net.state_dict(), "target": self.target.state_dict(), "optim": self.opt.state_dict(),
+            "replay": self.replay.state_dict(),
+            "rng": {"sample": self.gen_sample.get_state(), "dropout": self.gen_dropout.get_state()},
+            "counters": {"step": self.step, "episode": self.episode, "ep_t": self.ep_t, "wall_s": wall_s},
+            "world": state_to_tensors(self.session.state), "cases": list(self.cases),
+            "pending": self.open.pack(), "ep_stats": torch.from_numpy(self.stats.sums.copy()),
+            "curve": json.dumps(self.curve), "evals": json.dumps(self.evals),
+            "hidden": rl.hidden, "heads": rl.heads, "dropout": rl.dropout, "steps": self.step,
+        }
+
+    def unpack(self, ckpt: dict) -> None:
+        self.net.load_state_dict(ckpt["net"])
+        self.target.load_state_dict(ckpt["target"])
+        self.opt.load_state_dict(ckpt["optim"])
+        self.replay.load_state_dict(ckpt["replay"])
+        self.gen_sample.set_state(ckpt["rng"]["sample"])
+        self.gen_dropout.set_state(ckpt["rng"]["dropout"])
+        c = ckpt["counters"]
+        self.step, self.episode, self.ep_t, self.wall_s = int(c["step"]), int(c["episode"]), int(c["ep_t"]), \
+            float(c["wall_s"])
+        self.session.reset(state_from_tensors(ckpt["world"]))
+        self.cases = [int(x) for x in ckpt["cases"]]
+        self.open = OpenTransitions.unpack(ckpt["pending"])
+        self.stats = EpisodeStats(ckpt["ep_stats"].numpy().copy())
+        self.curve = json.loads(ckpt["curve"])
+        self.evals = json.loads(ckpt["evals"])
+
+
+def training_config(cfg: Config) -> Config:
+    """``cfg`` with the RL controller (the training worlds always run the hybrid)."""
+    return cfg.model_copy(update={"controller": cfg.controller.model_copy(update={"name": "rl"})})
+
+
+def gradient_update(ts: TrainState, rl_cfg) -> float:
+    """One DQN update on a replay batch (Huber TD loss, clipped gradients); returns the loss."""
+    batch = ts.replay.sample(rl_cfg.batch_size, ts.gen_sample)
+    ts.net.train()
+    loss = td_loss(ts.net, ts.target, batch)
+    ts.opt.zero_grad(set_to_none=True)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(ts.net.parameters(), rl_cfg.grad_clip)
+    ts.opt.step()
+    return float(loss.detach())
 
 
 # --- the run ---------------------------------------------------------------------------------------
 
 @dataclass
-class Progress:
+class TrainingProgress:
     """What the progress bar shows, refreshed every ``every`` steps."""
 
     step: int = 0
@@ -262,8 +418,6 @@ def policy_payload(cfg: Config, net: QNetwork, step: int) -> dict:
 
 
 def write_curve(out: Path, rows: list[dict], name: str) -> None:
-    from swarmwall.io import atomic_write_bytes
-
     if not rows:
         return
     cols = list(rows[0])
@@ -275,193 +429,106 @@ def _fmt(v) -> str:
     return repr(float(v)) if isinstance(v, float) else str(v)
 
 
+def save_checkpoint(out: Path, cfg: Config, ts: TrainState, wall_s: float) -> None:
+    """The checkpoint, the current policy and both curves, each written atomically."""
+    save_file(out / CHECKPOINT_NAME, ts.pack(cfg, wall_s))
+    save_file(out / POLICY_NAME, policy_payload(cfg, ts.net, ts.step))
+    write_curve(out, ts.curve, CURVE_NAME)
+    write_curve(out, ts.evals, EVAL_NAME)
+
+
 def train(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | None = None,
-          on_progress: Callable[[Progress], None] | None = None, progress_every: int = 100,
+          on_progress: Callable[[TrainingProgress], None] | None = None, progress_every: int = 100,
           log: Callable[[str], None] = lambda s: None, final_eval: bool = True) -> dict:
     """Train (or continue ``resume``, a loaded checkpoint) until ``cfg.rl.total_steps`` or, if
     given, ``stop_after`` more steps; checkpoint to ``out``. Returns a summary dict; with
     ``final_eval`` it holds the greedy evaluation of the final network (``evaluate_controller``)."""
     rl = cfg.rl
-    p = kernel_params(cfg)
     seed = cfg.run.seed
-    threads = torch.get_num_threads()
-    nb_threads = numba.get_num_threads()
-    torch.set_num_threads(rl.torch_threads)
-    # The training worlds are a handful of rows: numba's thread pool costs more than it gives
-    # (30x slower for one row on this shared 2-core machine), so the kernels run on one thread.
-    numba.set_num_threads(min(nb_threads, rl.num_envs))
-    try:
-        # networks, optimizer, replay, generators
-        net = init_network(cfg)
-        target = build_network(rl)
-        target.load_state_dict(net.state_dict())
-        target.eval()
-        opt = torch.optim.Adam(net.parameters(), lr=rl.lr, fused=True)
-        replay = ReplayBuffer(rl.buffer_size, cfg.sensing.k)
-        gen_sample = make_generator(seed, _SEED_SAMPLE)
-        gen_dropout = make_generator(seed, _SEED_DROPOUT)
-        net.drop.generator = gen_dropout
-        policy = GreedyPolicy(net, fold=False)  # acts with the network's own forward
-        n = cfg.n_robots
-        k = cfg.sensing.k
-        # run state: counters, the worlds, every robot's open transition, episode statistics
-        step, episode, ep_t, wall_before = 0, 0, 0, 0.0
-        state, cases = episode_worlds(cfg, 0)
-        b = state.batch
-        p_obs = np.zeros((b, n, k, 3), np.float32)
-        p_mask = np.zeros((b, n, k), bool)
-        p_act = np.zeros((b, n), np.int64)
-        p_ret = np.zeros((b, n))
-        p_disc = np.ones((b, n))
-        p_has = np.zeros((b, n), bool)
-        ep_stats = np.zeros(5)  # return sum (per robot mean), loss sum, updates, coverage sum, mixing sum
-        curve: list[dict] = []
-        evals: list[dict] = []
+    with runtime.threads(torch=rl.torch_threads):
+        ts = TrainState.fresh(cfg)
         if resume is not None:
-            net.load_state_dict(resume["net"])
-            target.load_state_dict(resume["target"])
-            opt.load_state_dict(resume["optim"])
-            replay.load_state_dict(resume["replay"])
-            gen_sample.set_state(resume["rng"]["sample"])
-            gen_dropout.set_state(resume["rng"]["dropout"])
-            c = resume["counters"]
-            step, episode, ep_t, wall_before = int(c["step"]), int(c["episode"]), int(c["ep_t"]), float(c["wall_s"])
-            state = state_from_tensors(resume["world"])
-            cases = [int(x) for x in resume["cases"]]
-            pend = resume["pending"]
-            p_obs, p_mask, p_act = pend["obs"].numpy().copy(), pend["mask"].numpy().copy(), pend["act"].numpy().copy()
-            p_ret, p_disc, p_has = pend["ret"].numpy().copy(), pend["disc"].numpy().copy(), pend["has"].numpy().copy()
-            ep_stats = resume["ep_stats"].numpy().copy()
-            curve = json.loads(resume["curve"])
-            evals = json.loads(resume["evals"])
+            ts.unpack(resume)
+        session = ts.session
+        policy = GreedyPolicy(ts.net, fold=False)  # acts with the network's own forward
         sm_eval = evaluate_controller(cfg, "sm", None) if rl.eval_every <= rl.total_steps else {}
-
-        def checkpoint(wall: float) -> None:
-            save_file(out / CHECKPOINT_NAME, {
-                "format": CHECKPOINT_FORMAT, "version": VERSION, "config": cfg.digest(),
-                "net": net.state_dict(), "target": target.state_dict(), "optim": opt.state_dict(),
-                "replay": replay.state_dict(),
-                "rng": {"sample": gen_sample.get_state(), "dropout": gen_dropout.get_state()},
-                "counters": {"step": step, "episode": episode, "ep_t": ep_t, "wall_s": wall},
-                "world": state_to_tensors(state), "cases": list(cases),
-                "pending": {"obs": torch.from_numpy(p_obs.copy()), "mask": torch.from_numpy(p_mask.copy()),
-                            "act": torch.from_numpy(p_act.copy()), "ret": torch.from_numpy(p_ret.copy()),
-                            "disc": torch.from_numpy(p_disc.copy()), "has": torch.from_numpy(p_has.copy())},
-                "ep_stats": torch.from_numpy(ep_stats.copy()),
-                "curve": json.dumps(curve), "evals": json.dumps(evals),
-                "hidden": rl.hidden, "heads": rl.heads, "dropout": rl.dropout, "steps": step,
-            })
-            save_file(out / POLICY_NAME, policy_payload(cfg, net, step))
-            write_curve(out, curve, CURVE_NAME)
-            write_curve(out, evals, EVAL_NAME)
-
-        end = rl.total_steps if stop_after is None else min(rl.total_steps, step + stop_after)
+        end = rl.total_steps if stop_after is None else min(rl.total_steps, ts.step + stop_after)
         t0 = time.perf_counter()
-        t_last, s_last = t0, step
-        prog = Progress(step=step, total=rl.total_steps)
-        readings = sense(state, p)
+        t_last, s_last = t0, ts.step
+        prog = TrainingProgress(step=ts.step, total=rl.total_steps)
         last_ev = None
         # Ctrl-C (or SIGTERM) is honoured between steps only, so the checkpoint written on the way out
         # is a consistent state that --resume continues exactly.
         stop = {"flag": False}
         old_handlers = _install_stop_handlers(stop)
         try:
-            while step < end and not stop["flag"]:
+            while ts.step < end and not stop["flag"]:
                 # 1. act: every free robot closes its open transition and decides, epsilon-greedy
-                tokens, mask = readings.tokens(p.uwb_range)
-                free = state.timer == 0
-                done = p_has & free
-                if done.any():
-                    replay.add(p_obs[done], p_mask[done], p_act[done], p_ret[done], tokens[done], mask[done],
-                               p_disc[done])
-                eps = epsilon(rl, step)
-                net.eval()
-                actions = explore(seed, state, policy(tokens, mask), eps)
-                p_obs[free], p_mask[free], p_act[free] = tokens[free], mask[free], actions[free]
-                p_ret[free], p_disc[free], p_has[free] = 0.0, 1.0, True
+                tokens, mask = session.observation()
+                free = session.state.timer == 0
+                ts.open.close(ts.open.has & free, tokens, mask, ts.replay)
+                eps = epsilon(rl, ts.step)
+                ts.net.eval()
+                actions = explore(seed, session.state, policy(tokens, mask), eps)
+                ts.open.start(free, tokens, mask, actions)
 
                 # 2. step the worlds; reward every robot; accumulate the open transitions
-                state, metrics = advance(state, readings, p, RL_ID, actions)
-                readings = sense(state, p)
-                r = reward(cfg, metrics, readings, state).astype(np.float64)
-                p_ret += np.where(p_has, p_disc * r, 0.0)
-                p_disc = np.where(p_has, p_disc * rl.gamma, p_disc)
-                ep_stats[0] += r.mean()
-                ep_stats[3] += metrics[:, :2].mean()
-                ep_stats[4] += metrics[:, 2].mean()
-                ep_t += 1
+                res = session.step(actions)
+                r = reward(cfg, res.metrics, res.readings, res.state).astype(np.float64)
+                ts.open.accumulate(r, rl.gamma)
+                ts.stats.add_step(r, res.metrics)
+                ts.ep_t += 1
 
-                # 3. one gradient update (Huber TD loss, clipped gradients), target copy on schedule
-                if updates_at(rl, step) and len(replay) >= rl.batch_size:
-                    batch = replay.sample(rl.batch_size, gen_sample)
-                    net.train()
-                    loss = td_loss(net, target, batch)
-                    opt.zero_grad(set_to_none=True)
-                    loss.backward()
-                    torch.nn.utils.clip_grad_norm_(net.parameters(), rl.grad_clip)
-                    opt.step()
-                    ep_stats[1] += float(loss.detach())
-                    ep_stats[2] += 1
-                if target_copy_at(rl, step):
-                    target.load_state_dict(net.state_dict())
-                step += 1
+                # 3. one gradient update, target copy on schedule
+                if updates_at(rl, ts.step) and len(ts.replay) >= rl.batch_size:
+                    ts.stats.add_loss(gradient_update(ts, rl))
+                if target_copy_at(rl, ts.step):
+                    ts.target.load_state_dict(ts.net.state_dict())
+                ts.step += 1
 
                 # 4. episode end (truncation): close open transitions with a bootstrap, log, reset
-                if ep_t == rl.episode_steps:
-                    tokens, mask = readings.tokens(p.uwb_range)
-                    if p_has.any():
-                        replay.add(p_obs[p_has], p_mask[p_has], p_act[p_has], p_ret[p_has], tokens[p_has],
-                                   mask[p_has], p_disc[p_has])
-                    row = {"step": step, "episode": episode, "case": "/".join(map(str, cases)),
-                           "epsilon": float(eps),
-                           "loss": float(ep_stats[1] / ep_stats[2]) if ep_stats[2] else math.nan,
-                           "return": float(ep_stats[0]), "coverage": float(ep_stats[3] / ep_t),
-                           "mixing": float(ep_stats[4] / ep_t),
-                           "coverage_final": float(metrics[:, :2].mean()), "mixing_final": float(metrics[:, 2].mean())}
-                    curve.append(row)
+                if ts.ep_t == rl.episode_steps:
+                    tokens, mask = session.observation()
+                    ts.open.close(ts.open.has, tokens, mask, ts.replay)
+                    row = {"step": ts.step, "episode": ts.episode, "case": "/".join(map(str, ts.cases)),
+                           "epsilon": float(eps), **ts.stats.row(ts.ep_t),
+                           "coverage_final": coverage_mean(res.metrics),
+                           "mixing_final": float(res.metrics["mixing"].mean())}
+                    ts.curve.append(row)
                     prog.loss, prog.ret = row["loss"], row["return"]
                     prog.coverage, prog.mixing = row["coverage"], row["mixing"]
-                    episode += 1
-                    ep_t = 0
-                    ep_stats[:] = 0.0
-                    p_has[:] = False
-                    state, cases = episode_worlds(cfg, episode)
-                    readings = sense(state, p)
+                    ts.new_episode(cfg)
 
                 # 5. periodic evaluation against the SM on fixed seeds; checkpoints
-                if step % rl.eval_every == 0 or (step == rl.total_steps and rl.eval_every <= rl.total_steps):
-                    if not evals or evals[-1]["step"] != step:
-                        net.eval()
-                        ev = evaluate_controller(cfg, "rl", GreedyPolicy(net))
-                        last_ev = (step, ev)
-                        evals.append(eval_row(step, ev, sm_eval))
-                        log(f"eval at step {step}: RL coverage {evals[-1]['rl_coverage']:.3f} mixing "
-                            f"{evals[-1]['rl_mixing']:.3f} | SM coverage {evals[-1]['sm_coverage']:.3f} "
-                            f"mixing {evals[-1]['sm_mixing']:.3f}")
-                if step % rl.checkpoint_every == 0 and step < end:
-                    checkpoint(wall_before + time.perf_counter() - t0)
-                if on_progress is not None and (step % progress_every == 0 or step == end):
+                if ts.step % rl.eval_every == 0 or (ts.step == rl.total_steps and rl.eval_every <= rl.total_steps):
+                    if not ts.evals or ts.evals[-1]["step"] != ts.step:
+                        ts.net.eval()
+                        ev = evaluate_controller(cfg, "rl", GreedyPolicy(ts.net))
+                        last_ev = (ts.step, ev)
+                        ts.evals.append(eval_row(ts.step, ev, sm_eval))
+                        e = ts.evals[-1]
+                        log(f"eval at step {ts.step}: RL coverage {e['rl_coverage']:.3f} mixing "
+                            f"{e['rl_mixing']:.3f} | SM coverage {e['sm_coverage']:.3f} mixing {e['sm_mixing']:.3f}")
+                if ts.step % rl.checkpoint_every == 0 and ts.step < end:
+                    save_checkpoint(out, cfg, ts, ts.wall_s + time.perf_counter() - t0)
+                if on_progress is not None and (ts.step % progress_every == 0 or ts.step == end):
                     now = time.perf_counter()
-                    prog.step, prog.epsilon = step, eps
-                    prog.steps_per_s = (step - s_last) / max(now - t_last, 1e-9)
-                    t_last, s_last = now, step
+                    prog.step, prog.epsilon = ts.step, eps
+                    prog.steps_per_s = (ts.step - s_last) / max(now - t_last, 1e-9)
+                    t_last, s_last = now, ts.step
                     on_progress(prog)
         finally:
             _restore_handlers(old_handlers)
-        interrupted = stop["flag"]
-        wall = wall_before + time.perf_counter() - t0
-        checkpoint(wall)
-        if final_eval and (last_ev is None or last_ev[0] != step):
-            net.eval()
-            last_ev = (step, evaluate_controller(cfg, "rl", GreedyPolicy(net)))
-        check = reproduction_check(cfg, GreedyPolicy(net)) if final_eval else None
+        wall = ts.wall_s + time.perf_counter() - t0
+        save_checkpoint(out, cfg, ts, wall)
+        if final_eval and (last_ev is None or last_ev[0] != ts.step):
+            ts.net.eval()
+            last_ev = (ts.step, evaluate_controller(cfg, "rl", GreedyPolicy(ts.net)))
+        check = reproduction_check(cfg, GreedyPolicy(ts.net)) if final_eval else None
         return {"final_eval": last_ev[1] if final_eval else None, "check": check,
-                "step": step, "total_steps": rl.total_steps, "finished": step >= rl.total_steps,
-                "interrupted": interrupted, "wall_s": wall, "curve": curve, "evals": evals,
-                "sm_eval": sm_eval, "net": net}
-    finally:
-        torch.set_num_threads(threads)
-        numba.set_num_threads(nb_threads)
+                "step": ts.step, "total_steps": rl.total_steps, "finished": ts.step >= rl.total_steps,
+                "interrupted": stop["flag"], "wall_s": wall, "curve": ts.curve, "evals": ts.evals,
+                "sm_eval": sm_eval, "net": ts.net}
 
 
 def _install_stop_handlers(stop: dict) -> dict:

@@ -1,9 +1,9 @@
 """The one pygame drawing routine of a live world, shared by the viewer, the video renderer and the
 environments' ``render()``; and :class:`LiveWorld`, the single-replication stepper they all draw.
 
-Nothing here simulates on its own: :class:`LiveWorld` calls ``world.step.sense`` / ``advance`` in
-the same order as ``simulation.run``, so replication ``rep`` under seed ``s`` is the same
-trajectory whether it is watched, filmed or simulated in a batch.
+Nothing here simulates on its own: :class:`LiveWorld` steps a ``simulation.Session``, as
+``simulation.run`` does, so replication ``rep`` under seed ``s`` is the same trajectory whether it
+is watched, filmed or simulated in a batch.
 
 Picture: a square arena of ``size`` pixels on the left (world y points up), a text panel of
 ``panel`` pixels on the right. Robots are discs in their swarm colour (A orange, B dark grey) with a
@@ -17,23 +17,18 @@ from __future__ import annotations
 
 import io
 import os
-import sys
 import textwrap
-from collections.abc import Iterator
-from contextlib import contextmanager
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
 from swarmwall.config import Config
 from swarmwall.controllers import get_controller
 from swarmwall.metrics.hull import clip_convex
-from swarmwall.simulation import Policy, make_state, resolve_policy, rl_actions
+from swarmwall.simulation import Policy, Session
 from swarmwall.viz.draw import COLOURS, hull_polygon
-from swarmwall.world.params import kernel_params
 from swarmwall.world.state import Readings, WorldState
-from swarmwall.world.step import advance, metric_columns, sense, state_metrics
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")  # no banner on stdout
 
@@ -80,58 +75,42 @@ def state_marks(states: tuple[str, ...]) -> list[tuple[int, int, int] | None]:
     return out
 
 
-@contextmanager
-def kernel_threads(batch: int) -> Iterator[None]:
-    """Run the step kernels with at most ``batch`` numba threads (one per replication row), and a
-    policy of a single world (``batch == 1``) with one torch thread.
-
-    The kernels parallelise over rows, so for a single world extra threads only spin; on a loaded
-    machine that spinning made one 60-robot step ~25x slower (7 ms instead of 0.3 ms), and a
-    60-robot policy forward pass 37 ms instead of 2 ms. The previous thread counts are restored
-    afterwards (numba's setting is per calling thread, torch's per process).
-    """
-    prev = numba.get_num_threads()
-    n = max(1, min(prev, int(batch)))
-    torch = sys.modules.get("torch")  # only if something already imported it
-    prev_torch = torch.get_num_threads() if torch is not None and batch == 1 else 1
-    if n != prev:
-        numba.set_num_threads(n)
-    if prev_torch > 1:
-        torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        if n != prev:
-            numba.set_num_threads(prev)
-        if prev_torch > 1:
-            torch.set_num_threads(prev_torch)
+HISTORY = ("coverage_a", "coverage_b", "mixing")  # the metrics of the panel's sparkline
 
 
 class LiveWorld:
-    """One replication of ``cfg`` stepped through the shared kernel, for drawing.
+    """One replication of ``cfg`` stepped by a :class:`~swarmwall.simulation.Session`, for drawing.
 
     ``readings`` are always those of the current ``state``; they are what the robots decide from at
     the next step (sensing is keyed by (seed, rep, step), so showing them changes nothing).
-    ``history`` keeps (coverage A, coverage B, mixing) of the last ``history_len`` steps.
+    ``metrics`` maps each name of ``metric_names`` to its value in the current state;
+    ``history`` keeps :data:`HISTORY` of the last ``history_len`` steps.
     """
 
     def __init__(self, cfg: Config, rep: int = 0, policy: Policy | None = None, history_len: int = 1000):
         self.cfg = cfg
-        self.spec = get_controller(cfg.controller.name)
-        self.p = kernel_params(cfg)
-        self.policy = resolve_policy(cfg, policy)
         self.rep = int(rep)
-        cols = metric_columns(self.spec.name)
-        self.metric_names = [name for name, _ in cols]  # columns of ``metrics``, as in ``simulation.run``
-        self._cols = np.array([j for _, j in cols])
-        self._hist = np.zeros((history_len, 3))
-        self.reset()
+        self.session = Session(cfg, np.array([self.rep], np.int64), policy)
+        self.policy = self.session.policy
+        self.metric_names = list(self.session.names)  # as in ``simulation.run``
+        self._hist = np.zeros((history_len, len(HISTORY)))
+        self._n_hist = 0
+        self._record()
+
+    @property
+    def state(self) -> WorldState:
+        return self.session.state
+
+    @property
+    def readings(self) -> Readings:
+        return self.session.readings
+
+    @property
+    def metrics(self) -> dict[str, float]:
+        return {name: float(v[0]) for name, v in self.session.metrics.items()}
 
     def reset(self) -> None:
-        with kernel_threads(1):
-            self.state: WorldState = make_state(self.cfg, np.array([self.rep], np.int64))
-            self.readings: Readings = sense(self.state, self.p)
-            self.metrics: np.ndarray = state_metrics(self.state, self.p)[0, self._cols]
+        self.session.reset()
         self._n_hist = 0
         self._record()
 
@@ -140,12 +119,13 @@ class LiveWorld:
         if self._n_hist == cap:
             self._hist[:-1] = self._hist[1:]
             self._n_hist -= 1
-        self._hist[self._n_hist] = self.metrics[:3]
+        m = self.session.metrics
+        self._hist[self._n_hist] = [m[name][0] for name in HISTORY]
         self._n_hist += 1
 
     @property
     def history(self) -> np.ndarray:
-        """(T, 3) coverage A, coverage B, mixing of the most recent steps, oldest first."""
+        """(T, 3) :data:`HISTORY` (coverage A, coverage B, mixing) of the most recent steps, oldest first."""
         return self._hist[: self._n_hist]
 
     @property
@@ -153,16 +133,10 @@ class LiveWorld:
         return self.state.step
 
     def advance(self, n: int = 1) -> None:
-        """Take ``n`` steps (the same sense -> decide -> advance sequence as ``simulation.run``)."""
-        with kernel_threads(1):
-            for _ in range(n):
-                actions = None
-                if self.policy is not None:
-                    actions = rl_actions(self.policy, self.readings, self.p.uwb_range, self.state)
-                self.state, m = advance(self.state, self.readings, self.p, self.spec.id, actions)
-                self.readings = sense(self.state, self.p)
-                self.metrics = m[0, self._cols]
-                self._record()
+        """Take ``n`` steps."""
+        for _ in range(n):
+            self.session.step()
+            self._record()
 
 
 @dataclass
@@ -259,14 +233,15 @@ class Scene:
             inter = out[:m].copy() if m >= 3 else inter
         return polys, inter
 
-    def draw(self, surface, state: WorldState, readings: Readings | None, metrics: np.ndarray,
+    def draw(self, surface, state: WorldState, readings: Readings | None, metrics: Mapping[str, float],
              opts: DrawOptions, history: np.ndarray | None = None, b: int = 0) -> None:
         """Draw row ``b`` of ``state`` onto ``surface`` (at least :attr:`size_px`).
 
         Args:
             readings: the readings of ``state`` (needed to show a selected robot's neighbours).
-            metrics: (>= 3,) coverage A, coverage B, mixing of ``state`` (fractions).
-            history: (T, 3) the same metrics over recent steps, for the panel's sparkline.
+            metrics: name -> value in ``state`` (fractions); the panel shows "coverage_a",
+                "coverage_b" and "mixing".
+            history: (T, 3) :data:`HISTORY` over recent steps, for the panel's sparkline.
         """
         import pygame
 
@@ -357,9 +332,9 @@ class Scene:
                 surface.blit(v, (x0 + self.panel - pad - v.get_width(), y))
             y += f.get_linesize()
 
-        put("coverage A", f"{100 * metrics[0]:5.1f} %", colour=HULL_EDGE[0])
-        put("coverage B", f"{100 * metrics[1]:5.1f} %")
-        put("mixing", f"{100 * metrics[2]:5.1f} %", colour=(140, 80, 130))
+        put("coverage A", f"{100 * metrics['coverage_a']:5.1f} %", colour=HULL_EDGE[0])
+        put("coverage B", f"{100 * metrics['coverage_b']:5.1f} %")
+        put("mixing", f"{100 * metrics['mixing']:5.1f} %", colour=(140, 80, 130))
         put("step", f"{state.step}")
         for label, value in opts.info:
             put(label, value)

@@ -25,7 +25,6 @@ import numpy as np
 from swarmwall.config import Config, ConfigError, apply_overrides, validate
 from swarmwall.controllers import CONTROLLERS, get_controller
 from swarmwall.io import atomic_write_bytes
-from swarmwall.simulation import resolve_policy
 from swarmwall.viz.scene import DrawOptions, LiveWorld, Scene, png_bytes
 from swarmwall.world.layouts import LAYOUTS, LayoutError
 
@@ -47,12 +46,19 @@ def load_world(cfg: Config) -> LiveWorld:
     policy = None
     if get_controller(cfg.controller.name).needs_policy:
         try:
-            policy = resolve_policy(cfg, None)
+            policy = resolve_policy(cfg)
         except ImportError as err:
             raise PolicyUnavailable(f"the RL policy is not available ({err}); use --controller sm or crw") from None
         except Exception as err:  # noqa: BLE001 - whatever the loader raises, the viewer keeps running
             raise PolicyUnavailable(f"cannot load the RL policy: {err}") from None
     return LiveWorld(cfg, policy=policy)
+
+
+def resolve_policy(cfg: Config):
+    """The policy of ``cfg.controller.policy`` (None: the shipped one); torch is imported here."""
+    from swarmwall.rl.policy import policy_for
+
+    return policy_for(cfg)
 
 
 @dataclass

@@ -9,23 +9,27 @@ it produced, and its deadlock counters. The network never sees coverage or mixin
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
 from swarmwall.config import Config
 from swarmwall.world.state import Readings, WorldState
 
 
-def reward(cfg: Config, metrics: np.ndarray, readings: Readings, state: WorldState) -> np.ndarray:
+def reward(cfg: Config, metrics: Mapping[str, np.ndarray], readings: Readings, state: WorldState) -> np.ndarray:
     """Rewards (B, N) float32.
 
     Args:
-        metrics: (B, >= 3) metrics of the step (coverage_a, coverage_b, mixing first), fractions.
+        metrics: name -> (B,) metrics of the step; reads "coverage_a", "coverage_b", "mixing"
+            (fractions).
         readings: the readings sensed in ``state`` (after the step).
         state: the state after the step (its ``still`` counters and ``swarm`` ids).
     """
     w = cfg.rl.reward
-    cov = metrics[:, :2][:, state.swarm]  # (B, N): coverage of each robot's own swarm
-    mixing = metrics[:, 2:3]
+    coverage = np.stack([metrics["coverage_a"], metrics["coverage_b"]], axis=1)  # (B, 2), by swarm id
+    cov = coverage[:, state.swarm]  # (B, N): coverage of each robot's own swarm
+    mixing = np.asarray(metrics["mixing"])[:, None]
     other = (readings.valid == 1) & (readings.same == 0)
     close = (other & (readings.dist < cfg.sensing.safe_dist)).any(axis=2)
     deadlock = state.still >= w.deadlock_steps

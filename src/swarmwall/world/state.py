@@ -68,6 +68,11 @@ def swarm_ids(n_a: int, n_b: int) -> np.ndarray:
     return np.concatenate([np.zeros(n_a, np.int8), np.ones(n_b, np.int8)])
 
 
+# The channels of an RL observation token (:meth:`Readings.tokens`): name and range of a sensed
+# neighbour's value; integer bounds mark a bit. The noisy distance can exceed its range a little.
+TOKEN_CHANNELS = (("distance / uwb_range", 0.0, 1.0), ("aoa / pi", -1.0, 1.0), ("same_swarm", 0, 1))
+
+
 @dataclass(frozen=True)
 class Readings:
     """What every robot sensed this step (noisy), sorted by true distance, nearest first.

@@ -62,14 +62,16 @@ EXTRA_COL = len(HULL_METRICS) + MAX_STATES  # extra metrics follow the per-state
 N_METRICS = EXTRA_COL + len(EXTRA_METRICS)
 
 
-def metric_columns(controller: str) -> list[tuple[str, int]]:
-    """(name, column of the kernel's metrics array) of every metric stored for ``controller``:
-    the hull metrics, ``n_<state>`` for each of its states, then the extra metrics
-    (``metrics.extra``)."""
+def metric_columns(controller: str, extra: bool = True) -> list[tuple[str, int]]:
+    """(name, column of the kernel's metrics array) of every metric reported for ``controller``:
+    the hull metrics, ``n_<state>`` for each of its states, then (with ``extra``) the extra
+    metrics (``metrics.extra``). The one map from names to the kernel's columns."""
     states = get_controller(controller).states
     cols = [(name, j) for j, name in enumerate(HULL_METRICS)]
     cols += [(f"n_{s}", len(HULL_METRICS) + c) for c, s in enumerate(states)]
-    return cols + [(name, EXTRA_COL + j) for j, name in enumerate(EXTRA_METRICS)]
+    if extra:
+        cols += [(name, EXTRA_COL + j) for j, name in enumerate(EXTRA_METRICS)]
+    return cols
 
 
 def metric_names(controller: str) -> list[str]:
@@ -249,8 +251,8 @@ def metrics_kernel(pos, ctrl, swarm, p, metrics):
 
 
 # Robots per row from which few rows (B < threads) run the robot-parallel kernels. Below it a
-# parallel region holds too little work to pay for waking the other threads (measured at N = 200 on
-# the project's 2-core VM: 30x slower under load). Numerical only: both kernels give the same bits.
+# parallel region holds too little work to pay for waking the other threads (docs/benchmarks.md).
+# Numerical only: both kernels give the same bits.
 WIDE_MIN = 2000
 
 
