@@ -7,4 +7,27 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 # Before any test module imports torch: importing the package applies its thread policy
 # (swarmwall.runtime), exactly as for the CLI and library users.
+import pytest  # noqa: E402
+
 import swarmwall  # noqa: E402, F401
+
+# Shared plain helpers (tiny_config, standin_policy, hand_state, ...) are in tests/helpers.py: test
+# modules import them, and Ray workers receive them by value.
+
+
+@pytest.fixture
+def no_simulation(monkeypatch):
+    """Make any simulation fail: every stepper goes through ``simulation.Session`` (its reset and
+    its step) into the ``world.step`` wrappers of the kernels; all of them raise here."""
+    import swarmwall.simulation as sim
+    import swarmwall.world.step as kernels
+
+    def boom(*args, **kwargs):
+        raise AssertionError("this must read stored results only, never simulate")
+
+    monkeypatch.setattr(sim.Session, "reset", boom)
+    monkeypatch.setattr(sim.Session, "_advance", boom)
+    for name in ("sense", "advance", "state_metrics"):
+        monkeypatch.setattr(sim, name, boom)
+    for name in ("sense", "advance", "step", "state_metrics"):
+        monkeypatch.setattr(kernels, name, boom)

@@ -7,8 +7,8 @@ import numba
 import numpy as np
 import pytest
 
+from helpers import tiny_config
 from swarmwall import rng
-from swarmwall.config import load_config
 from swarmwall.simulation import run
 
 STEPS = 150
@@ -16,8 +16,8 @@ STEPS = 150
 
 def _cfg(controller="sm", case=3, **sets):
     extra = [f"{k}={v}" for k, v in sets.items()]
-    return load_config(None, [f'controller.name="{controller}"', f"run.case={case}", f"run.steps={STEPS}",
-                              "run.seed=11", "sensing.p_loss=0.1"] + extra)
+    return tiny_config(f'controller.name="{controller}"', f"run.case={case}", f"run.steps={STEPS}",
+                       "run.seed=11", "sensing.p_loss=0.1", *extra, robots=30)
 
 
 @pytest.fixture(scope="module")
@@ -64,8 +64,26 @@ def test_seed_and_replication_change_the_trajectory(reference):
     assert not np.array_equal(reference.final.pos[0], reference.final.pos[1])
 
 
+def _reference_key(seed, *fields):
+    """The documented hash (splitmix64's finaliser chained over the fields), in plain Python."""
+    mask, golden = 2**64 - 1, 0x9E3779B97F4A7C15
+
+    def mix(z):
+        z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & mask
+        z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & mask
+        return z ^ (z >> 31)
+
+    h = mix((seed + golden) & mask)
+    for x in fields:
+        h = mix((h + golden + x) & mask)
+    return h
+
+
 def test_counter_rng_is_a_pure_function_of_its_key():
-    assert rng.key(1, 2, 3, 4, 5, 6) == rng.key(1, 2, 3, 4, 5, 6)
+    fields = [(1, 2, 3, 4, 5, 6), (0, 0, 0, 0, 0, 0), (11, 2**40 + 7, 4999, 59, rng.NOISE, 3)]
+    for f in fields:
+        assert int(rng.key(*f)) == _reference_key(*f), f
+        assert rng.uniform(*f) == ((_reference_key(*f) >> 11) + 0.5) * 2.0**-53
     keys = {rng.key(1, 2, 3, 4, 5, s) for s in range(1000)}
     keys |= {rng.key(1, 2, 3, r, 5, 0) for r in range(1000)}
     assert len(keys) == 1999  # distinct fields give distinct streams (no collisions here)

@@ -15,6 +15,7 @@ with warnings.catch_warnings():  # pettingzoo.test loads its example envs throug
     warnings.simplefilter("ignore", DeprecationWarning)
     from pettingzoo.test import parallel_api_test, parallel_seed_test
 
+from helpers import tiny_config  # noqa: E402
 from swarmwall.config import load_config  # noqa: E402
 from swarmwall.controllers import rl  # noqa: E402
 from swarmwall.env import GYM_ID, make_vec, parallel_env  # noqa: E402
@@ -22,8 +23,7 @@ from swarmwall.simulation import run  # noqa: E402
 
 
 def small(**sets):
-    base = ["world.robots_a=12", "world.robots_b=9", "run.case=5"]
-    return load_config(None, base + [f"{k.replace('__', '.')}={v}" for k, v in sets.items()])
+    return tiny_config("run.case=5", *(f"{k.replace('__', '.')}={v}" for k, v in sets.items()), robots=(12, 9))
 
 
 def test_parallel_api():

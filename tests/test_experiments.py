@@ -17,6 +17,7 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
+from helpers import standin_policy, tiny_config
 from swarmwall.cli import build_app
 from swarmwall.config import load_config
 from swarmwall.experiments import runner as runner_mod
@@ -26,23 +27,10 @@ from swarmwall.experiments.plan import Chunk, ExperimentError, Plan, build_plan,
 from swarmwall.experiments.results import read_cell
 from swarmwall.experiments.runner import Runner
 
-# A tiny evaluation: small swarms so a chunk takes a fraction of a second.
-TINY = ["world.robots_a=6", "world.robots_b=6"]
-
-
-def standin_policy(tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """A deterministic stand-in for the trained network: wall next to a close non-nestmate, avoid a
-    farther one, otherwise spread out from nestmates, random-walk when alone."""
-    other = mask & (tokens[..., 2] < 0.5)
-    near = (other & (tokens[..., 0] < 0.3)).any(axis=-1)
-    act = np.where(mask.any(axis=-1), 0, 3)
-    act = np.where(other.any(axis=-1), 1, act)
-    return np.where(near, 2, act).astype(np.int8)
-
 
 def tiny_plan(controllers=("sm", "crw"), cases=(1, 3), reps=4, steps=30, sweep=None, chunk_reps=2,
               extra=()) -> Plan:
-    base = load_config(None, TINY + list(extra))
+    base = tiny_config(*extra)
     return build_plan(base, controllers=controllers, cases=cases, reps=reps, steps=steps, sweep=sweep,
                       chunk_reps=chunk_reps)
 

@@ -1,42 +1,47 @@
-"""Invariants over long runs: no overlap beyond tolerance, never outside the arena, all finite."""
+"""Invariants over long runs of every controller on every layout: no overlap beyond tolerance,
+never outside the arena, all finite, metrics in range and state counts that add up."""
 
 import numpy as np
 import pytest
 from scipy.spatial.distance import pdist
 
-from swarmwall.config import load_config
-from swarmwall.controllers import CRW_ID, MAX_STATES, RL_ID, SM_ID
-from swarmwall.simulation import make_state
-from swarmwall.world.params import kernel_params
-from swarmwall.world.step import sense, step
+from helpers import hand_state, noiseless_params, tiny_config
+from swarmwall.controllers import CONTROLLERS
+from swarmwall.simulation import Session
+from swarmwall.world.layouts import LAYOUTS
+from swarmwall.world.step import step
 
 TOL = 1e-3  # m: what overlap resolution may leave after its sweeps
+STEPS = 300
 
 
-@pytest.mark.parametrize("cid", [SM_ID, CRW_ID, RL_ID])
-@pytest.mark.parametrize("case", [3, 5])
-def test_long_run_invariants(cid, case):
-    cfg = load_config(None, ["sensing.sigma_d=0.2"])
-    p = kernel_params(cfg)
-    s = make_state(cfg, 4, case)
-    actions = None
-    for t in range(1500):
-        if cid == RL_ID:  # a fixed rotation of modes exercises every mode
-            actions = np.full((s.batch, s.n_robots), (t // 50) % 4, np.int8)
-        s, m = step(s, p, cid, actions)
+@pytest.mark.parametrize("controller", sorted(CONTROLLERS))
+@pytest.mark.parametrize("case", sorted(layout.number for layout in LAYOUTS.values()))
+def test_long_run_invariants(controller, case):
+    cfg = tiny_config(f'controller.name="{controller}"', f"run.case={case}", "sensing.sigma_d=0.2", robots=30)
+    spec = CONTROLLERS[controller]
+    session = Session(cfg, 3)
+    p = session.params
+    for t in range(STEPS):
+        actions = None
+        if spec.needs_policy:  # a fixed rotation of modes exercises every mode
+            actions = np.full((session.batch, cfg.n_robots), (t // 50) % 4, np.int8)
+        res = session.step(actions)
         if t % 25 == 0:
-            assert np.isfinite(s.pos).all() and np.isfinite(s.heading).all() and np.isfinite(m).all()
+            s, m, r = res.state, res.metrics, res.readings
+            assert np.isfinite(s.pos).all() and np.isfinite(s.heading).all()
+            assert all(np.isfinite(v).all() for v in m.values())
             assert (s.pos >= p.radius - 1e-9).all() and (s.pos <= p.arena - p.radius + 1e-9).all()
             for b in range(s.batch):
                 assert pdist(s.pos[b]).min() >= 2 * p.radius - TOL
-            assert ((m[:, :3] >= 0) & (m[:, :3] <= 1)).all()
-            assert (m[:, 3:3 + MAX_STATES].sum(axis=1) == s.n_robots).all()
-            r = sense(s, p)
+            for name in ("coverage_a", "coverage_b", "mixing"):
+                assert ((m[name] >= 0) & (m[name] <= 1)).all(), name
+            assert (sum(m[f"n_{state}"] for state in spec.states) == s.n_robots).all()
             assert (r.dist >= 0).all() and (r.aoa >= -np.pi).all() and (r.aoa < np.pi).all()
 
 
 def test_walls_reflect_heading():
-    from helpers import hand_state, noiseless_params
+    from swarmwall.controllers import CRW_ID
 
     p = noiseless_params()
     s = hand_state([[9.895, 5.0], [1.0, 1.0]], [0, 1], headings=[0.0, np.pi / 2])

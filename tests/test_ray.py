@@ -8,7 +8,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from swarmwall.config import load_config
+import helpers
+from helpers import standin_policy, tiny_config
 from swarmwall.experiments.executors import LocalExecutor, RayExecutor
 from swarmwall.experiments.plan import build_plan
 from swarmwall.experiments.runner import Runner
@@ -16,24 +17,18 @@ from swarmwall.experiments.runner import Runner
 ray = pytest.importorskip("ray")
 
 
-def standin_policy(tokens, mask):
-    """Deterministic stand-in for the trained network (see tests/test_experiments.py)."""
-    other = mask & (tokens[..., 2] < 0.5)
-    act = np.where(other.any(axis=-1), 1, np.where(mask.any(axis=-1), 0, 3))
-    return np.where((other & (tokens[..., 0] < 0.3)).any(axis=-1), 2, act).astype(np.int8)
-
-
 @pytest.fixture(scope="module")
 def ray_local():
-    # Workers cannot import this test module, so its functions travel by value.
+    # Workers cannot import the test modules, so their functions travel by value.
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    ray.cloudpickle.register_pickle_by_value(helpers)
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield
     ray.shutdown()
 
 
 def test_ray_matches_local(tmp_path, ray_local):
-    base = load_config(None, ["world.robots_a=6", "world.robots_b=6"])
+    base = tiny_config()
     plan = build_plan(base, controllers=("sm", "rl", "crw"), cases=(3,), timers=(3.0,), reps=5, steps=30,
                       sweep=(5, 10), chunk_reps=2)
     local, remote = tmp_path / "local", tmp_path / "ray"

@@ -13,8 +13,8 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
+from helpers import standin_policy, tiny_config
 from swarmwall.cli import build_app
-from swarmwall.config import load_config
 from swarmwall.experiments.executors import LocalExecutor
 from swarmwall.experiments.plan import build_plan
 from swarmwall.experiments.report import fmt_ci, verdict, write_report
@@ -26,17 +26,11 @@ STEPS = 40
 REPS = 5
 
 
-def standin_policy(tokens, mask):
-    """Deterministic stand-in for the trained network (see tests/test_experiments.py)."""
-    other = mask & (tokens[..., 2] < 0.5)
-    act = np.where(other.any(axis=-1), 1, np.where(mask.any(axis=-1), 0, 3))
-    return np.where((other & (tokens[..., 0] < 0.3)).any(axis=-1), 2, act).astype(np.int8)
-
 
 @pytest.fixture(scope="module")
 def out(tmp_path_factory):
     d = tmp_path_factory.mktemp("repro")
-    base = load_config(None, ["world.robots_a=8", "world.robots_b=8"])
+    base = tiny_config(robots=8)
     plan = build_plan(base, controllers=("sm", "rl", "crw"), cases=(1, 2, 3), reps=REPS, steps=STEPS,
                       sweep=(5, 20), chunk_reps=3)
     Runner(d, plan, policy=standin_policy).run(LocalExecutor())
@@ -149,13 +143,20 @@ def test_verdict_rule():
     assert verdict([None]) == "not measured"
 
 
-def test_figures_never_simulate(out, monkeypatch):
-    import swarmwall.simulation as sim
+def test_no_simulation_guard_catches_every_stepper(no_simulation):
+    from swarmwall.experiments.chunks import simulate_chunk
+    from swarmwall.experiments.plan import Chunk, build_plan
+    from swarmwall.simulation import run
 
-    def boom(*a, **k):
-        raise AssertionError("figures must read stored results only")
+    cfg = tiny_config("run.steps=3")
+    with pytest.raises(AssertionError, match="never simulate"):
+        run(cfg, reps=1)
+    plan = build_plan(cfg, controllers=("sm",), cases=(1,), reps=1, steps=3, sweep=None)
+    with pytest.raises(AssertionError, match="never simulate"):
+        simulate_chunk(plan, Chunk(plan.cells[0], 0, 1), None)
 
-    monkeypatch.setattr(sim, "run", boom)
+
+def test_figures_never_simulate(out, no_simulation):
     res = CliRunner().invoke(build_app(), ["figures", str(out), "--band", "p5-95", "--format", "png",
                                            "--no-report"])
     assert res.exit_code == 0, res.output

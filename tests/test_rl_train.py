@@ -9,18 +9,19 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from helpers import tiny_config  # noqa: E402
 from swarmwall.config import load_config  # noqa: E402
 from swarmwall.rl import checkpoint as ck  # noqa: E402
 from swarmwall.rl.train import epsilon, target_copy_at, train, updates_at  # noqa: E402
 
 # A small world (8 + 8 robots) and short episodes keep every run here to a few seconds.
-SMALL = ["world.robots_a=8", "world.robots_b=8", "rl.episode_steps=100", "rl.buffer_size=3000",
+SMALL = ["rl.episode_steps=100", "rl.buffer_size=3000",
          "rl.learning_starts=100", "rl.batch_size=32", "rl.hidden=32", "rl.target_every=50",
          "rl.eps_steps=300", "rl.eval_every=1000000", "rl.checkpoint_every=1000000", "controller.timer_s=0.5"]
 
 
 def small_cfg(*extra: str):
-    return load_config(None, SMALL + list(extra))
+    return tiny_config(*SMALL, *extra, robots=8)
 
 
 def test_epsilon_schedule_exact():
