@@ -32,9 +32,9 @@ SIZES = (60, 200, 500, 1000, 2000, 5000, 10_000, 20_000)
 
 
 def world(n: int, controller: str, sets: tuple[str, ...] = ()):
-    return load_config(None, [f"world.robots_a={n // 2}", f"world.robots_b={n - n // 2}",
-                              f"world.arena={10.0 * math.sqrt(n / 60.0)}", f'controller.name="{controller}"',
-                              "run.case=3", *sets])
+    return load_config(None, list(sets)).replace(**{
+        "world.robots_a": n // 2, "world.robots_b": n - n // 2, "world.arena": 10.0 * math.sqrt(n / 60.0),
+        "controller.name": controller, "run.case": 3})
 
 
 def time_one(n: int, controller: str = "sm", reps: int = 1, extra: bool = True, repeats: int = 5,

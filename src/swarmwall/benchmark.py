@@ -21,8 +21,8 @@ def time_steps(controller: str, case: int, reps: int, robots_per_swarm: int, ste
     computes only the paper's metrics (coverage, mixing, state counts)."""
     n = 2 * robots_per_swarm
     arena = arena if arena is not None else 10.0 * math.sqrt(n / 60.0)
-    cfg = load_config(None, [f"world.robots_a={robots_per_swarm}", f"world.robots_b={robots_per_swarm}",
-                             f"world.arena={arena}", f"controller.name=\"{controller}\"", f"run.case={case}"])
+    cfg = load_config().replace(**{"world.robots_a": robots_per_swarm, "world.robots_b": robots_per_swarm,
+                                    "world.arena": arena, "controller.name": controller, "run.case": case})
     session = Session(cfg, reps, extra=extra)
     session.step()  # compile / load the cache
     start = session.state

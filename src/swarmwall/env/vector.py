@@ -42,13 +42,13 @@ def env_config(cfg: Config | None = None, case: int | str | None = None, control
                timer_s: float | None = None, robots_a: int | None = None, robots_b: int | None = None,
                overrides: list[str] | None = None) -> Config:
     """``cfg`` (default: the paper's) with the environment keyword arguments applied."""
-    base = (cfg or load_config()).to_dict()
-    sets = list(overrides or [])
-    for key, value in (("run.case", case), ("controller.name", controller), ("controller.timer_s", timer_s),
-                       ("world.robots_a", robots_a), ("world.robots_b", robots_b)):
-        if value is not None:
-            sets.append(f"{key}={value!r}".replace("'", '"'))
-    cfg = validate(apply_overrides(base, sets))
+    cfg = cfg or load_config()
+    if overrides:
+        cfg = validate(apply_overrides(cfg.to_dict(), list(overrides)))
+    changes = {key: value for key, value in (("run.case", case), ("controller.name", controller),
+                                              ("controller.timer_s", timer_s), ("world.robots_a", robots_a),
+                                              ("world.robots_b", robots_b)) if value is not None}
+    cfg = cfg.replace(**changes) if changes else cfg
     get_controller(cfg.controller.name)
     return cfg
 
@@ -141,8 +141,7 @@ class VecEnv:
             self._next_rep = 0
         reps = np.arange(self._next_rep, self._next_rep + self.num_envs, dtype=np.int64)
         self._next_rep += self.num_envs
-        cfg = self.cfg if self.seed == self.cfg.run.seed else self.cfg.model_copy(
-            update={"run": self.cfg.run.model_copy(update={"seed": self.seed})})
+        cfg = self.cfg if self.seed == self.cfg.run.seed else self.cfg.replace(**{"run.seed": self.seed})
         self.session = Session(cfg, reps, self.policy)
         self.episode_step = 0
         return self._obs(), self._info()

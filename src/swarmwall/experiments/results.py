@@ -20,9 +20,9 @@ import pyarrow.parquet as pq
 
 from swarmwall.errors import ExperimentError
 from swarmwall.experiments.plan import Chunk
+from swarmwall.io import MANIFEST, read_manifest
 
 FORMAT = 1
-MANIFEST = "manifest.json"
 CELLS = "cells"
 SNAPSHOT = "snapshot.npz"
 LOCK = ".lock"
@@ -49,12 +49,7 @@ class OutputDir:
         return self.cell_dir(cell_id) / SNAPSHOT
 
     def read_manifest(self) -> dict[str, Any] | None:
-        try:
-            return json.loads(self.manifest_path.read_text())
-        except FileNotFoundError:
-            return None
-        except (OSError, ValueError) as err:
-            raise ExperimentError(f"cannot read {self.manifest_path}: {err}") from None
+        return read_manifest(self.root)
 
     def chunk_meta(self, chunk: Chunk) -> dict[str, Any] | None:
         parquet, meta = self.chunk_paths(chunk)

@@ -40,8 +40,7 @@ class Recorder:
 def rollouts(cfg: Config, policy, case: int, reps: int, steps: int) -> dict:
     out = {}
     for name in ("rl", "sm"):
-        c = cfg.model_copy(update={"controller": cfg.controller.model_copy(update={"name": name}),
-                                   "run": cfg.run.model_copy(update={"case": case, "reps": reps, "steps": steps})})
+        c = cfg.replace(**{"controller.name": name, "run.case": case, "run.reps": reps, "run.steps": steps})
         rec = Recorder(policy, cfg.sensing.k) if name == "rl" else None
         roll = run(c, policy=rec)
         out[name] = (roll, rec)
@@ -63,12 +62,10 @@ def behaviour_figure(cfg: Config, policy, path: Path, cases=(1, 3), reps: int = 
         ax = axes[0, col]
         for name, ls in (("rl", "-"), ("sm", "--")):
             roll = data[name][0]
-            mean = roll.metrics.mean(axis=0) * 100
+            mean = {m: roll.metric(m).mean(axis=0) * 100 for m in ("coverage_a", "coverage_b", "mixing")}
             for metric, colour in (("coverage_a", "tab:orange"), ("coverage_b", "k"), ("mixing", "tab:purple")):
-                ax.plot(mean[:, roll.names.index(metric)], ls=ls, color=colour, lw=1.2,
-                        label=f"{name.upper()} {metric.replace('_', ' ')}")
-            summary[f"case{case}_{name}"] = {m: float(mean[-1, roll.names.index(m)]) for m in
-                                             ("coverage_a", "coverage_b", "mixing")}
+                ax.plot(mean[metric], ls=ls, color=colour, lw=1.2, label=f"{name.upper()} {metric.replace('_', ' ')}")
+            summary[f"case{case}_{name}"] = {m: float(v[-1]) for m, v in mean.items()}
         ax.set_title(f"case {case}: RL (solid) vs SM (dashed), {reps} reps")
         ax.set_xlabel("step")
         ax.set_ylabel("%")
@@ -80,7 +77,7 @@ def behaviour_figure(cfg: Config, policy, path: Path, cases=(1, 3), reps: int = 
             roll = data[name][0]
             for j, metric in enumerate(m for m in roll.names if m.startswith("n_") and m[2:] in
                                         (MODES if name == "rl" else ("moving", "walling", "avoiding"))):
-                share = roll.metrics[:, :, roll.names.index(metric)].mean(axis=0) / n * 100
+                share = roll.metric(metric).mean(axis=0) / n * 100
                 ax.plot(share, ls=ls, color=f"C{j}", lw=1.1, label=f"{name.upper()} {metric[2:]}")
         ax.set_title("robots per mode (RL) / state (SM), %")
         ax.set_xlabel("step")

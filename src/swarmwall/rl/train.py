@@ -1,8 +1,11 @@
 """CTDE DQN for the RL-FSM hybrid: one Q-network shared by every robot, one replay buffer.
 
 Read top to bottom, :func:`train` is the whole algorithm (CleanRL style); the helpers above it are
-small and pure. One training step = one step of the ``num_envs`` training worlds (every free robot
-decides, epsilon-greedy) + one gradient update on a batch from the replay buffer.
+small. One training step = one step of the ``num_envs`` training worlds (a ``simulation.Session``;
+every free robot decides, epsilon-greedy) + one gradient update (:func:`gradient_update`) on a
+batch from the replay buffer. What carries from step to step is a :class:`TrainState` (networks,
+optimizer, replay, generators, counters, curves, the worlds) holding the :class:`OpenTransitions`;
+both pack and unpack themselves, and that is the checkpoint.
 
 Transitions are semi-Markov. A robot only decides when it is free (``timer == 0``); a STANDSTILL
 commits it for the walling timer (longer if moving nestmates keep resetting it), during which it
@@ -39,7 +42,7 @@ from torch.nn import functional as F
 from swarmwall import rng, runtime
 from swarmwall.config import Config
 from swarmwall.controllers.rl import N_ACTIONS
-from swarmwall.io import atomic_write_bytes
+from swarmwall.io import write_csv
 from swarmwall.rl.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, POLICY_FORMAT, POLICY_NAME, VERSION
 from swarmwall.rl.checkpoint import save as save_file
 from swarmwall.rl.network import QNetwork, build_network
@@ -180,10 +183,8 @@ def evaluate_controller(cfg: Config, controller: str, policy: Callable | None) -
     torch thread (exactly reproducible)."""
     out = {}
     for case in cfg.rl.cases:
-        c = cfg.model_copy(update={
-            "controller": cfg.controller.model_copy(update={"name": controller}),
-            "run": cfg.run.model_copy(update={"case": case, "steps": cfg.rl.eval_steps, "reps": cfg.rl.eval_reps}),
-        })
+        c = cfg.replace(**{"controller.name": controller, "run.case": case, "run.steps": cfg.rl.eval_steps,
+                           "run.reps": cfg.rl.eval_reps})
         with runtime.torch_threads(1):
             roll = run(c, policy=policy)
         cov = np.stack([roll.metric("coverage_a")[:, 1:], roll.metric("coverage_b")[:, 1:]], axis=-1).mean(axis=-1)
@@ -199,18 +200,16 @@ CHECK = {"case": 3, "reps": 2, "steps": 200}
 def reproduction_check(cfg: Config, policy: Callable) -> dict:
     """A short, exactly reproducible evaluation recorded in a policy's manifest (a test replays it):
     CHECK's case, replications 0..reps-1, seed ``run.seed``; final and mean metrics as float64."""
-    c = cfg.model_copy(update={
-        "controller": cfg.controller.model_copy(update={"name": "rl"}),
-        "run": cfg.run.model_copy(update={"case": CHECK["case"], "steps": CHECK["steps"], "reps": CHECK["reps"]}),
-    })
+    c = cfg.replace(**{"controller.name": "rl", "run.case": CHECK["case"], "run.steps": CHECK["steps"],
+                       "run.reps": CHECK["reps"]})
     with runtime.torch_threads(1):
         roll = run(c, policy=policy)
-    m = roll.metrics
     out = {"case": CHECK["case"], "reps": list(range(CHECK["reps"])), "steps": CHECK["steps"], "seed": cfg.run.seed,
            "timer_s": cfg.controller.timer_s}
-    for j, name in enumerate(roll.names):
-        out[f"{name}_final"] = [float(x) for x in m[:, -1, j]]
-        out[f"{name}_mean"] = float(m[:, 1:, j].mean())
+    for name in roll.names:
+        values = roll.metric(name)
+        out[f"{name}_final"] = [float(x) for x in values[:, -1]]
+        out[f"{name}_mean"] = float(values[:, 1:].mean())
     return out
 
 
@@ -380,7 +379,7 @@ class TrainState:
 
 def training_config(cfg: Config) -> Config:
     """``cfg`` with the RL controller (the training worlds always run the hybrid)."""
-    return cfg.model_copy(update={"controller": cfg.controller.model_copy(update={"name": "rl"})})
+    return cfg.replace(**{"controller.name": "rl"})
 
 
 def gradient_update(ts: TrainState, rl_cfg) -> float:
@@ -417,24 +416,12 @@ def policy_payload(cfg: Config, net: QNetwork, step: int) -> dict:
             "heads": cfg.rl.heads, "dropout": cfg.rl.dropout, "steps": int(step), "config": cfg.digest()}
 
 
-def write_curve(out: Path, rows: list[dict], name: str) -> None:
-    if not rows:
-        return
-    cols = list(rows[0])
-    lines = [",".join(cols)] + [",".join(_fmt(r[c]) for c in cols) for r in rows]
-    atomic_write_bytes(out / name, ("\n".join(lines) + "\n").encode())
-
-
-def _fmt(v) -> str:
-    return repr(float(v)) if isinstance(v, float) else str(v)
-
-
 def save_checkpoint(out: Path, cfg: Config, ts: TrainState, wall_s: float) -> None:
     """The checkpoint, the current policy and both curves, each written atomically."""
     save_file(out / CHECKPOINT_NAME, ts.pack(cfg, wall_s))
     save_file(out / POLICY_NAME, policy_payload(cfg, ts.net, ts.step))
-    write_curve(out, ts.curve, CURVE_NAME)
-    write_curve(out, ts.evals, EVAL_NAME)
+    write_csv(out / CURVE_NAME, ts.curve)
+    write_csv(out / EVAL_NAME, ts.evals)
 
 
 def train(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | None = None,

@@ -22,8 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmwall.config import Config, ConfigError, apply_overrides, validate
+from swarmwall.config import Config, ConfigError
 from swarmwall.controllers import CONTROLLERS, get_controller
+from swarmwall.errors import SwarmwallError
 from swarmwall.io import atomic_write_bytes
 from swarmwall.viz.scene import DrawOptions, LiveWorld, Scene, png_bytes
 from swarmwall.world.layouts import LAYOUTS, LayoutError
@@ -36,7 +37,7 @@ HELP = ("space pause | . step | r reset | n new seed | +/- speed | 1-5 case | c 
         "h hulls | s sensing | p screenshot | q quit")
 
 
-class PolicyUnavailable(RuntimeError):
+class PolicyUnavailable(SwarmwallError, RuntimeError):
     """The RL controller was asked for but its policy cannot be loaded."""
 
 
@@ -159,10 +160,7 @@ class Viewer:
     # --- state changes --------------------------------------------------------------------------
     def _reconfigure(self, **sets: object) -> None:
         """Switch to a config with ``section.key`` values changed; keeps the old world on failure."""
-        def toml(v: object) -> str:
-            return f'"{v}"' if isinstance(v, str) else str(v)
-
-        cfg = validate(apply_overrides(self.cfg.to_dict(), [f"{k}={toml(v)}" for k, v in sets.items()]))
+        cfg = self.cfg.replace(**sets)
         try:
             world = load_world(cfg)
         except PolicyUnavailable as err:
