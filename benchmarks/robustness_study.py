@@ -16,7 +16,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from swarmwall.experiments.sweep import sweep_figure
+from swarmwall.experiments.param_sweep import param_sweep_figure
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEPS = {
@@ -52,7 +52,7 @@ def main() -> None:
             print(f"rl sweep of {param} failed (no policy?); the figure leaves rl out", file=sys.stderr)
         table = pa.concat_tables(tables)
         pq.write_table(table, out / f"{name}_all.parquet")
-        sweep_figure(table, figs / f"robustness_{name}.png", METRICS)
+        param_sweep_figure(table, figs / f"robustness_{name}.png", METRICS)
         print(f"{param}: figure {figs / f'robustness_{name}.png'}")
 
 

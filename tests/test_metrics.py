@@ -12,7 +12,6 @@ from shapely.geometry import MultiPoint, Polygon
 from swarmwall.metrics.hull import (
     clip_convex,
     convex_hull,
-    hull_metrics_batch,
     make_scratch,
     polygon_area,
     scratch_rows,
@@ -37,10 +36,10 @@ def as_pts(points):
 
 def hull_np(pts):
     n = pts.shape[0]
-    idx = np.arange(n, dtype=np.int64)
+    buf = pts.copy()
     out = np.empty((n + 1, 2))
-    m = convex_hull(pts, idx, n, out)
-    return m, out[:m].copy(), idx
+    m = convex_hull(buf, n, out)
+    return m, out[:m].copy(), buf
 
 
 def ref_hull(pts):
@@ -72,9 +71,9 @@ def metrics(pos, swarm):
 def test_hull_matches_references(points):
     pts = as_pts(points)
     n = pts.shape[0]
-    m, hull, idx = hull_np(pts)
-    # idx is permuted, never changed as a set.
-    assert sorted(idx.tolist()) == list(range(n))
+    m, hull, buf = hull_np(pts)
+    # the points are sorted in place, never changed as a multiset.
+    assert sorted(map(tuple, buf.tolist())) == sorted(map(tuple, pts.tolist())) and buf.shape[0] == n
     area = polygon_area(hull, m)
     ref = ref_hull(pts)
     assert close(area, ref.area), (area, ref.area)
@@ -130,11 +129,11 @@ def test_hull_vertices_match_scipy_exact_coordinates(points):
         assert (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]) > 0.0
 
 
-def test_hull_uses_only_selected_indices():
-    pts = np.array([[0, 0], [10, 0], [10, 10], [0, 10], [5, 5], [6, 5], [5, 6]], dtype=np.float64)
-    idx = np.array([4, 5, 6, 0, 0, 0, 0], dtype=np.int64)  # entries past n are ignored
+def test_hull_uses_only_the_first_n_points():
+    # rows past n are ignored
+    pts = np.array([[5, 5], [6, 5], [5, 6], [0, 0], [10, 0], [10, 10], [0, 10]], dtype=np.float64)
     out = np.empty((8, 2))
-    m = convex_hull(pts, idx, 3, out)
+    m = convex_hull(pts, 3, out)
     assert m == 3
     assert polygon_area(out, m) == pytest.approx(0.5)
 
@@ -274,19 +273,18 @@ def test_scratch_too_small_raises():
         swarm_hull_metrics(pos, np.zeros(5, dtype=np.int8), ARENA, np.empty((scratch_rows(5) - 1, 2)))
 
 
-def test_scratch_is_reusable_and_batch_agrees():
+def test_scratch_is_reusable():
     rng = np.random.default_rng(7)
     n = 80  # > insertion-sort threshold: exercises heapsort
     pos = rng.uniform(0, 10, (6, n, 2))
     pos[2] = np.round(pos[2])  # duplicates and collinear points
     swarm = (np.arange(n) % 2).astype(np.int8)
-    batch = hull_metrics_batch(pos, swarm, ARENA)
-    assert batch.shape == (6, 3)
+    fresh = [swarm_hull_metrics(pos[b], swarm, ARENA, make_scratch(n)) for b in range(6)]
     sc = make_scratch(n)
     sc[:] = np.nan  # garbage in the workspace must not matter
     for b in range(6):
         single = swarm_hull_metrics(pos[b], swarm, ARENA, sc)
-        assert tuple(batch[b]) == single
+        assert fresh[b] == single
         ha, hb = ref_hull(pos[b][swarm == 0]), ref_hull(pos[b][swarm == 1])
         assert close(single[0], ha.area / ARENA) and close(single[1], hb.area / ARENA)
         inter = ha.intersection(hb).area

@@ -76,11 +76,27 @@ def test_permutation_invariance():
         assert torch.allclose(net(tok, mask), net(tok_p, mask_p), atol=1e-5)
 
 
+def textbook_forward(net, tokens, mask):
+    """The textbook form of the network (nn.MultiheadAttention on every token, then the masked
+    mean), to check the fused ``forward`` against."""
+    k = tokens.shape[-2]
+    x, m = tokens.reshape(-1, k, 3), mask.reshape(-1, k).bool()
+    h = net._embed(x, m)
+    alone = ~m.any(dim=1)
+    # A row with no key at all would give NaN softmax weights; let such rows attend over their
+    # (zero) padding instead: their output is discarded by the pool below anyway.
+    key_pad = ~m & ~alone[:, None]
+    a, _ = net.attn(h, h, h, key_padding_mask=key_pad, need_weights=False)
+    w = m.to(a.dtype)
+    pooled = (a * w[..., None]).sum(dim=1) / w.sum(dim=1, keepdim=True).clamp(min=1.0)
+    return net.head(pooled).reshape(*tokens.shape[:-2], -1)
+
+
 def test_fast_forward_equals_textbook_attention():
     net = make_net().eval()
     tok, mask = batch(200)
     with torch.no_grad():
-        assert torch.allclose(net(tok, mask), net.forward_reference(tok, mask), atol=1e-5)
+        assert torch.allclose(net(tok, mask), textbook_forward(net, tok, mask), atol=1e-5)
 
 
 def test_eval_mode_is_deterministic_and_train_mode_is_not():

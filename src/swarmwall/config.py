@@ -173,6 +173,15 @@ class Config(_Section):
     def to_dict(self) -> dict[str, Any]:
         return self.model_dump(mode="json")
 
+    def replace(self, **changes: Any) -> Config:
+        """A validated copy with dotted keys set, e.g. ``cfg.replace(**{"run.case": 3,
+        "controller.name": "sm"})``: the one way to derive a config from another. An unknown key
+        or a bad value is a :class:`ConfigError` naming the key."""
+        data = self.to_dict()
+        for path, value in changes.items():
+            _set_path(data, path, value)
+        return validate(data)
+
     def digest(self) -> str:
         """A stable text of the whole config, for comparing runs."""
         return json.dumps(self.to_dict(), sort_keys=True)
@@ -186,6 +195,22 @@ def _parse_value(text: str) -> Any:
         return text
 
 
+def _set_path(data: dict[str, Any], path: str, value: Any) -> None:
+    """Set ``data[a][b]...[z] = value`` for ``path`` "a.b...z" of existing sections; ConfigError
+    (naming the key) when a section is unknown or the path is malformed."""
+    keys = [k.strip() for k in path.strip().split(".")]
+    if len(keys) < 2 or not all(keys):
+        raise ConfigError(f"invalid config key {path!r}: expected section.key")
+    node = data
+    for depth, k in enumerate(keys[:-1]):
+        if k not in node:
+            node[k] = {}  # left to validation, which names the unknown key
+        node = node[k]
+        if not isinstance(node, dict):
+            raise ConfigError(f"invalid config: {'.'.join(keys[:depth + 1])} is not a section")
+    node[keys[-1]] = value
+
+
 def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
     """Apply ``section.key=value`` overrides to a nested dict (a copy is returned)."""
     data = json.loads(json.dumps(data))
@@ -193,15 +218,7 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
         if "=" not in item:
             raise ConfigError(f"--set expects section.key=value, got {item!r}")
         path, _, raw = item.partition("=")
-        keys = [k.strip() for k in path.strip().split(".")]
-        if len(keys) < 2 or not all(keys):
-            raise ConfigError(f"--set expects section.key=value, got {item!r}")
-        node = data
-        for k in keys[:-1]:
-            node = node.setdefault(k, {})
-            if not isinstance(node, dict):
-                raise ConfigError(f"--set {path}: {k!r} is not a section")
-        node[keys[-1]] = _parse_value(raw.strip())
+        _set_path(data, path, _parse_value(raw.strip()))
     return data
 
 

@@ -48,16 +48,9 @@ def guarded(fn: Callable[..., Any]) -> Callable[..., Any]:
 def build_config(config: Path | None, overrides: list[str] | None, **fields: Any) -> Config:
     """Load ``config`` with ``--set`` overrides, then the command's own options
     (``section__key=value``; None means "not given")."""
-    extra = [f"{k.replace('__', '.')}={_toml(v)}" for k, v in fields.items() if v is not None]
-    return load_config(config, list(overrides or []) + extra)
-
-
-def _toml(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    return str(v)
+    cfg = load_config(config, list(overrides or []))
+    given = {k.replace("__", "."): v for k, v in fields.items() if v is not None}
+    return cfg.replace(**given) if given else cfg
 
 
 def ensure_writable_dir(path: Path) -> Path:

@@ -89,7 +89,7 @@ def register(app: typer.Typer) -> None:
         with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       TimeRemainingColumn(), console=console, transient=True) as bar:
             for name in ("rl", "sm"):
-                c = cfg.model_copy(update={"controller": cfg.controller.model_copy(update={"name": name})})
+                c = cfg.replace(**{"controller.name": name})
                 task = bar.add_task(f"{name} case {cfg.run.case}", total=cfg.run.steps)
                 t0 = time.perf_counter()
                 rolls[name] = run(c, policy=pol if name == "rl" else None, progress=lambda k, t=task: bar.advance(t, k))

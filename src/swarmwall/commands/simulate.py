@@ -17,7 +17,7 @@ from swarmwall.controllers import get_controller
 from swarmwall.experiments.store import metrics_table
 from swarmwall.io import git_commit, versions, write_json, write_npz, write_table
 from swarmwall.simulation import Rollout, run
-from swarmwall.viz.draw import snapshot_figure
+from swarmwall.viz.draw import frames_figure
 
 SUMMARY_STEPS = (0, 100, 300, 1000, 5000)
 
@@ -78,15 +78,24 @@ def register(app: typer.Typer) -> None:
         with Progress(*columns, console=console, transient=True) as bar:
             task = bar.add_task(f"{cfg.controller.name} case {cfg.run.case}", total=cfg.run.steps)
             # positions are always kept for the snapshot; only written when asked
-            roll = run(cfg, save_every=save_every, progress=lambda k: bar.advance(task, k))
+            roll = run(cfg, policy=_policy(cfg), save_every=save_every, progress=lambda k: bar.advance(task, k))
         wall = time.perf_counter() - t0
         write_rollout(out, cfg, roll, wall, save_positions)
         first = roll.positions[0, 0]
         last = roll.positions[0, -1]
-        snapshot_figure([(f"step {int(roll.frames[0])}", first), (f"step {int(roll.frames[-1])}", last)],
+        frames_figure([(f"step {int(roll.frames[0])}", first), (f"step {int(roll.frames[-1])}", last)],
                         roll.swarm, cfg.world.arena, cfg.world.radius, out / "snapshot.png")
         agent_steps = roll.metrics.shape[0] * cfg.run.steps * cfg.n_robots
         title = (f"{cfg.controller.name}, case {cfg.run.case}, timer {cfg.controller.timer_s:g} s, "
                  f"{roll.metrics.shape[0]} reps (mean)")
         console.print(summary_table(roll, title))
         console.print(f"{agent_steps / wall / 1e6:.2f} M agent-steps/s, {wall:.1f} s; results in {out}")
+
+
+def _policy(cfg):
+    """The RL policy when the controller needs one (torch is imported only then)."""
+    if not get_controller(cfg.controller.name).needs_policy:
+        return None
+    from swarmwall.rl.policy import policy_for
+
+    return policy_for(cfg)

@@ -12,8 +12,14 @@ from rich.console import Console
 from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, ensure_writable_dir, guarded
 from swarmwall.commands.reproduce import RichProgress, _csv, make_executor
 from swarmwall.experiments import runner as _runner
+from swarmwall.experiments.param_sweep import (
+    build_param_sweep_plan,
+    param_sweep_figure,
+    parse_values,
+    summarize,
+    summary_markdown,
+)
 from swarmwall.experiments.plan import ExperimentError
-from swarmwall.experiments.sweep import build_sweep_plan, parse_values, summarize, summary_markdown, sweep_figure
 
 DEFAULT_CONTROLLERS = "sm,crw,potential,minimal"
 
@@ -45,7 +51,7 @@ def register(app: typer.Typer) -> None:
         then write summary.parquet, summary.md and sweep.png (each metric against the value)."""
         base = build_config(config, set_, run__seed=seed, controller__policy=policy)
         try:
-            plan = build_sweep_plan(base, param, parse_values(values),
+            plan = build_param_sweep_plan(base, param, parse_values(values),
                                     controllers=_csv(controllers, str, "controllers"),
                                     cases=_csv(cases, int, "cases"), reps=reps, steps=steps,
                                     chunk_reps=chunk_reps)
@@ -64,7 +70,7 @@ def register(app: typer.Typer) -> None:
                                             f"{plan.cells[0].steps} steps per cell; mean ± std over "
                                             f"replications of each one's mean over the last "
                                             f"{base.metrics.settle_tail:.0%} of the run.\n\n{md}")
-            fig = sweep_figure(table, out / "sweep.png")
+            fig = param_sweep_figure(table, out / "sweep.png")
             typer.echo(md)
             console.print(f"results in {out}: summary.parquet, summary.md, {fig.name}")
         except ExperimentError as err:

@@ -96,10 +96,9 @@ def register(app: typer.Typer) -> None:
             ckpt = load(resume / CHECKPOINT_NAME if resume.is_dir() else resume, CHECKPOINT_FORMAT)
             import json
 
-            data = json.loads(ckpt["config"])
+            cfg = validate(json.loads(ckpt["config"]))
             if steps is not None:
-                data["rl"]["total_steps"] = steps
-            cfg = validate(data)
+                cfg = cfg.replace(**{"rl.total_steps": steps})
             if int(ckpt["counters"]["step"]) > cfg.rl.total_steps:
                 raise UserError(f"the checkpoint is at step {int(ckpt['counters']['step'])}, past --steps {steps}")
             out = out or (resume if resume.is_dir() else resume.parent)

@@ -1,43 +1,32 @@
-"""Controller registry: names -> kernel ids and state names.
+"""Controller registry: name -> :class:`~swarmwall.controllers.spec.ControllerSpec`.
 
-Each controller module defines its state (or mode) codes and a numba ``decide`` function; the step
-kernel (``world.step``) dispatches on the integer id below. State codes index the per-state robot
-counts stored with the metrics, named ``n_<state>``.
+Each controller module defines its state (or mode) codes, a numba ``decide`` function and its
+``SPEC`` (kernel id, state names and marks, whether it needs a policy, its config section). Adding
+a controller is its module plus one entry in ``_MODULES`` below, and a dispatch branch on its id in
+the step kernel (``world.step``; numba cannot call through a table of functions). State codes index
+the per-state robot counts stored with the metrics, named ``n_<state>``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 from swarmwall.controllers import crw, minimal, potential, rl, sm
+from swarmwall.controllers.spec import ControllerSpec
 from swarmwall.errors import UnknownControllerError
 
-CRW_ID = 0
-SM_ID = 1
-RL_ID = 2
-POTENTIAL_ID = 3
-MINIMAL_ID = 4
-MAX_STATES = 4
+_MODULES = (sm, rl, crw, potential, minimal)
 
+CONTROLLERS: dict[str, ControllerSpec] = {m.SPEC.name: m.SPEC for m in _MODULES}
 
-@dataclass(frozen=True)
-class ControllerSpec:
-    name: str
-    id: int
-    states: tuple[str, ...]
-    needs_policy: bool
-    description: str
+CRW_ID = crw.SPEC.id
+SM_ID = sm.SPEC.id
+RL_ID = rl.SPEC.id
+POTENTIAL_ID = potential.SPEC.id
+MINIMAL_ID = minimal.SPEC.id
+# Columns of per-state counts in the kernels' metrics array: the most states of any controller.
+MAX_STATES = max(len(s.states) for s in CONTROLLERS.values())
 
-
-CONTROLLERS: dict[str, ControllerSpec] = {
-    "sm": ControllerSpec("sm", SM_ID, sm.STATES, False, "the paper's finite-state-machine walling controller"),
-    "rl": ControllerSpec("rl", RL_ID, rl.STATES, True, "the paper's RL-FSM hybrid (DQN picks the mode)"),
-    "crw": ControllerSpec("crw", CRW_ID, crw.STATES, False, "correlated random walk, never walls (reference)"),
-    "potential": ControllerSpec("potential", POTENTIAL_ID, potential.STATES, False,
-                                "differential potentials, double integrators (Santos et al. 2014 baseline)"),
-    "minimal": ControllerSpec("minimal", MINIMAL_ID, minimal.STATES, False,
-                              "ternary line-of-sight sensor to wheel speeds (Mitrano et al. 2019 baseline)"),
-}
+if len({s.id for s in CONTROLLERS.values()}) != len(CONTROLLERS):
+    raise RuntimeError("two controllers share a kernel id")
 
 
 def get_controller(name: str) -> ControllerSpec:
@@ -46,3 +35,7 @@ def get_controller(name: str) -> ControllerSpec:
     except KeyError:
         raise UnknownControllerError(
             f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})") from None
+
+
+__all__ = ["CONTROLLERS", "ControllerSpec", "UnknownControllerError", "get_controller", "MAX_STATES",
+           "CRW_ID", "SM_ID", "RL_ID", "POTENTIAL_ID", "MINIMAL_ID"]

@@ -6,9 +6,12 @@ import numpy as np
 from numba import njit
 
 from swarmwall.controllers.behaviours import collision_heading, crw_heading
+from swarmwall.controllers.spec import ControllerSpec
 
 MOVING = 0
 STATES = ("moving",)
+SPEC = ControllerSpec("crw", 0, STATES, (None,), needs_policy=False,
+                      description="correlated random walk, never walls (reference)")
 
 
 @njit(cache=True, error_model="numpy")

@@ -14,10 +14,14 @@ from __future__ import annotations
 
 from numba import njit
 
+from swarmwall.controllers.spec import EXTRA, ControllerSpec
+
 NOTHING = 0
 KIN = 1
 NON_KIN = 2
 STATES = ("nothing", "kin", "non_kin")
+SPEC = ControllerSpec("minimal", 4, STATES, EXTRA[:3], needs_policy=False, section="minimal",
+                      description="ternary line-of-sight sensor to wheel speeds (Mitrano et al. 2019 baseline)")
 
 
 @njit(cache=True, error_model="numpy")

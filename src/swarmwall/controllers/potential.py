@@ -20,8 +20,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from swarmwall.controllers.spec import ControllerSpec
+
 MOVING = 0
 STATES = ("moving",)
+SPEC = ControllerSpec("potential", 3, STATES, (None,), needs_policy=False, section="potential",
+                      description="differential potentials, double integrators (Santos et al. 2014 baseline)")
 
 
 @njit(cache=True, error_model="numpy")

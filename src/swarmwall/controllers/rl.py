@@ -20,6 +20,7 @@ from swarmwall.controllers.behaviours import (
     collision_heading,
     crw_heading,
 )
+from swarmwall.controllers.spec import AWAY_OTHER, AWAY_SAME, STILL, ControllerSpec
 
 AVOID_NESTMATE = 0
 AVOID_NON_NESTMATE = 1
@@ -27,6 +28,8 @@ STANDSTILL = 2
 RANDOM_WALK = 3
 MODES = ("avoid_nestmate", "avoid_non_nestmate", "standstill", "random_walk")
 STATES = MODES
+SPEC = ControllerSpec("rl", 2, STATES, (AWAY_SAME, AWAY_OTHER, STILL, None), needs_policy=True,
+                      description="the paper's RL-FSM hybrid (DQN picks the mode)")
 N_ACTIONS = 4
 
 

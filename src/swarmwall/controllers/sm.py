@@ -19,11 +19,14 @@ from swarmwall.controllers.behaviours import (
     collision_heading,
     crw_heading,
 )
+from swarmwall.controllers.spec import AWAY_OTHER, STILL, ControllerSpec
 
 MOVING = 0
 WALLING = 1
 AVOIDING = 2
 STATES = ("moving", "walling", "avoiding")
+SPEC = ControllerSpec("sm", 1, STATES, (None, STILL, AWAY_OTHER), needs_policy=False,
+                      description="the paper's finite-state-machine walling controller")
 
 
 @njit(cache=True, error_model="numpy")

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from swarmwall.config import Config, validate
+from swarmwall.config import Config
 from swarmwall.errors import ExperimentError
 
 GRID = "grid"
@@ -64,12 +64,10 @@ class Cell:
 
     def config(self, base: Config) -> Config:
         """``base`` with this cell's fields overridden (validated like any config)."""
-        data = base.to_dict()
-        data["controller"]["name"] = self.controller
-        data["controller"]["timer_s"] = float(self.timer_s)
-        data["run"].update(case=self.case, reps=self.reps, steps=self.steps, seed=self.seed)
-        data["world"].update(robots_a=self.robots_a, robots_b=self.robots_b)
-        return validate(data)
+        return base.replace(**{
+            "controller.name": self.controller, "controller.timer_s": float(self.timer_s),
+            "run.case": self.case, "run.reps": self.reps, "run.steps": self.steps, "run.seed": self.seed,
+            "world.robots_a": self.robots_a, "world.robots_b": self.robots_b})
 
     def labels(self) -> dict[str, Any]:
         """The label columns stored with every row of this cell."""
@@ -128,12 +126,6 @@ class Plan:
 
     def all_chunks(self) -> list[Chunk]:
         return [ch for cell in self.cells for ch in self.chunks(cell)]
-
-    def cell(self, cell_id: str) -> Cell:
-        for c in self.cells:
-            if c.id == cell_id:
-                return c
-        raise KeyError(cell_id)
 
     def snapshot_frames(self, steps: int) -> tuple[int, ...]:
         """The snapshot steps of a cell of ``steps`` steps (a later one than the run is clipped)."""

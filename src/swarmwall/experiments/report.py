@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import base64
 import datetime as _dt
-import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,13 +24,13 @@ from typing import Any
 
 import numpy as np
 
+from swarmwall.errors import ExperimentError
+from swarmwall.experiments.analysis import HULL, LABELS, complete_cells, find_cell, load_manifest
 from swarmwall.experiments.plan import GRID, SWEEP, Cell
-from swarmwall.experiments.runner import ExperimentError, cell_array
+from swarmwall.experiments.results import cell_array
 from swarmwall.io import atomic_write_bytes, write_json
-from swarmwall.metrics.settling import _settling_rows, bootstrap_mean_ci
+from swarmwall.metrics.settling import bootstrap_mean_ci, settled_level, settling_rows
 
-HULL = ["coverage_a", "coverage_b", "mixing"]
-LABEL = {"coverage_a": "coverage A", "coverage_b": "coverage B", "mixing": "mixing"}
 SUMMARY_STEPS = (300, 1000, 5000)
 LEVEL = 0.95
 SMALL_SWARM = 15  # the paper's threshold: "fewer than 15 robots per swarm"
@@ -86,15 +85,11 @@ class Data:
     def __init__(self, out: Path, manifest: dict[str, Any], cells: list[Cell]):
         self.out = out
         self.manifest = manifest
-        self.cells = [c for c in cells if manifest["cells"].get(c.id, {}).get("complete")]
+        self.cells = complete_cells(manifest, cells)
         self._cache: dict[str, tuple[np.ndarray, np.ndarray]] = {}
 
     def find(self, kind: str, controller: str, case: int, timer: float | None = None) -> Cell | None:
-        for c in self.cells:
-            if c.kind == kind and c.controller == controller and c.case == case and (
-                    timer is None or math.isclose(c.timer_s, timer)):
-                return c
-        return None
+        return find_cell(self.cells, kind, controller, case, timer)
 
     def values(self, cell: Cell) -> tuple[np.ndarray, np.ndarray]:
         """(reps (R,), hull metrics (R, T + 1, 3) as fractions)."""
@@ -148,13 +143,13 @@ def system_settling(vals: np.ndarray, tol: float, tail: float, n_boot: int, seed
     boots = np.zeros(len(idx), np.int64)
     for k in range(3):
         means = counts @ vals[:, :, k] / r
-        boots = np.maximum(boots, _settling_rows(means, tol, tail))
+        boots = np.maximum(boots, settling_rows(means, tol, tail))
     return point, boots
 
 
 def per_metric_settling(vals: np.ndarray, tol: float, tail: float) -> list[int]:
     """Settling step of the replication-mean curve of each of coverage A, coverage B, mixing."""
-    return [int(_settling_rows(vals[:, :, k].mean(axis=0)[None], tol, tail)[0]) for k in range(3)]
+    return [int(settling_rows(vals[:, :, k].mean(axis=0)[None], tol, tail)[0]) for k in range(3)]
 
 
 def _m(label: str, value: float, lo: float, hi: float, unit: str) -> dict[str, Any]:
@@ -182,7 +177,7 @@ def claim_settling(data: Data, timers: list[float], tol: float, tail: float, n_b
             each = per_metric_settling(vals, tol, tail)
             m = _m(f"{name} settling, timer {timer:g} s", point, lo, hi, "steps")
             m["per_metric"] = dict(zip(HULL, each, strict=True))
-            m["note"] = "per metric: " + ", ".join(f"{LABEL[h]} {v}" for h, v in zip(HULL, each, strict=True))
+            m["note"] = "per metric: " + ", ".join(f"{LABELS[h]} {v}" for h, v in zip(HULL, each, strict=True))
             cl.measured.append(m)
         cl.conditions.append(Condition(f"RL settles in < 250 steps (timer {timer:g} s)",
                                        None if "RL" not in res else res["RL"][2] < 250))
@@ -245,7 +240,7 @@ def claim_small_swarms(data: Data, tail: float, n_boot: int, seed: int) -> Claim
             if c.kind != SWEEP or c.controller != ctrl:
                 continue
             _, vals = data.values(c)
-            level = _settled(vals[:, :, 2], tail)
+            level = settled_level(vals[:, :, 2], tail)
             data.drop(c)
             if min(c.robots_a, c.robots_b) < SMALL_SWARM:
                 small.append(level)
@@ -273,12 +268,6 @@ def claim_small_swarms(data: Data, tail: float, n_boot: int, seed: int) -> Claim
         cl.conditions.append(Condition(f"{name}: every small-swarm cell above the median other cell",
                                        bool(min(small_cells) > float(np.median(other_cells)))))
     return cl
-
-
-def _settled(x: np.ndarray, tail: float) -> np.ndarray:
-    """Per replication the mean of the last ``ceil(tail * T)`` of the T steps of ``x`` (R, T + 1)."""
-    n = max(1, math.ceil(tail * (x.shape[1] - 1)))
-    return x[:, -n:].mean(axis=1)
 
 
 def claim_timer_case2(data: Data, n_boot: int, seed: int) -> Claim:
@@ -367,8 +356,6 @@ def case_summary(data: Data, cases: list[int], n_boot: int, seed: int) -> list[d
 
 def compute(out: Path, n_boot: int = 1000, seed: int = 0) -> dict[str, Any]:
     """Every number of the report, as a JSON-able dict."""
-    from swarmwall.viz.figures import load_manifest
-
     out = Path(out)
     manifest, cells = load_manifest(out)
     data = Data(out, manifest, cells)
@@ -540,8 +527,6 @@ def render_html(markdown: str, out: Path) -> str:
 
 def write_report(out: Path, n_boot: int = 1000, seed: int = 0) -> Path:
     """Write ``report.json``, ``report.md`` and ``report.html`` into ``out``; return the .md path."""
-    from swarmwall.viz.figures import load_manifest
-
     out = Path(out)
     rep = compute(out, n_boot, seed)
     manifest, _ = load_manifest(out)

@@ -23,7 +23,7 @@ every Sutherland-Hodgman pass adds at most one vertex, so ``N + 8`` rows leave r
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 # Below this many points insertion sort beats heapsort; above it heapsort keeps the sort O(n log n)
 # for the 100-robot swarms of the size sweep.
@@ -43,51 +43,6 @@ def _less(ax, ay, bx, by):
 # ---------------------------------------------------------------------------------------------
 # Sorting: exact lexicographic (x, then y) order. Equal keys are identical points, so stability
 # does not matter and duplicates are harmless.
-
-
-@njit(cache=True)
-def _sift_idx(pts, idx, start, end):
-    root = start
-    while True:
-        child = 2 * root + 1
-        if child >= end:
-            return
-        c = idx[child]
-        if child + 1 < end:
-            d = idx[child + 1]
-            if _less(pts[c, 0], pts[c, 1], pts[d, 0], pts[d, 1]):
-                child += 1
-                c = d
-        r = idx[root]
-        if _less(pts[r, 0], pts[r, 1], pts[c, 0], pts[c, 1]):
-            idx[root] = c
-            idx[child] = r
-            root = child
-        else:
-            return
-
-
-@njit(cache=True)
-def _sort_idx(pts, idx, n):
-    """Sort ``idx[:n]`` in place so that ``pts[idx[:n]]`` is lexicographically ascending."""
-    if n <= _INSERTION_MAX:
-        for i in range(1, n):
-            k = idx[i]
-            kx = pts[k, 0]
-            ky = pts[k, 1]
-            j = i - 1
-            while j >= 0 and _less(kx, ky, pts[idx[j], 0], pts[idx[j], 1]):
-                idx[j + 1] = idx[j]
-                j -= 1
-            idx[j + 1] = k
-        return
-    for start in range(n // 2 - 1, -1, -1):
-        _sift_idx(pts, idx, start, n)
-    for end in range(n - 1, 0, -1):
-        t = idx[0]
-        idx[0] = idx[end]
-        idx[end] = t
-        _sift_idx(pts, idx, 0, end)
 
 
 @njit(cache=True)
@@ -184,17 +139,14 @@ def _chain_rows(buf, n, out):
 
 
 @njit(cache=True)
-def convex_hull(pts, idx, n, out):
-    """Convex hull of the points ``pts[idx[:n]]`` (Andrew's monotone chain).
+def convex_hull(buf, n, out):
+    """Convex hull of the points ``buf[:n]`` (Andrew's monotone chain).
 
     Parameters
     ----------
-    pts : (N, 2) float64
-        All positions.
-    idx : (>= n,) int64
-        Indices into ``pts`` of the points to use (first ``n`` entries). **Side effect:** ``idx[:n]``
-        is permuted in place into lexicographic (x, then y) order of the points; it is the only
-        sort workspace, so no other scratch is needed. The set of indices is unchanged.
+    buf : (>= n, 2) float64
+        The points. **Side effect:** ``buf[:n]`` is sorted in place into lexicographic (x, then y)
+        order; it is the only sort workspace. Rows past ``n`` are not read.
     n : int
         Number of points to use.
     out : (>= n + 1, 2) float64
@@ -206,34 +158,8 @@ def convex_hull(pts, idx, n, out):
         Number of hull vertices: 0 (no points), 1 (all identical), 2 (all collinear: the two
         extreme points) or >= 3 (collinear points on edges are dropped).
     """
-    if n == 0:
-        return 0
-    _sort_idx(pts, idx, n)
-    if n == 1:
-        out[0, 0] = pts[idx[0], 0]
-        out[0, 1] = pts[idx[0], 1]
-        return 1
-    k = 0
-    for i in range(n):
-        px = pts[idx[i], 0]
-        py = pts[idx[i], 1]
-        while k >= 2 and _cross(out[k - 2, 0], out[k - 2, 1], out[k - 1, 0], out[k - 1, 1], px, py) <= 0.0:
-            k -= 1
-        out[k, 0] = px
-        out[k, 1] = py
-        k += 1
-    lower = k + 1
-    for i in range(n - 2, -1, -1):
-        px = pts[idx[i], 0]
-        py = pts[idx[i], 1]
-        while (
-            k >= lower and _cross(out[k - 2, 0], out[k - 2, 1], out[k - 1, 0], out[k - 1, 1], px, py) <= 0.0
-        ):
-            k -= 1
-        out[k, 0] = px
-        out[k, 1] = py
-        k += 1
-    return _finish(out, k)
+    _sort_rows(buf, n)
+    return _chain_rows(buf, n, out)
 
 
 @njit(cache=True)
@@ -400,29 +326,3 @@ def swarm_hull_metrics(pos, swarm, arena_area, scratch):
     union = aa + ab - inter
     mixing = inter / union if union > 0.0 else 0.0
     return aa / arena_area, ab / arena_area, mixing
-
-
-@njit(parallel=True, cache=True)
-def hull_metrics_batch(pos, swarm, arena_area):
-    """:func:`swarm_hull_metrics` over a batch.
-
-    Parameters
-    ----------
-    pos : (B, N, 2) float64
-    swarm : (N,) int8, shared by the whole batch (0 = A, 1 = B)
-    arena_area : float
-
-    Returns
-    -------
-    (B, 3) float64 : columns coverage A, coverage B, mixing ratio (fractions, not percent).
-    """
-    nb = pos.shape[0]
-    res = np.empty((nb, 3), dtype=np.float64)
-    rows = scratch_rows(pos.shape[1])
-    for b in prange(nb):
-        sc = np.empty((rows, 2), dtype=np.float64)
-        ca, cb, mx = swarm_hull_metrics(pos[b], swarm, arena_area, sc)
-        res[b, 0] = ca
-        res[b, 1] = cb
-        res[b, 2] = mx
-    return res

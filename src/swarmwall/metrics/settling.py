@@ -1,8 +1,14 @@
 """Settling time of metric curves and bootstrap confidence intervals (MODEL.md, "Metrics").
 
-Settling time (ours): on a curve of T values (fractions in [0, 1]), let L be the mean of its last
-``ceil(tail * T)`` values; the settling time is the first index t such that every value from t on is
-within ``tol`` of L. It is computed on the replication-mean curve, because per-run hull metrics
+Curves are stored as a run stores them: T + 1 values, at steps 0..T, where step 0 is the initial
+layout and steps 1..T are the run. The index of a value is its step.
+
+Settled level (the one definition, docs/model.md): the mean of the last ``ceil(tail * T)`` steps of
+the run, at least one; step 0 never counts (it is the layout, not a step of the run), so for
+``tail = 1`` the settled level is the mean over steps 1..T.
+
+Settling time (ours): the first step t such that every value from t on is within ``tol`` of the
+settled level L. It is computed on the replication-mean curve, because per-run hull metrics
 fluctuate by more than the band; the bootstrap resamples replications (rows) with replacement.
 
 This is analysis code, not simulation, so numpy's ``Generator(PCG64(seed))`` is the randomness.
@@ -26,17 +32,25 @@ def _check_level(level: float) -> None:
         raise ValueError(f"level must be in (0, 1), got {level}")
 
 
-def _tail_len(t_len: int, tail: float) -> int:
+def tail_steps(n_steps: int, tail: float) -> int:
+    """Steps of the settled tail of a run of ``n_steps`` steps: ``ceil(tail * n_steps)``, at least 1."""
     if not 0.0 < tail <= 1.0:
         raise ValueError(f"tail must be in (0, 1], got {tail}")
-    return max(1, math.ceil(tail * t_len))
+    return max(1, math.ceil(tail * n_steps))
 
 
-def _settling_rows(curves: np.ndarray, tol: float, tail: float) -> np.ndarray:
-    """Settling time of each row of ``curves`` (R, T); int64 (R,)."""
-    _, t_len = curves.shape
-    n_tail = _tail_len(t_len, tail)
-    level = curves[:, t_len - n_tail :].mean(axis=1, keepdims=True)
+def settled_level(values: np.ndarray, tail: float, axis: int = 1) -> np.ndarray:
+    """The settled level: mean of the last ``tail_steps(T, tail)`` steps along ``axis``, which holds
+    the T + 1 steps 0..T (step 0 never counts). ``values`` (..., T + 1, ...) -> that axis removed."""
+    v = np.asarray(values, dtype=np.float64)
+    n = tail_steps(v.shape[axis] - 1, tail)
+    return np.take(v, np.arange(v.shape[axis] - n, v.shape[axis]), axis=axis).mean(axis=axis)
+
+
+def settling_rows(curves: np.ndarray, tol: float, tail: float) -> np.ndarray:
+    """Settling time of each row of ``curves`` (R, T + 1), steps 0..T; int64 (R,)."""
+    t_len = curves.shape[1]
+    level = settled_level(curves, tail)[:, None]
     outside = np.abs(curves - level) > tol + _SLACK
     # One past the last step outside the band; 0 when no step is outside.
     last_out = t_len - 1 - np.argmax(outside[:, ::-1], axis=1)
@@ -48,25 +62,25 @@ def settling_time(curve, tol: float = 0.02, tail: float = 0.1) -> int:
 
     Parameters
     ----------
-    curve : (T,) array_like of float
-        Metric over steps, as a fraction in [0, 1].
+    curve : (T + 1,) array_like of float
+        Metric at steps 0..T, as a fraction in [0, 1].
     tol : float
         Half-width of the band, a fraction (0.02 = 2 percentage points).
     tail : float
-        Fraction of the run whose mean is the settled level L (``ceil(tail * T)`` values, at least 1).
+        Fraction of the run whose mean is the settled level L (:func:`settled_level`).
 
     Returns
     -------
     int
-        The first 0-based index t with ``|curve[s] - L| <= tol`` for all ``s >= t``: 0 if the whole
-        curve is in the band, T if even the last value is outside it (never settles).
+        The first step t with ``|curve[s] - L| <= tol`` for all ``s >= t``: 0 if the whole curve is
+        in the band, T + 1 if even the last value is outside it (never settles).
     """
     c = np.asarray(curve, dtype=np.float64)
     if c.ndim != 1 or c.size == 0:
         raise ValueError("curve must be a non-empty 1-D array")
     if not np.all(np.isfinite(c)):
         raise ValueError("curve contains non-finite values")
-    return int(_settling_rows(c[None, :], tol, tail)[0])
+    return int(settling_rows(c[None, :], tol, tail)[0])
 
 
 def settling_time_ci(
@@ -76,8 +90,8 @@ def settling_time_ci(
 
     Parameters
     ----------
-    curves : (R, T) array_like of float
-        One curve per replication (fractions in [0, 1]).
+    curves : (R, T + 1) array_like of float
+        One curve per replication, steps 0..T (fractions in [0, 1]).
     tol, tail : float
         As in :func:`settling_time`.
     n_boot : int
@@ -111,7 +125,7 @@ def settling_time_ci(
     if n_boot < 1:
         raise ValueError("n_boot must be >= 1")
     n_rep = c.shape[0]
-    point = int(_settling_rows(c.mean(axis=0, keepdims=True), tol, tail)[0])
+    point = int(settling_rows(c.mean(axis=0, keepdims=True), tol, tail)[0])
     rng = np.random.Generator(np.random.PCG64(seed))
     boots = np.empty(n_boot, dtype=np.int64)
     for start in range(0, n_boot, _CHUNK):
@@ -122,7 +136,7 @@ def settling_time_ci(
         flat = (draw + n_rep * np.arange(nb)[:, None]).ravel()
         counts = np.bincount(flat, minlength=nb * n_rep).reshape(nb, n_rep).astype(np.float64)
         means = (counts @ c) / n_rep
-        boots[start : start + nb] = _settling_rows(means, tol, tail)
+        boots[start : start + nb] = settling_rows(means, tol, tail)
     alpha = (1.0 - level) / 2.0
     lo, hi = np.quantile(boots, [alpha, 1.0 - alpha])
     return point, float(lo), float(hi)

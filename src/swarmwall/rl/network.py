@@ -88,10 +88,10 @@ class QNetwork(nn.Module):
         The pool is a weighted sum over queries of the attention output, and the value and output
         projections are affine, so both commute with it: pooled = W_o (W_v (sum_k beta_k h_k) + b_v)
         + b_o with beta_k = mean over present queries of the attention weight on key k. This is the
-        same function as nn.MultiheadAttention followed by the pool (``forward_reference``; a test
-        compares them) with the V and output projections done once per robot instead of once per
-        token, which halves the cost of an update. ``qk_dtype`` (inference only) runs the per-token
-        Q/K projection in that dtype, e.g. bfloat16.
+        same function as nn.MultiheadAttention followed by the pool (the textbook form in
+        tests/test_rl_network.py; a test compares them) with the V and output projections done once
+        per robot instead of once per token, which halves the cost of an update. ``qk_dtype``
+        (inference only) runs the per-token Q/K projection in that dtype, e.g. bfloat16.
         """
         mm, k, hid = h.shape
         nh = self.heads
@@ -109,7 +109,7 @@ class QNetwork(nn.Module):
         scores = (q @ kk.transpose(-1, -2)) * (d ** -0.5)  # (M, nh, Kq, Kk)
         key_pad = ~m & (count > 0)  # alone rows attend over their zero padding (weights unused)
         scores = scores.masked_fill(key_pad[:, None, None, :], float("-inf"))
-        # By hand: torch.softmax over a last dimension of 7 is 3x slower on CPU than these ops.
+        # By hand: cheaper on CPU than torch.softmax over a last dimension of 7 (docs/benchmarks.md).
         e = (scores - scores.amax(dim=-1, keepdim=True)).exp()
         att = e / e.sum(dim=-1, keepdim=True)
         qw = present / count.clamp(min=1.0)  # (M, Kq): weight of each query in the mean pool
@@ -121,19 +121,6 @@ class QNetwork(nn.Module):
         pooled = F.linear(v.reshape(mm, hid), self.attn.out_proj.weight) + self.attn.out_proj.bias * any_
         return self.head(pooled)
 
-    def forward_reference(self, tokens: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """The textbook form (nn.MultiheadAttention on every token, then the masked mean); slower,
-        kept to check ``forward`` against."""
-        x, m, lead = _flatten(tokens, mask)
-        h = self._embed(x, m)
-        alone = ~m.any(dim=1)
-        # A row with no key at all would give NaN softmax weights; let such rows attend over their
-        # (zero) padding instead: their output is discarded by the pool below anyway.
-        key_pad = ~m & ~alone[:, None]
-        a, _ = self.attn(h, h, h, key_padding_mask=key_pad, need_weights=False)
-        w = m.to(a.dtype)
-        pooled = (a * w[..., None]).sum(dim=1) / w.sum(dim=1, keepdim=True).clamp(min=1.0)
-        return self.head(pooled).reshape(*lead, -1)
 
 
 def _flatten(tokens: torch.Tensor, mask: torch.Tensor):

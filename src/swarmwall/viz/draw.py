@@ -12,10 +12,10 @@ SWARM_NAMES = ("A", "B")
 
 def hull_polygon(points: np.ndarray) -> np.ndarray:
     """Convex hull vertices (m, 2), counter-clockwise, of ``points`` (n, 2); empty if degenerate."""
-    pts = np.ascontiguousarray(points, dtype=np.float64)
+    pts = np.array(points, dtype=np.float64, order="C")  # a copy: convex_hull sorts it in place
     n = len(pts)
     out = np.empty((n + 1, 2))
-    m = convex_hull(pts, np.arange(n, dtype=np.int64), n, out) if n else 0
+    m = convex_hull(pts, n, out) if n else 0
     return out[:m] if m >= 3 else np.empty((0, 2))
 
 
@@ -43,7 +43,7 @@ def draw_swarms(ax, pos: np.ndarray, swarm: np.ndarray, arena: float, radius: fl
         ax.set_title(title, fontsize=9)
 
 
-def snapshot_figure(frames: list[tuple[str, np.ndarray]], swarm: np.ndarray, arena: float, radius: float,
+def frames_figure(frames: list[tuple[str, np.ndarray]], swarm: np.ndarray, arena: float, radius: float,
                     path) -> None:
     """One row of panels, one per (title, positions (N, 2)), saved to ``path``."""
     import matplotlib

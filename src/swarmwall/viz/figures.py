@@ -5,8 +5,8 @@ Every figure is saved as PNG (200 dpi) and PDF, sized for a 3.5 in journal colum
 - ``panels_case<k>``: rows SM / RL, columns timer 0 / 3 s; coverage A, coverage B and mixing (%)
   over steps, mean line and a band over replications (min-max, or 5-95 percentiles).
 - ``snapshots``: rows initial / SM at step 1000 / RL at step 1000, columns cases 1-5 (replication 0).
-- ``sweep_heatmaps``: coverage A, coverage B and mixing over (robots A, robots B), settled level
-  (mean of the last ``metrics.settle_tail`` of the run), averaged over the sweep's runs.
+- ``sweep_heatmaps``: the swarm-size sweep, coverage A, coverage B and mixing over (robots A, robots
+  B), settled level (``metrics.settling.settled_level``), averaged over the sweep's runs.
 - ``baseline_mixing``: mixing over steps per case, every controller and the non-walling ``crw``.
 """
 
@@ -17,12 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
+from swarmwall.errors import ExperimentError
+from swarmwall.experiments.analysis import HULL, LABELS, complete_cells, find_cell, load_manifest, sweep_levels
 from swarmwall.experiments.plan import GRID, SWEEP, Cell
-from swarmwall.experiments.runner import ExperimentError, OutputDir, cell_array, read_snapshot
+from swarmwall.experiments.results import cell_array, read_snapshot
 from swarmwall.viz.draw import COLOURS, draw_swarms
 
-HULL = ["coverage_a", "coverage_b", "mixing"]
-LABELS = {"coverage_a": "coverage A", "coverage_b": "coverage B", "mixing": "mixing"}
 METRIC_COLOURS = {"coverage_a": COLOURS[0], "coverage_b": COLOURS[1], "mixing": "#4e79a7"}
 CTRL_STYLE = {("sm", 0.0): ("#e15759", "-"), ("sm", 3.0): ("#e15759", "--"), ("rl", 0.0): ("#4e79a7", "-"),
               ("rl", 3.0): ("#4e79a7", "--"), ("crw", None): ("#7f7f7f", ":")}
@@ -41,18 +41,6 @@ def _plt():
                          "ytick.labelsize": 6, "legend.fontsize": 6, "axes.linewidth": 0.6,
                          "pdf.fonttype": 42, "ps.fonttype": 42})
     return plt
-
-
-def load_manifest(out: Path) -> tuple[dict, list[Cell]]:
-    manifest = OutputDir(out).read_manifest()
-    if manifest is None:
-        raise ExperimentError(f"{out} holds no manifest.json (not a reproduce output directory)")
-    cells = [Cell(**c) for c in manifest["plan"]["cells"]]
-    return manifest, cells
-
-
-def complete_cells(manifest: dict, cells: list[Cell]) -> list[Cell]:
-    return [c for c in cells if manifest["cells"].get(c.id, {}).get("complete")]
 
 
 def band_of(values: np.ndarray, band: str) -> tuple[np.ndarray, np.ndarray]:
@@ -77,14 +65,6 @@ def _save(fig, path_stem: Path, formats: tuple[str, ...]) -> list[Path]:
     return paths
 
 
-def _find(cells: list[Cell], kind: str, controller: str, case: int, timer: float | None = None) -> Cell | None:
-    for c in cells:
-        if c.kind == kind and c.controller == controller and c.case == case and (
-                timer is None or math.isclose(c.timer_s, timer)):
-            return c
-    return None
-
-
 def panel_figure(out: Path, cells: list[Cell], case: int, band: str, formats: tuple[str, ...],
                  timers: tuple[float, ...] = (0.0, 3.0)) -> list[Path]:
     plt = _plt()
@@ -93,7 +73,7 @@ def panel_figure(out: Path, cells: list[Cell], case: int, band: str, formats: tu
     for i, ctrl in enumerate(ctrls):
         for j, timer in enumerate(timers):
             ax = axes[i][j]
-            cell = _find(cells, GRID, ctrl, case, timer)
+            cell = find_cell(cells, GRID, ctrl, case, timer)
             if cell is None:
                 ax.text(0.5, 0.5, "not run", ha="center", va="center", transform=ax.transAxes, color="0.4")
             else:
@@ -128,7 +108,7 @@ def panel_figure(out: Path, cells: list[Cell], case: int, band: str, formats: tu
     return paths
 
 
-def snapshot_figure(out: Path, cells: list[Cell], cases: list[int], timer: float, arena: float, radius: float,
+def paper_snapshots_figure(out: Path, cells: list[Cell], cases: list[int], timer: float, arena: float, radius: float,
                     formats: tuple[str, ...]) -> list[Path]:
     plt = _plt()
     rows = [("initial", None), ("SM", "sm"), ("RL", "rl")]
@@ -136,10 +116,10 @@ def snapshot_figure(out: Path, cells: list[Cell], cases: list[int], timer: float
                              squeeze=False)
     for j, case in enumerate(cases):
         # The initial layout of replication 0 is the same in every cell of a case (shared seed).
-        first = next((c for c in (_find(cells, GRID, n, case, timer) for n in ("sm", "rl", "crw")) if c), None)
+        first = next((c for c in (find_cell(cells, GRID, n, case, timer) for n in ("sm", "rl", "crw")) if c), None)
         for i, (label, ctrl) in enumerate(rows):
             ax = axes[i][j]
-            cell = first if ctrl is None else _find(cells, GRID, ctrl, case, timer)
+            cell = first if ctrl is None else find_cell(cells, GRID, ctrl, case, timer)
             snap = read_snapshot(out, cell.id) if cell is not None else None
             if snap is None:
                 ax.set_xticks([])
@@ -172,31 +152,7 @@ def snapshot_figure(out: Path, cells: list[Cell], cases: list[int], timer: float
     return paths
 
 
-def sweep_levels(out: Path, cells: list[Cell], controller: str, tail: float
-                 ) -> tuple[list[int], list[int], np.ndarray] | None:
-    """(sizes A, sizes B, levels (len A, len B, 3)) of a controller's sweep: per cell, the mean over
-    runs of the mean over the last ``tail`` of the steps (excluding step 0), as fractions."""
-    sw = [c for c in cells if c.kind == SWEEP and c.controller == controller]
-    if not sw:
-        return None
-    sa = sorted({c.robots_a for c in sw})
-    sb = sorted({c.robots_b for c in sw})
-    grid = np.full((len(sa), len(sb), 3), np.nan)
-    for c in sw:
-        _, vals = cell_array(out, c.id, HULL)
-        grid[sa.index(c.robots_a), sb.index(c.robots_b)] = settled_level(vals, tail).mean(axis=0)
-    return sa, sb, grid
-
-
-def settled_level(vals: np.ndarray, tail: float) -> np.ndarray:
-    """Per replication, the mean of the last ``ceil(tail * T)`` steps of ``vals`` (R, T + 1, M) ->
-    (R, M); step 0 (the layout) is not part of the run's T steps."""
-    t = vals.shape[1] - 1
-    n = max(1, math.ceil(tail * t))
-    return vals[:, -n:].mean(axis=1)
-
-
-def sweep_figure(out: Path, cells: list[Cell], tail: float, formats: tuple[str, ...]) -> list[Path]:
+def size_sweep_figure(out: Path, cells: list[Cell], tail: float, formats: tuple[str, ...]) -> list[Path]:
     plt = _plt()
     ctrls = [c for c in ("sm", "rl") if any(x.kind == SWEEP and x.controller == c for x in cells)]
     if not ctrls:
@@ -308,8 +264,8 @@ def make_figures(out: Path, band: str = "minmax", formats: tuple[str, ...] = FOR
         snap_timer = float(cfg["controller"]["timer_s"])
         if not any(math.isclose(c.timer_s, snap_timer) for c in grid if c.controller != "crw"):
             snap_timer = timers[-1]
-        paths += snapshot_figure(out, grid, cases, snap_timer, cfg["world"]["arena"], cfg["world"]["radius"],
+        paths += paper_snapshots_figure(out, grid, cases, snap_timer, cfg["world"]["arena"], cfg["world"]["radius"],
                                  formats)
         paths += baseline_figure(out, grid, cases, formats)
-    paths += sweep_figure(out, done, float(cfg["metrics"]["settle_tail"]), formats)
+    paths += size_sweep_figure(out, done, float(cfg["metrics"]["settle_tail"]), formats)
     return paths

@@ -1,4 +1,5 @@
-"""The config flattened into the plain tuple the numba kernels take."""
+"""The config flattened into the plain tuple the numba kernels take (no defaults of its own: every
+value comes from the :class:`~swarmwall.config.Config`)."""
 
 from __future__ import annotations
 
@@ -26,26 +27,26 @@ class KernelParams(NamedTuple):
     safe_dist: float
     r_avoid: float
     timer_steps: int
-    # cell lists, metrics and the baseline controllers (issue 6); defaults keep hand-built tuples valid
-    grid_min: int = 128
-    cluster_dist: float = 0.5
-    knn: int = 7
-    contact_tol: float = 0.01
-    stationary_frac: float = 0.1
-    pot_alpha: float = 1.0
-    pot_d_same: float = 0.5
-    pot_d_other: float = 1.5
-    pot_damping: float = 1.0
-    pot_accel: float = 1.0
-    min_beam: float = 0.2617993877991494
-    min_range: float = 3.0
-    min_wheel_base: float = 0.2
-    min_nothing_l: float = -1.0
-    min_nothing_r: float = 1.0 / 3.0
-    min_kin_l: float = 1.0 / 3.0
-    min_kin_r: float = 1.0
-    min_other_l: float = -1.0
-    min_other_r: float = 1.0
+    # cell lists, metrics and the baseline controllers
+    grid_min: int
+    cluster_dist: float
+    knn: int
+    contact_tol: float
+    stationary_frac: float
+    pot_alpha: float
+    pot_d_same: float
+    pot_d_other: float
+    pot_damping: float
+    pot_accel: float
+    min_beam: float
+    min_range: float
+    min_wheel_base: float
+    min_nothing_l: float
+    min_nothing_r: float
+    min_kin_l: float
+    min_kin_r: float
+    min_other_l: float
+    min_other_r: float
 
 
 def kernel_params(cfg: Config) -> KernelParams:

@@ -28,7 +28,7 @@ def wrap_angle(a):
 
 
 # Minimax odd polynomial for atan on [-1, 1] (max error 1.2e-7 rad, ~7e-6 degrees: four orders of
-# magnitude below the 5-degree AoA noise). libm's atan2 was 40% of the sensing time.
+# magnitude below the 5-degree AoA noise), cheaper than libm's atan2 (docs/benchmarks.md).
 _T = (0.99999934, -0.33329856, 0.19946536, -0.13908534, 0.09642004, -0.05590983, 0.02186123, -0.00405405)
 
 

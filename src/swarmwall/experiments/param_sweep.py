@@ -26,10 +26,11 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from swarmwall.config import Config, ConfigError, apply_overrides, validate
+from swarmwall.config import Config, ConfigError
 from swarmwall.experiments.plan import Cell, ExperimentError, Plan
-from swarmwall.experiments.runner import cell_array
+from swarmwall.experiments.results import cell_array
 from swarmwall.io import write_table
+from swarmwall.metrics.settling import settled_level
 
 PARAM = "param"
 # Plan axes of the sweep itself; sweeping them through --param would be ambiguous.
@@ -65,11 +66,8 @@ class ParamCell(Cell):
         return f"{PARAM}-{self.controller}-case{self.case}-{_safe(self.param)}={_safe(_value_text(self.value))}"
 
     def config(self, base: Config) -> Config:
-        data = apply_overrides(base.to_dict(), [])
-        _set(data, self.param, self.value)
-        data["controller"]["name"] = self.controller
-        data["run"].update(case=self.case, reps=self.reps, steps=self.steps, seed=self.seed)
-        return validate(data)
+        return base.replace(**{self.param: self.value, "controller.name": self.controller, "run.case": self.case,
+                               "run.reps": self.reps, "run.steps": self.steps, "run.seed": self.seed})
 
     def labels(self) -> dict[str, Any]:
         lab = super().labels()
@@ -80,14 +78,6 @@ class ParamCell(Cell):
 
 def _numeric(v: Any) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
-
-
-def _set(data: dict[str, Any], path: str, value: Any) -> None:
-    node = data
-    keys = path.split(".")
-    for k in keys[:-1]:
-        node = node[k]
-    node[keys[-1]] = value
 
 
 def check_param(base: Config, path: str) -> None:
@@ -123,7 +113,7 @@ def parse_values(text: str) -> tuple[Any, ...]:
     return items
 
 
-def build_sweep_plan(base: Config, param: str, values: tuple[Any, ...], *, controllers: tuple[str, ...],
+def build_param_sweep_plan(base: Config, param: str, values: tuple[Any, ...], *, controllers: tuple[str, ...],
                      cases: tuple[int, ...], reps: int, steps: int, chunk_reps: int = 25) -> Plan:
     """The plan of a sweep: controllers x cases x values, each ``reps`` replications of ``steps``."""
     from swarmwall.controllers import get_controller
@@ -159,8 +149,7 @@ def summarize(out: Path, plan: Plan) -> pa.Table:
     for cell in plan.cells:
         _, vals = cell_array(out, cell.id, list(SUMMARY_METRICS))
         t1 = vals.shape[1]
-        start = t1 - max(1, math.ceil(tail * t1))  # the tail of metrics.settling
-        per_rep = vals[:, start:].mean(axis=1)
+        per_rep = settled_level(vals, tail)
         for j, name in enumerate(SUMMARY_METRICS):
             col = per_rep[:, j]
             finite = col[np.isfinite(col)]
@@ -199,7 +188,7 @@ def summary_markdown(table: pa.Table, metrics: tuple[str, ...] = ("mixing", "cov
     return "\n".join(lines) + "\n"
 
 
-def sweep_figure(table: pa.Table, path: Path, metrics: tuple[str, ...] = SUMMARY_METRICS) -> Path:
+def param_sweep_figure(table: pa.Table, path: Path, metrics: tuple[str, ...] = SUMMARY_METRICS) -> Path:
     """One panel per metric, the metric against the swept value, a line per controller and case
     (mean over replications, bars one standard deviation)."""
     import matplotlib

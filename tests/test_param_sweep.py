@@ -9,9 +9,9 @@ from typer.testing import CliRunner
 
 from swarmwall.cli import build_app
 from swarmwall.config import load_config
+from swarmwall.experiments.param_sweep import SUMMARY_METRICS, build_param_sweep_plan, parse_values
 from swarmwall.experiments.plan import ExperimentError
-from swarmwall.experiments.runner import cell_array
-from swarmwall.experiments.sweep import SUMMARY_METRICS, build_sweep_plan, parse_values
+from swarmwall.experiments.results import cell_array
 from swarmwall.simulation import run
 
 runner = CliRunner()
@@ -27,8 +27,8 @@ def test_sweep_cells_are_the_direct_simulations_and_resume(tmp_path):
     out = tmp_path / "sw"
     res = invoke(*ARGS, "--out", str(out))
     assert res.exit_code == 0, res.output
-    plan = build_sweep_plan(load_config(), "sensing.p_loss", (0, 0.4), controllers=("crw", "minimal"), cases=(3,),
-                            reps=3, steps=20, chunk_reps=2)
+    plan = build_param_sweep_plan(load_config(), "sensing.p_loss", (0, 0.4), controllers=("crw", "minimal"),
+                                  cases=(3,), reps=3, steps=20, chunk_reps=2)
     assert len(plan.cells) == 4
     for cell in plan.cells:
         cfg = load_config(None, [f'controller.name="{cell.controller}"', "run.case=3", "run.reps=3",
@@ -49,7 +49,8 @@ def test_sweep_cells_are_the_direct_simulations_and_resume(tmp_path):
     i = next(k for k in range(len(table["metric"]))
              if table["metric"][k] == "mixing" and table["controller"][k] == "crw" and table["value"][k] == "0.4")
     _, mix = cell_array(out, plan.cells[1].id, ["mixing"])
-    per_rep = mix[:, 18:, 0].mean(axis=1)  # the last ceil(10% of 21) rows (steps 0..20)
+    # the settled level: the last ceil(10% of the 20 steps) = 2 steps; step 0 (the layout) never counts
+    per_rep = mix[:, 19:, 0].mean(axis=1)
     assert table["mean"][i] == pytest.approx(per_rep.mean())
     assert table["std"][i] == pytest.approx(per_rep.std(ddof=1))
     assert (out / "sweep.png").stat().st_size > 10_000 and "| crw | 3 | 0.4 |" in (out / "summary.md").read_text()
@@ -99,7 +100,7 @@ def test_values_parse_as_toml():
 
 
 def test_sweeping_swarm_sizes_labels_the_cells():
-    plan = build_sweep_plan(load_config(), "world.robots_b", (10, 40), controllers=("sm",), cases=(1,),
+    plan = build_param_sweep_plan(load_config(), "world.robots_b", (10, 40), controllers=("sm",), cases=(1,),
                             reps=1, steps=5)
     assert [c.robots_b for c in plan.cells] == [10, 40]
     assert [c.config(plan.base).world.robots_b for c in plan.cells] == [10, 40]
