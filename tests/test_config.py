@@ -54,3 +54,19 @@ def test_missing_and_broken_files(tmp_path):
     bad.write_text("[world\narena=")
     with pytest.raises(ConfigError, match="not valid TOML"):
         load_config(bad)
+
+
+def test_replace_derives_a_validated_config():
+    base = Config()
+    cfg = base.replace(**{"run.case": 3, "controller.name": "crw", "rl.reward.w_mixing": 2})
+    assert (cfg.run.case, cfg.controller.name, cfg.rl.reward.w_mixing) == (3, "crw", 2.0)
+    assert base.run.case == 1 and base.controller.name == "sm"  # the original is unchanged
+    assert cfg.replace() == cfg and base.replace(**{"run.case": 1}) == base
+
+
+@pytest.mark.parametrize("changes, key", [({"run.cse": 3}, "run.cse"), ({"run.case": 0}, "run.case"),
+                                          ({"nosection.x": 1}, "nosection"), ({"run": 1}, "run"),
+                                          ({"run.case.x": 1}, "run.case"), ({"world.radius": "big"}, "world.radius")])
+def test_replace_names_the_bad_key(changes, key):
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        Config().replace(**changes)

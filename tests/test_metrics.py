@@ -17,7 +17,7 @@ from swarmwall.metrics.hull import (
     scratch_rows,
     swarm_hull_metrics,
 )
-from swarmwall.metrics.settling import bootstrap_mean_ci, settling_time, settling_time_ci
+from swarmwall.metrics.settling import bootstrap_mean_ci, settled_level, settling_time, settling_time_ci
 
 ARENA = 100.0
 HYP = settings(max_examples=80, deadline=None)
@@ -369,3 +369,22 @@ def test_bootstrap_mean_ci():
         bootstrap_mean_ci([])
     with pytest.raises(ValueError):
         bootstrap_mean_ci([1.0, 2.0], level=1.5)
+
+
+def test_settled_level_is_the_tail_of_steps_1_to_T():
+    # steps 0..T with T = 20: step 0 is the layout and never counts
+    x = np.arange(21.0)[None, :].repeat(2, axis=0)
+    assert settled_level(x, 0.1).tolist() == [19.5, 19.5]  # ceil(0.1 * 20) = 2 steps: 19, 20
+    assert settled_level(x, 1.0)[0] == np.arange(1.0, 21.0).mean()  # the whole run, without step 0
+    assert settled_level(np.arange(16.0)[None], 0.1)[0] == 14.5  # T = 15: ceil(1.5) = 2 steps
+    assert settled_level(np.array([[0.3]]), 0.5)[0] == 0.3  # T = 0: the one stored value
+    v = np.stack([x, 2 * x], axis=-1)  # (R, T + 1, M): the step axis is axis 1
+    assert settled_level(v, 0.1).tolist() == [[19.5, 39.0], [19.5, 39.0]]
+
+
+def test_settling_time_measures_against_the_settled_level():
+    # T = 10, tail 0.1: the level is step 10's value alone (0.51); counting step 0 as well
+    # (ceil(0.1 * 11) = 2 values) it would be 0.49, and step 9 would be inside the band
+    curve = np.array([0.0] * 9 + [0.47, 0.51])
+    assert settling_time(curve, tol=0.02, tail=0.1) == 10
+

@@ -20,18 +20,14 @@ def register(app: typer.Typer) -> None:
         report: Annotated[bool, typer.Option("--report/--no-report", help="also write report.md/.html")] = True,
     ) -> None:
         """Draw the figures (and write the report) of DIR from its Parquet files; never simulates."""
-        from swarmwall.experiments.plan import ExperimentError
         from swarmwall.viz.figures import make_figures
 
         if not out.is_dir():
             raise UserError(f"no such directory: {out}")
         fmts = tuple(f.strip() for f in formats.split(",") if f.strip())
-        try:
-            paths = make_figures(out, band=band, formats=fmts)
-            typer.echo(f"{len(paths)} figure files in {out / 'figures'}")
-            if report:
-                from swarmwall.experiments.report import write_report
+        paths = make_figures(out, band=band, formats=fmts)
+        typer.echo(f"{len(paths)} figure files in {out / 'figures'}")
+        if report:
+            from swarmwall.experiments.report import write_report
 
-                typer.echo(f"report: {write_report(out)}")
-        except ExperimentError as err:
-            raise UserError(str(err)) from None
+            typer.echo(f"report: {write_report(out)}")

@@ -31,12 +31,9 @@ def register(app: typer.Typer) -> None:
         set_: SetOpt = None,
     ) -> None:
         """Render a video: frames = steps // every + 1 (steps 0, K, 2K, ...), the panel as in the viewer."""
-        from swarmwall.viz.video import VideoError, check_request, frame_count
+        from swarmwall.viz.video import check_request, frame_count
 
-        try:
-            check_request(out, steps, every, fps, size)
-        except VideoError as err:
-            raise UserError(str(err)) from None
+        check_request(out, steps, every, fps, size)
         cfg = build_config(config, set_, controller__name=controller, run__case=case,
                            controller__timer_s=timer, run__seed=seed, controller__policy=policy)
         from swarmwall.controllers import get_controller

@@ -24,7 +24,6 @@ from swarmwall.experiments.plan import (
     PAPER_CASES,
     PAPER_TIMERS,
     Chunk,
-    ExperimentError,
     Plan,
     build_plan,
     sweep_sizes,
@@ -156,29 +155,26 @@ def register(app: typer.Typer) -> None:
             raise UserError("--sweep-step must be >= 0")
         if band not in ("minmax", "p5-95"):
             raise UserError("--band must be minmax or p5-95")
-        try:
-            plan = build_plan(
-                base, controllers=_csv(controllers, str, "controllers") or DEFAULT_CONTROLLERS,
-                cases=_csv(cases, int, "cases") or PAPER_CASES, timers=_csv(timers, float, "timers") or PAPER_TIMERS,
-                reps=reps, steps=steps, sweep=sweep_sizes(sweep_step) if sweep_step else None,
-                chunk_reps=chunk_reps)
-            ex = make_executor(executor, address, threads, cpus_per_task)
-            ensure_writable_dir(out)
-            console = Console(stderr=True)
-            runner = _runner.Runner(out, plan, force=force)
-            t0 = time.perf_counter()
-            with RichProgress(console) as prog:
-                manifest = runner.run(ex, prog)
-            wall = time.perf_counter() - t0
-            console.print(f"simulated in {wall:.1f} s; results in {out}")
-            for key, secs in sorted(manifest["wall_time_by_kind_controller_s"].items()):
-                console.print(f"  {key:<12} {secs:8.1f} s")
-            if figures:
-                from swarmwall.experiments.report import write_report
-                from swarmwall.viz.figures import make_figures
+        plan = build_plan(
+            base, controllers=_csv(controllers, str, "controllers") or DEFAULT_CONTROLLERS,
+            cases=_csv(cases, int, "cases") or PAPER_CASES, timers=_csv(timers, float, "timers") or PAPER_TIMERS,
+            reps=reps, steps=steps, sweep=sweep_sizes(sweep_step) if sweep_step else None,
+            chunk_reps=chunk_reps)
+        ex = make_executor(executor, address, threads, cpus_per_task)
+        ensure_writable_dir(out)
+        console = Console(stderr=True)
+        runner = _runner.Runner(out, plan, force=force)
+        t0 = time.perf_counter()
+        with RichProgress(console) as prog:
+            manifest = runner.run(ex, prog)
+        wall = time.perf_counter() - t0
+        console.print(f"simulated in {wall:.1f} s; results in {out}")
+        for key, secs in sorted(manifest["wall_time_by_kind_controller_s"].items()):
+            console.print(f"  {key:<12} {secs:8.1f} s")
+        if figures:
+            from swarmwall.experiments.report import write_report
+            from swarmwall.viz.figures import make_figures
 
-                paths = make_figures(out, band=band)
-                rep = write_report(out)
-                console.print(f"{len(paths)} figure files in {out / 'figures'}; report: {rep}")
-        except ExperimentError as err:
-            raise UserError(str(err)) from None
+            paths = make_figures(out, band=band)
+            rep = write_report(out)
+            console.print(f"{len(paths)} figure files in {out / 'figures'}; report: {rep}")

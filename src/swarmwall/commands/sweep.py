@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, ensure_writable_dir, guarded
+from swarmwall.commands.common import ConfigOpt, SetOpt, build_config, ensure_writable_dir, guarded
 from swarmwall.commands.reproduce import RichProgress, _csv, make_executor
 from swarmwall.experiments import runner as _runner
 from swarmwall.experiments.param_sweep import (
@@ -19,7 +19,6 @@ from swarmwall.experiments.param_sweep import (
     summarize,
     summary_markdown,
 )
-from swarmwall.experiments.plan import ExperimentError
 
 DEFAULT_CONTROLLERS = "sm,crw,potential,minimal"
 
@@ -50,28 +49,25 @@ def register(app: typer.Typer) -> None:
         """Sweep PARAM over VALUES for each controller and case into OUT, resumably (like reproduce);
         then write summary.parquet, summary.md and sweep.png (each metric against the value)."""
         base = build_config(config, set_, run__seed=seed, controller__policy=policy)
-        try:
-            plan = build_param_sweep_plan(base, param, parse_values(values),
-                                    controllers=_csv(controllers, str, "controllers"),
-                                    cases=_csv(cases, int, "cases"), reps=reps, steps=steps,
-                                    chunk_reps=chunk_reps)
-            ex = make_executor(executor, address, threads, cpus_per_task)
-            ensure_writable_dir(out)
-            console = Console(stderr=True)
-            runner = _runner.Runner(out, plan, force=force, command="sweep")
-            t0 = time.perf_counter()
-            with RichProgress(console) as prog:
-                manifest = runner.run(ex, prog)
-            console.print(f"simulated in {time.perf_counter() - t0:.1f} s "
-                          f"({sum(manifest['wall_time_by_kind_controller_s'].values()):.1f} s of cells)")
-            table = summarize(out, plan)
-            md = summary_markdown(table)
-            (out / "summary.md").write_text(f"# sweep of {param}\n\n{plan.cells[0].reps} replications x "
-                                            f"{plan.cells[0].steps} steps per cell; mean ± std over "
-                                            f"replications of each one's mean over the last "
-                                            f"{base.metrics.settle_tail:.0%} of the run.\n\n{md}")
-            fig = param_sweep_figure(table, out / "sweep.png")
-            typer.echo(md)
-            console.print(f"results in {out}: summary.parquet, summary.md, {fig.name}")
-        except ExperimentError as err:
-            raise UserError(str(err)) from None
+        plan = build_param_sweep_plan(base, param, parse_values(values),
+                                      controllers=_csv(controllers, str, "controllers"),
+                                      cases=_csv(cases, int, "cases"), reps=reps, steps=steps,
+                                      chunk_reps=chunk_reps)
+        ex = make_executor(executor, address, threads, cpus_per_task)
+        ensure_writable_dir(out)
+        console = Console(stderr=True)
+        runner = _runner.Runner(out, plan, force=force, command="sweep")
+        t0 = time.perf_counter()
+        with RichProgress(console) as prog:
+            manifest = runner.run(ex, prog)
+        console.print(f"simulated in {time.perf_counter() - t0:.1f} s "
+                      f"({sum(manifest['wall_time_by_kind_controller_s'].values()):.1f} s of cells)")
+        table = summarize(out, plan)
+        md = summary_markdown(table)
+        (out / "summary.md").write_text(f"# sweep of {param}\n\n{plan.cells[0].reps} replications x "
+                                        f"{plan.cells[0].steps} steps per cell; mean ± std over "
+                                        f"replications of each one's mean over the last "
+                                        f"{base.metrics.settle_tail:.0%} of the run.\n\n{md}")
+        fig = param_sweep_figure(table, out / "sweep.png")
+        typer.echo(md)
+        console.print(f"results in {out}: summary.parquet, summary.md, {fig.name}")
