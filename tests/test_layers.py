@@ -21,7 +21,7 @@ LAYERS: dict[str, int] = {
     # 1: the parts of a world and what is measured on it
     "swarmwall.world": 1, "swarmwall.controllers": 1, "swarmwall.metrics": 1,
     # 2: the step composition (sense, decide, physics, metrics), the kernels' root
-    "swarmwall.world.step": 2,
+    "swarmwall.world.step": 2, "swarmwall.world.rollout": 2,
     # 3: the stepper
     "swarmwall.simulation": 3,
     # 4: learning and environments
