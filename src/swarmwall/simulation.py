@@ -4,8 +4,8 @@ the benchmarks) drives it; nothing else calls the step kernels.
 
 A session owns what a rollout needs besides the state: the kernel parameters, the controller
 spec, the metric columns it reports (by name), the policy that free robots (``timer == 0``) ask
-when no actions are given, whether the extra metrics are computed, and the thread policy of the
-kernels. ``reset()`` and ``step()`` return a :class:`StepResult` (state, readings, metrics by
+when no actions are given, whether the extra metrics are computed, and the thread rules of
+``runtime``. ``reset()`` and ``step()`` return a :class:`StepResult` (state, readings, metrics by
 name); ``run()`` records a whole rollout into a preallocated (B, T + 1, M) array.
 """
 
@@ -96,7 +96,7 @@ class Session:
 
     Args:
         cfg: the configuration.
-        reps: replication ids (B,) or a count (0..reps-1); default ``cfg.run.reps``.
+        rep_ids: replication ids (B,), or a count n meaning 0..n-1; default ``cfg.run.reps``.
         policy: for controllers that need one (``ControllerSpec.needs_policy``), what free robots ask
             when :meth:`step` gets no actions; ignored (never evaluated) for the others.
         extra: also compute the extra metrics (``metrics.extra``); off, only the paper's metrics and
@@ -110,7 +110,7 @@ class Session:
             ("advance"), for the benchmarks.
     """
 
-    def __init__(self, cfg: Config, reps: np.ndarray | int | None = None, policy: Policy | None = None, *,
+    def __init__(self, cfg: Config, rep_ids: np.ndarray | int | None = None, policy: Policy | None = None, *,
                  extra: bool = True, state: WorldState | None = None):
         self.cfg = cfg
         self.spec = get_controller(cfg.controller.name)
@@ -120,14 +120,14 @@ class Session:
         columns = metric_columns(self.spec.name, extra=self.extra)
         self.names = [n for n, _ in columns]
         self._cols = np.array([j for _, j in columns])
-        self._reps = cfg.run.reps if reps is None else reps
+        self._rep_ids = cfg.run.reps if rep_ids is None else rep_ids
         self.seconds = {"sense": 0.0, "advance": 0.0}
         self.reset(state)
 
     # --- one step at a time ---------------------------------------------------------------------
     def reset(self, state: WorldState | None = None) -> StepResult:
         """Back to the initial layout of the session's replications (or to ``state``)."""
-        self.state = make_state(self.cfg, self._reps) if state is None else state
+        self.state = make_state(self.cfg, self._rep_ids) if state is None else state
         self.readings = sense(self.state, self.params)
         self._row = state_metrics(self.state, self.params)[:, self._cols]
         return self.result

@@ -31,8 +31,7 @@ def compare(cfg: Config, rolls: dict, n_boot: int = N_BOOT) -> list[dict]:
     for name, roll in rolls.items():
         t_last = roll.metrics.shape[1] - 1
         for col, label in METRICS:
-            j = roll.names.index(col)
-            curves = roll.metrics[:, :, j]
+            curves = roll.metric(col)
             for t in [s for s in REPORT_STEPS if s <= t_last]:
                 m, lo, hi = bootstrap_mean_ci(curves[:, t], n_boot=n_boot, seed=cfg.run.seed)
                 rows.append(_row(name, label, f"at step {t}", t, 100 * m, 100 * lo, 100 * hi))

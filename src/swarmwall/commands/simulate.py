@@ -28,8 +28,8 @@ def summary_table(roll: Rollout, title: str) -> Table:
         table.add_column(col, justify="right")
     t_last = roll.metrics.shape[1] - 1
     for t in sorted({s for s in SUMMARY_STEPS if s <= t_last} | {t_last}):
-        m = roll.metrics[:, t, :3].mean(axis=0) * 100
-        table.add_row(str(t), f"{m[0]:.1f}", f"{m[1]:.1f}", f"{m[2]:.1f}")
+        table.add_row(str(t), *(f"{100 * roll.metric(name)[:, t].mean():.1f}"
+                                for name in ("coverage_a", "coverage_b", "mixing")))
     return table
 
 

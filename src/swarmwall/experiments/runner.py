@@ -35,17 +35,7 @@ from swarmwall.experiments.plan import (
     plan_digest,
 )
 from swarmwall.experiments.policy_id import PolicyLoader, default_policy_loader, policy_fingerprint, policy_info
-from swarmwall.experiments.results import (  # noqa: F401 (moving importers)
-    CELLS,
-    FORMAT,
-    LOCK,
-    MANIFEST,
-    SNAPSHOT,
-    OutputDir,
-    cell_array,
-    read_cell,
-    read_snapshot,
-)
+from swarmwall.experiments.results import CELLS, FORMAT, LOCK, MANIFEST, SNAPSHOT, OutputDir
 from swarmwall.io import git_commit, versions, write_json, write_npz, write_table
 from swarmwall.simulation import Policy
 
