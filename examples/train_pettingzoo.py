@@ -22,6 +22,7 @@ import time
 
 import numpy as np
 
+from swarmwall import runtime
 from swarmwall.config import load_config
 from swarmwall.env import make_vec, parallel_env
 
@@ -113,7 +114,7 @@ def main() -> None:
     except ImportError:
         raise SystemExit("error: this example needs stable-baselines3: pip install 'swarmwall[env,examples]'") from None
     torch.manual_seed(args.seed)
-    torch.set_num_threads(1)  # small network: threads only add overhead
+    runtime.set_threads(torch=1)  # small network: threads only add overhead
     cfg = load_config(None, [f"run.case={args.case}"])
     venv = build_adapter()(parallel_env(cfg, max_cycles=args.max_cycles), seed=args.seed)
     n = venv.num_envs

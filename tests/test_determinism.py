@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from helpers import tiny_config
-from swarmwall import rng
+from swarmwall import rng, runtime
 from swarmwall.simulation import run
 
 STEPS = 150
@@ -36,14 +36,10 @@ def test_batch_size_does_not_change_a_replication(reference, batch):
 
 
 def test_thread_count_does_not_change_a_replication(reference):
-    before = numba.get_num_threads()
-    try:
-        for threads in {1, min(2, numba.config.NUMBA_NUM_THREADS)}:
-            numba.set_num_threads(threads)
+    for threads in {1, min(2, numba.config.NUMBA_NUM_THREADS)}:
+        with runtime.threads(numba=threads):
             roll = run(_cfg(), reps=np.arange(0, 100, 9))
-            np.testing.assert_array_equal(roll.final.pos, reference.final.pos[::9])
-    finally:
-        numba.set_num_threads(before)
+        np.testing.assert_array_equal(roll.final.pos, reference.final.pos[::9])
 
 
 def test_another_process_gives_the_same_bits(reference):
