@@ -15,6 +15,7 @@ with warnings.catch_warnings():  # pettingzoo.test loads its example envs throug
     warnings.simplefilter("ignore", DeprecationWarning)
     from pettingzoo.test import parallel_api_test, parallel_seed_test
 
+from helpers import tiny_config  # noqa: E402
 from swarmwall.config import load_config  # noqa: E402
 from swarmwall.controllers import rl  # noqa: E402
 from swarmwall.env import GYM_ID, make_vec, parallel_env  # noqa: E402
@@ -22,8 +23,7 @@ from swarmwall.simulation import run  # noqa: E402
 
 
 def small(**sets):
-    base = ["world.robots_a=12", "world.robots_b=9", "run.case=5"]
-    return load_config(None, base + [f"{k.replace('__', '.')}={v}" for k, v in sets.items()])
+    return tiny_config("run.case=5", *(f"{k.replace('__', '.')}={v}" for k, v in sets.items()), robots=(12, 9))
 
 
 def test_parallel_api():
@@ -84,8 +84,9 @@ def test_vector_env_equals_simulate(controller):
         obs, rew, term, trunc, info = v.step(None)
         assert rew.shape == (3, 21) and rew.dtype == np.float32
         seen.append(info["metrics"])
-    assert v.metric_names == roll.names
-    np.testing.assert_array_equal(np.stack(seen, axis=1), roll.metrics)
+    assert v.metric_names == roll.names == list(seen[0])
+    for name in roll.names:
+        np.testing.assert_array_equal(np.stack([m[name] for m in seen], axis=1), roll.metric(name), err_msg=name)
     np.testing.assert_array_equal(v.state.pos, roll.final.pos)
     assert trunc.all() and not term.any()
     assert obs["tokens"].shape == (3, 21, cfg.sensing.k, 3) and obs["mask"].dtype == bool
@@ -105,7 +106,8 @@ def test_vector_env_rl_equals_simulate_with_a_fixed_policy():
     for _ in range(40):
         obs, _, _, _, info = v.step(policy(obs["tokens"], obs["mask"]))  # the caller decides
         seen.append(info["metrics"])
-    np.testing.assert_array_equal(np.stack(seen, axis=1), roll.metrics)
+    for name in roll.names:
+        np.testing.assert_array_equal(np.stack([m[name] for m in seen], axis=1), roll.metric(name), err_msg=name)
     v2 = make_vec(2, cfg, max_steps=100, policy=policy)  # or the env asks the policy
     v2.reset()
     for _ in range(40):

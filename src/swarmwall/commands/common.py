@@ -10,7 +10,8 @@ from typing import Annotated, Any
 
 import typer
 
-from swarmwall.config import Config, ConfigError, load_config
+from swarmwall.config import Config, load_config
+from swarmwall.errors import SwarmwallError, UserError
 
 EXIT_USAGE = 2
 
@@ -19,10 +20,6 @@ SetOpt = Annotated[list[str] | None, typer.Option("--set", "-s", help="override,
 PrecisionOpt = Annotated[str | None, typer.Option(
     help="RL policy arithmetic: auto (default: fused kernels, bfloat16 Q/K on CPUs with AMX), fp32 (the exact "
          "fp32 torch network, for exact comparisons) or bf16")]
-
-
-class UserError(Exception):
-    """An error caused by the user's input or environment: printed as one line, exit code 2."""
 
 
 def fail(message: str) -> None:
@@ -35,12 +32,9 @@ def guarded(fn: Callable[..., Any]) -> Callable[..., Any]:
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        from swarmwall.controllers import UnknownControllerError
-        from swarmwall.world.layouts import LayoutError
-
         try:
             return fn(*args, **kwargs)
-        except (UserError, ConfigError, LayoutError, UnknownControllerError) as err:
+        except SwarmwallError as err:
             fail(str(err))
         except PermissionError as err:
             fail(f"permission denied: {err.filename or err}")
@@ -57,16 +51,9 @@ def guarded(fn: Callable[..., Any]) -> Callable[..., Any]:
 def build_config(config: Path | None, overrides: list[str] | None, **fields: Any) -> Config:
     """Load ``config`` with ``--set`` overrides, then the command's own options
     (``section__key=value``; None means "not given")."""
-    extra = [f"{k.replace('__', '.')}={_toml(v)}" for k, v in fields.items() if v is not None]
-    return load_config(config, list(overrides or []) + extra)
-
-
-def _toml(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    return str(v)
+    cfg = load_config(config, list(overrides or []))
+    given = {k.replace("__", "."): v for k, v in fields.items() if v is not None}
+    return cfg.replace(**given) if given else cfg
 
 
 def ensure_writable_dir(path: Path) -> Path:

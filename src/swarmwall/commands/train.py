@@ -24,7 +24,7 @@ def curve_figure(curve: list[dict], evals: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from swarmwall.experiments.store import atomic_write_bytes
+    from swarmwall.io import atomic_write_bytes
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
     steps = np.array([r["step"] for r in curve])
@@ -81,7 +81,7 @@ def register(app: typer.Typer) -> None:
         from rich.console import Console
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-        from swarmwall.experiments.store import git_commit, versions, write_json
+        from swarmwall.io import git_commit, versions, write_json
         from swarmwall.rl.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, load
         from swarmwall.rl.train import train as run_training
 
@@ -96,10 +96,9 @@ def register(app: typer.Typer) -> None:
             ckpt = load(resume / CHECKPOINT_NAME if resume.is_dir() else resume, CHECKPOINT_FORMAT)
             import json
 
-            data = json.loads(ckpt["config"])
+            cfg = validate(json.loads(ckpt["config"]))
             if steps is not None:
-                data["rl"]["total_steps"] = steps
-            cfg = validate(data)
+                cfg = cfg.replace(**{"rl.total_steps": steps})
             if int(ckpt["counters"]["step"]) > cfg.rl.total_steps:
                 raise UserError(f"the checkpoint is at step {int(ckpt['counters']['step'])}, past --steps {steps}")
             out = out or (resume if resume.is_dir() else resume.parent)

@@ -29,6 +29,7 @@ import numba
 import numpy as np
 from numba import prange
 
+from swarmwall import runtime
 from swarmwall.rl import require_torch
 
 torch = require_torch()
@@ -307,9 +308,7 @@ class FusedPolicy:
         _embed_present(x, m, offsets, f["w_e"], f["b_e"], h, h.view(np.uint32), h16)
         empty32 = np.empty((0, 2 * self._hid), np.float32)
         empty16 = np.empty((0, 2 * self._hid), np.uint16)
-        old = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
+        with runtime.torch_threads():
             if v == 0:
                 qk32, qk16 = np.zeros((1, 2 * self._hid), np.float32), empty16
             elif bf16:
@@ -317,8 +316,6 @@ class FusedPolicy:
                 qk32, qk16 = empty32, prod.view(torch.int16).numpy().view(np.uint16)
             else:
                 qk32, qk16 = (torch.from_numpy(h) @ self._w_qk).numpy(), empty16
-        finally:
-            torch.set_num_threads(old)
         out = np.empty((m.shape[0], f["b_head"].shape[0]), np.float32)
         _attend(offsets, h, qk32, qk16, f["b_q"], self._a_t, f["c"], f["b_head"], self._heads, out,
                 64 * numba.get_num_threads())

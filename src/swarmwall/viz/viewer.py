@@ -22,10 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmwall.config import Config, ConfigError, apply_overrides, validate
+from swarmwall.config import Config, ConfigError
 from swarmwall.controllers import CONTROLLERS, get_controller
-from swarmwall.experiments.store import atomic_write_bytes
-from swarmwall.simulation import resolve_policy
+from swarmwall.errors import SwarmwallError
+from swarmwall.io import atomic_write_bytes
 from swarmwall.viz.scene import DrawOptions, LiveWorld, Scene, png_bytes
 from swarmwall.world.layouts import LAYOUTS, LayoutError
 
@@ -37,7 +37,7 @@ HELP = ("space pause | . step | r reset | n new seed | +/- speed | 1-5 case | c 
         "h hulls | s sensing | p screenshot | q quit")
 
 
-class PolicyUnavailable(RuntimeError):
+class PolicyUnavailable(SwarmwallError, RuntimeError):
     """The RL controller was asked for but its policy cannot be loaded."""
 
 
@@ -47,12 +47,19 @@ def load_world(cfg: Config) -> LiveWorld:
     policy = None
     if get_controller(cfg.controller.name).needs_policy:
         try:
-            policy = resolve_policy(cfg, None)
+            policy = resolve_policy(cfg)
         except ImportError as err:
             raise PolicyUnavailable(f"the RL policy is not available ({err}); use --controller sm or crw") from None
         except Exception as err:  # noqa: BLE001 - whatever the loader raises, the viewer keeps running
             raise PolicyUnavailable(f"cannot load the RL policy: {err}") from None
     return LiveWorld(cfg, policy=policy)
+
+
+def resolve_policy(cfg: Config):
+    """The policy of ``cfg.controller.policy`` (None: the shipped one); torch is imported here."""
+    from swarmwall.rl.policy import policy_for
+
+    return policy_for(cfg)
 
 
 @dataclass
@@ -153,10 +160,7 @@ class Viewer:
     # --- state changes --------------------------------------------------------------------------
     def _reconfigure(self, **sets: object) -> None:
         """Switch to a config with ``section.key`` values changed; keeps the old world on failure."""
-        def toml(v: object) -> str:
-            return f'"{v}"' if isinstance(v, str) else str(v)
-
-        cfg = validate(apply_overrides(self.cfg.to_dict(), [f"{k}={toml(v)}" for k, v in sets.items()]))
+        cfg = self.cfg.replace(**sets)
         try:
             world = load_world(cfg)
         except PolicyUnavailable as err:
