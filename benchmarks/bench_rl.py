@@ -14,7 +14,12 @@ run (``swarmwall.benchmark.time_steps``). Agreement: the greedy actions of every
 the fp32 torch network's own forward on the observations of the torch_fp32 rollouts, with the
 fp32 Q-gap (best minus second best) of the disagreements and its quantiles over all observations.
 
-Training: ``rl.benchmark.train_rate``, steps/s of the paper config after the warm-up.
+Training: ``rl.benchmark.train_rate``, steps/s of the paper config after the warm-up; and
+``update_variants``: the pieces of a training step timed side by side on a replay buffer of
+recorded rollout observations (batch 64 x 7 tokens, one torch thread): the gradient update as
+``rl.train.gradient_update`` does it, with the target network's forward in the folded form
+(``policy._fold``), with the forwards under bfloat16 autocast, and under ``torch.compile``; and
+the acting forward of 60 robots (the network's own eval forward vs. refolding + the fused path).
 """
 
 from __future__ import annotations
@@ -139,6 +144,110 @@ def inference(policy_path, sim_steps: int, onnx: bool) -> dict:
     return res
 
 
+def update_variants(repeats: int = 300, compile_: bool = True) -> dict:
+    """Milliseconds per gradient update (median of ``repeats``) of each variant, and per acting
+    forward of 60 robots; see the module docstring."""
+    import statistics
+    import time
+
+    from swarmwall.config import load_config
+    from swarmwall.rl import train as T
+    from swarmwall.rl.policy import _fold, _folded_q
+
+    cfg = load_config(None, [])
+    ts = T.TrainState.fresh(cfg)
+    obs = np.load(Path(__file__).resolve().parents[1] / "tests" / "fixtures" / "rl_observations.npz")
+    tok, mask = obs["tokens"], obs["mask"]
+    n = len(tok) - 1
+    rng = np.random.default_rng(0)
+    ts.replay.add(tok[:n], mask[:n], rng.integers(0, 4, n), rng.normal(0, 1, n).astype(np.float32),
+                  tok[1:], mask[1:], np.full(n, 0.99, np.float32))
+    rl = cfg.rl
+
+    def folded_target_loss(net, target, batch, folded):
+        with torch.no_grad():
+            next_q = _folded_q(folded, batch["next_obs"], batch["next_mask"]).max(dim=1).values
+            td_target = batch["reward"] + batch["discount"] * next_q
+        q = net(batch["obs"], batch["mask"]).gather(1, batch["action"][:, None]).squeeze(1)
+        return torch.nn.functional.smooth_l1_loss(q, td_target)
+
+    def update(loss_fn):
+        batch = ts.replay.sample(rl.batch_size, ts.gen_sample)
+        ts.net.train()
+        loss = loss_fn(batch)
+        ts.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(ts.net.parameters(), rl.grad_clip)
+        ts.opt.step()
+
+    folded = _fold(ts.target.eval(), torch.float32)
+    variants = {
+        "baseline": lambda b: T.td_loss(ts.net, ts.target, b),
+        "target_folded": lambda b: folded_target_loss(ts.net, ts.target, b, folded),
+    }
+
+    def autocast_loss(b):
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            return T.td_loss(ts.net, ts.target, b).float()
+
+    variants["autocast_bf16"] = autocast_loss
+    if compile_:
+        try:
+            compiled = torch.compile(T.td_loss, dynamic=True)
+            variants["torch_compile"] = lambda b: compiled(ts.net, ts.target, b)
+        except Exception as err:
+            print(f"torch.compile skipped: {err}")
+    res = {}
+    with torch.inference_mode(False), torch.enable_grad():
+        torch.set_num_threads(1)
+        for name, fn in variants.items():
+            try:
+                t_first = time.perf_counter()
+                update(fn)
+                first = time.perf_counter() - t_first
+                for _ in range(20):
+                    update(fn)
+                times = []
+                for _ in range(repeats):
+                    t0 = time.perf_counter()
+                    update(fn)
+                    times.append(time.perf_counter() - t0)
+                res[name] = {"ms_per_update": 1e3 * statistics.median(times), "first_call_s": first}
+            except Exception as err:  # a variant that does not run here is reported, not fatal
+                res[name] = {"error": f"{type(err).__name__}: {str(err).splitlines()[0][:200]}"}
+            print("update", name, res[name], flush=True)
+        act_tok, act_mask = tok[:60][None], mask[:60][None]
+        acting = {"network_forward": lambda: GreedyPolicy(ts.net, fold=False)(act_tok, act_mask),
+                  "refold_fused_fp32": lambda: FusedPolicy(ts.net, "fp32")(act_tok, act_mask)}
+        for name, fn in acting.items():
+            fn()
+            times = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                fn()
+                times.append(time.perf_counter() - t0)
+            res[f"acting_{name}"] = {"ms_per_call": 1e3 * statistics.median(times)}
+            print("acting", name, res[f"acting_{name}"], flush=True)
+    return res
+
+
+def train_comparison(steps: int) -> dict:
+    """Training steps/s of the paper config as ``rl.train`` runs it, and with both kept changes
+    undone in the same process: acting through the network's own forward instead of ``train.act``
+    (refold + fused), the target's forward unfolded instead of ``policy._fold``."""
+    from unittest import mock
+
+    from swarmwall.rl import train as T
+
+    def unfused_act(net, tokens, mask):
+        return GreedyPolicy(net.eval(), fold=False)(tokens, mask)
+
+    res = {"train_steps_per_s": train_rate(steps)}
+    with mock.patch.object(T, "act", unfused_act), mock.patch.object(T, "_fold", lambda *a: None):
+        res["train_steps_per_s_without_fused_acting_and_folded_target"] = train_rate(steps)
+    return res
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--policy", default=None)
@@ -147,10 +256,13 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--skip-train", action="store_true")
     ap.add_argument("--skip-onnx", action="store_true")
+    ap.add_argument("--skip-inference", action="store_true")
+    ap.add_argument("--skip-compile", action="store_true")
     a = ap.parse_args()
-    res = {"inference": inference(a.policy, a.sim_steps, not a.skip_onnx)}
+    res = {} if a.skip_inference else {"inference": inference(a.policy, a.sim_steps, not a.skip_onnx)}
     if not a.skip_train:
-        res["training"] = {"train_steps_per_s": train_rate(a.train_steps), "measured_steps": a.train_steps}
+        res["update_variants"] = update_variants(compile_=not a.skip_compile)
+        res["training"] = {**train_comparison(a.train_steps), "measured_steps": a.train_steps}
     print(json.dumps(res, indent=None if a.json else 2))
 
 

@@ -45,8 +45,9 @@ from swarmwall.controllers.rl import N_ACTIONS
 from swarmwall.io import write_csv
 from swarmwall.rl.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, POLICY_FORMAT, POLICY_NAME, VERSION
 from swarmwall.rl.checkpoint import save as save_file
+from swarmwall.rl.fused import FusedPolicy
 from swarmwall.rl.network import QNetwork, build_network
-from swarmwall.rl.policy import GreedyPolicy
+from swarmwall.rl.policy import GreedyPolicy, _fold, _folded_q
 from swarmwall.rl.replay import ReplayBuffer
 from swarmwall.simulation import Metrics, Session, run
 from swarmwall.world.layouts import initial_state
@@ -121,11 +122,17 @@ def explore(seed: int, state: WorldState, greedy: np.ndarray, eps: float) -> np.
     return np.where(u_explore < eps, random_action, greedy).astype(np.int8)
 
 
-def td_loss(net: QNetwork, target: QNetwork, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+def td_loss(net: QNetwork, target: QNetwork, batch: dict[str, torch.Tensor], target_folded: dict | None = None
+            ) -> torch.Tensor:
     """Huber loss between Q(obs, action) and reward + discount * max_a Q_target(next_obs, a)
-    (``discount`` = gamma^k of the semi-Markov transition)."""
+    (``discount`` = gamma^k of the semi-Markov transition). ``target_folded`` (``policy._fold`` of
+    the eval-mode target) computes the target's Q-values in the folded form: the same function in
+    fewer operations, since the target only changes at a copy."""
     with torch.no_grad():
-        next_q = target(batch["next_obs"], batch["next_mask"]).max(dim=1).values
+        if target_folded is None:
+            next_q = target(batch["next_obs"], batch["next_mask"]).max(dim=1).values
+        else:
+            next_q = _folded_q(target_folded, batch["next_obs"], batch["next_mask"]).max(dim=1).values
         td_target = batch["reward"] + batch["discount"] * next_q
     q = net(batch["obs"], batch["mask"]).gather(1, batch["action"][:, None]).squeeze(1)
     return F.smooth_l1_loss(q, td_target)
@@ -319,6 +326,7 @@ class TrainState:
     wall_s: float = 0.0
     curve: list[dict] = field(default_factory=list)
     evals: list[dict] = field(default_factory=list)
+    target_folded: dict | None = None  # gradient_update's cache of the folded target; None = stale
 
     @classmethod
     def fresh(cls, cfg: Config) -> TrainState:
@@ -362,6 +370,7 @@ class TrainState:
     def unpack(self, ckpt: dict) -> None:
         self.net.load_state_dict(ckpt["net"])
         self.target.load_state_dict(ckpt["target"])
+        self.target_folded = None
         self.opt.load_state_dict(ckpt["optim"])
         self.replay.load_state_dict(ckpt["replay"])
         self.gen_sample.set_state(ckpt["rng"]["sample"])
@@ -383,10 +392,14 @@ def training_config(cfg: Config) -> Config:
 
 
 def gradient_update(ts: TrainState, rl_cfg) -> float:
-    """One DQN update on a replay batch (Huber TD loss, clipped gradients); returns the loss."""
+    """One DQN update on a replay batch (Huber TD loss, clipped gradients); returns the loss. The
+    target network's forward runs folded (refolded after every change of its weights, which
+    resets ``ts.target_folded``): ~10% of an update saved, measured in benchmarks/bench_rl.py."""
     batch = ts.replay.sample(rl_cfg.batch_size, ts.gen_sample)
+    if ts.target_folded is None:
+        ts.target_folded = _fold(ts.target.eval(), torch.float32)
     ts.net.train()
-    loss = td_loss(ts.net, ts.target, batch)
+    loss = td_loss(ts.net, ts.target, batch, ts.target_folded)
     ts.opt.zero_grad(set_to_none=True)
     loss.backward()
     torch.nn.utils.clip_grad_norm_(ts.net.parameters(), rl_cfg.grad_clip)
@@ -395,6 +408,13 @@ def gradient_update(ts: TrainState, rl_cfg) -> float:
 
 
 # --- the run ---------------------------------------------------------------------------------------
+
+def act(net: QNetwork, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Greedy actions of the online network (eval mode) for the acting step: folded afresh (its
+    weights change every update) and run through the fused fp32 kernels, the network's function
+    at ~60% of the cost of its own forward for one 60-robot world (benchmarks/bench_rl.py)."""
+    return FusedPolicy(net.eval(), "fp32")(tokens, mask)
+
 
 @dataclass
 class TrainingProgress:
@@ -437,7 +457,6 @@ def train(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | 
         if resume is not None:
             ts.unpack(resume)
         session = ts.session
-        policy = GreedyPolicy(ts.net, fold=False)  # acts with the network's own forward
         sm_eval = evaluate_controller(cfg, "sm", None) if rl.eval_every <= rl.total_steps else {}
         end = rl.total_steps if stop_after is None else min(rl.total_steps, ts.step + stop_after)
         t0 = time.perf_counter()
@@ -456,7 +475,7 @@ def train(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | 
                 ts.open.close(ts.open.has & free, tokens, mask, ts.replay)
                 eps = epsilon(rl, ts.step)
                 ts.net.eval()
-                actions = explore(seed, session.state, policy(tokens, mask), eps)
+                actions = explore(seed, session.state, act(ts.net, tokens, mask), eps)
                 ts.open.start(free, tokens, mask, actions)
 
                 # 2. step the worlds; reward every robot; accumulate the open transitions
@@ -471,6 +490,7 @@ def train(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | 
                     ts.stats.add_loss(gradient_update(ts, rl))
                 if target_copy_at(rl, ts.step):
                     ts.target.load_state_dict(ts.net.state_dict())
+                    ts.target_folded = None
                 ts.step += 1
 
                 # 4. episode end (truncation): close open transitions with a bootstrap, log, reset
