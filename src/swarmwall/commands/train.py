@@ -136,7 +136,7 @@ def register(app: typer.Typer) -> None:
             "learning_curve": res["curve"], "eval_curve": res["evals"],
             "eval_protocol": {"cases": cfg.rl.cases, "reps": list(range(cfg.rl.eval_reps)), "seed": cfg.run.seed,
                               "steps": cfg.rl.eval_steps, "timer_s": cfg.controller.timer_s,
-                              "policy": "load_policy default: greedy, folded, fp32",
+                              "policy": "greedy, the folded fp32 torch network (load_policy precision=\"fp32\")",
                               "metric": "mean over steps 1..T and reps"},
             "final_eval": {"rl": res.get("final_eval"), "sm": res["sm_eval"]},
             "check": res.get("check"),
