@@ -126,7 +126,7 @@ def test_baselines_run_through_the_rollout_loop(name):
     roll = run(cfg)
     assert roll.metrics.shape == (2, 31, len(roll.names))
     states = [c for c in roll.names if c.startswith("n_") and c[2:] in get_controller(name).states]
-    np.testing.assert_array_equal(roll.metrics[:, :, [roll.names.index(c) for c in states]].sum(-1), 60)
+    np.testing.assert_array_equal(sum(roll.metric(c) for c in states), 60)
 
 
 def test_potential_config_needs_ordered_distances():

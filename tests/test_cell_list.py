@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from helpers import noiseless_params
 from swarmwall.config import load_config
-from swarmwall.controllers import get_controller
+from swarmwall.controllers import CONTROLLERS, get_controller
 from swarmwall.simulation import make_state
 from swarmwall.spatial import cell_list
 from swarmwall.world import step as step_module
@@ -107,7 +107,7 @@ def test_dense_random_overlaps_identical():
     assert not np.array_equal(a, pos)  # there was work to do
 
 
-@pytest.mark.parametrize("controller", ["sm", "potential", "minimal"])
+@pytest.mark.parametrize("controller", sorted(n for n, spec in CONTROLLERS.items() if not spec.needs_policy))
 def test_robot_parallel_kernels_match_the_row_kernels(controller, monkeypatch):
     # one replication of many robots runs the robot-parallel (wide) kernels when there are spare
     # threads; the same replication inside a larger batch runs one thread per row

@@ -44,9 +44,9 @@ def test_simulate_writes_metrics_manifest_positions_and_snapshot(tmp_path):
     cfg = load_config(None, ["run.case=2", "controller.timer_s=0", "run.steps=40", "run.seed=4", "world.robots_b=20"])
     roll = run(cfg, reps=3)
     mix = np.array(table.column("mixing").to_pylist()).reshape(3, 41)
-    np.testing.assert_array_equal(mix, roll.metrics[:, :, roll.names.index("mixing")])
+    np.testing.assert_array_equal(mix, roll.metric("mixing"))
     walls = np.array(table.column("n_walling").to_pylist()).reshape(3, 41)
-    np.testing.assert_array_equal(walls, roll.metrics[:, :, roll.names.index("n_walling")])
+    np.testing.assert_array_equal(walls, roll.metric("n_walling"))
 
 
 @pytest.mark.parametrize("args, message", [

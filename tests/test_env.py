@@ -17,7 +17,7 @@ with warnings.catch_warnings():  # pettingzoo.test loads its example envs throug
 
 from helpers import tiny_config  # noqa: E402
 from swarmwall.config import load_config  # noqa: E402
-from swarmwall.controllers import rl  # noqa: E402
+from swarmwall.controllers import CONTROLLERS, rl  # noqa: E402
 from swarmwall.env import GYM_ID, make_vec, parallel_env  # noqa: E402
 from swarmwall.simulation import run  # noqa: E402
 
@@ -73,7 +73,7 @@ def test_reset_without_seed_moves_to_the_next_replication():
     np.testing.assert_array_equal(v.state.pos[1].astype(np.float32), s1[:, :2])
 
 
-@pytest.mark.parametrize("controller", ["sm", "crw"])
+@pytest.mark.parametrize("controller", sorted(n for n, spec in CONTROLLERS.items() if not spec.needs_policy))
 def test_vector_env_equals_simulate(controller):
     cfg = small(run__steps=60, run__seed=4, controller__name=f'"{controller}"')
     roll = run(cfg, reps=3)

@@ -31,8 +31,8 @@ def test_rollout_matches_the_recording(label):
     roll = run(cfg, reps=reps, policy=record.policy(cfg))
     recorded = {k.split("/", 2)[2]: GOLDEN[k] for k in GOLDEN.files if k.startswith(f"{label}/metric/")}
     assert sorted(recorded) == sorted(roll.names)
-    for j, name in enumerate(roll.names):
-        np.testing.assert_array_equal(roll.metrics[:, :, j], recorded[name], err_msg=f"{label} {name}")
+    for name in roll.names:
+        np.testing.assert_array_equal(roll.metric(name), recorded[name], err_msg=f"{label} {name}")
     for field in ("pos", "heading", "vel", "ctrl", "timer", "moving", "still"):
         np.testing.assert_array_equal(getattr(roll.final, field), GOLDEN[f"{label}/final/{field}"],
                                       err_msg=f"{label} final {field}")

@@ -69,8 +69,8 @@ def record() -> dict[str, np.ndarray]:
     for label, ctrl, case, timer, extra, reps, steps in CASES:
         cfg = load_config(None, sets_for(ctrl, case, timer, extra, steps))
         roll = run(cfg, reps=reps, policy=policy(cfg))
-        for j, name in enumerate(roll.names):
-            out[f"{label}/metric/{name}"] = roll.metrics[:, :, j]
+        for name in roll.names:
+            out[f"{label}/metric/{name}"] = roll.metric(name)
         for field in ("pos", "heading", "vel", "ctrl", "timer", "moving", "still"):
             out[f"{label}/final/{field}"] = getattr(roll.final, field)
         print(label, flush=True)
