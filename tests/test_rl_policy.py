@@ -51,7 +51,7 @@ def test_shipped_policy_reproduces_its_recorded_check_exactly():
 def test_shipped_policy_reproduces_its_recorded_evaluation_of_case_1_exactly():
     m = manifest()
     cfg = validate(m["config"])
-    cfg = cfg.model_copy(update={"rl": cfg.rl.model_copy(update={"cases": [1]})})
+    cfg = cfg.replace(**{"rl.cases": [1]})
     got = evaluate_controller(cfg, "rl", load_policy(None))
     assert got["1"] == m["final_eval"]["rl"]["1"]
 

@@ -93,10 +93,3 @@ def row_threads(rows: int, wide: bool = False) -> contextlib.AbstractContextMana
     if wide or rows >= current:
         return contextlib.nullcontext()
     return threads(numba=rows)
-
-
-def kernel_threads(rows: int) -> contextlib.AbstractContextManager:
-    """A block of step kernels over ``rows`` rows and, for a single world, its policy calls: at most
-    one numba thread per row, and one torch thread when ``rows == 1``."""
-    return threads(numba=max(1, min(_numba().get_num_threads(), int(rows))),
-                   torch=POLICY_THREADS if rows == 1 else None)
