@@ -70,3 +70,14 @@ def test_replace_derives_a_validated_config():
 def test_replace_names_the_bad_key(changes, key):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         Config().replace(**changes)
+
+
+def test_every_controller_section_is_a_config_section():
+    from swarmwall.controllers import CONTROLLERS
+
+    sections = {s.section for s in CONTROLLERS.values() if s.section}
+    shared = {"world", "sensing", "controller", "run", "rl", "metrics"}
+    # every section that is not shared belongs to exactly the controller that names it
+    assert sections == set(Config.model_fields) - shared
+    for spec in CONTROLLERS.values():
+        assert len(spec.marks) == len(spec.states) and spec.description
