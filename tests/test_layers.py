@@ -24,12 +24,12 @@ LAYERS: dict[str, int] = {
     "swarmwall.world.step": 2, "swarmwall.world.rollout": 2,
     # 3: the stepper
     "swarmwall.simulation": 3,
-    # 4: learning and environments
-    "swarmwall.rl": 4, "swarmwall.env": 4,
+    # 4: learning
+    "swarmwall.rl": 4,
     # 5: experiments on stored results
     "swarmwall.experiments": 5, "swarmwall.benchmark": 5,
-    # 6: figures, scene, viewer, video
-    "swarmwall.viz": 6,
+    # 6: figures, scene, viewer, video; the environments (front ends that draw with the scene)
+    "swarmwall.viz": 6, "swarmwall.env": 6,
     # 7: the command line
     "swarmwall.commands": 7, "swarmwall.cli": 7,
 }

@@ -209,7 +209,9 @@ class Session:
         frames: list[int] = []
         saved: list[np.ndarray] = []
         tick = max(1, steps // 200)
-        marks = {steps} | set(range(tick, steps + 1, tick))
+        marks = {steps}  # the steps after which run() looks: the blocks of _advance_many end there
+        if progress is not None:
+            marks |= set(range(tick, steps + 1, tick))
         if save_every > 0:
             marks |= set(range(save_every, steps + 1, save_every))
             frames.append(0)
