@@ -163,6 +163,16 @@ def test_figures_never_simulate(out, no_simulation):
     assert "6 figure files" in res.output
 
 
+def test_report_never_simulates(out, no_simulation, tmp_path):
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    (copy / "report.json").unlink()
+    write_report(copy, n_boot=50)
+    assert (copy / "report.json").exists()
+
+
 def test_figures_of_a_non_result_dir_is_one_line_error(tmp_path):
     res = CliRunner().invoke(build_app(), ["figures", str(tmp_path)])
     assert res.exit_code == 2 and res.output.startswith("error:") and len(res.output.strip().splitlines()) == 1
