@@ -31,7 +31,7 @@ from swarmwall.experiments.runner import Runner
 def tiny_plan(controllers=("sm", "crw"), cases=(1, 3), reps=4, steps=30, sweep=None, chunk_reps=2,
               extra=()) -> Plan:
     base = tiny_config(*extra)
-    return build_plan(base, controllers=controllers, cases=cases, reps=reps, steps=steps, sweep=sweep,
+    return build_plan(base, controllers=controllers, cases=cases, n_reps=reps, steps=steps, sweep=sweep,
                       chunk_reps=chunk_reps)
 
 
@@ -65,14 +65,14 @@ def test_paper_plan_has_the_papers_cells():
     assert len({c.id for c in plan.cells}) == len(plan.cells)
     # chunks tile every cell's replications exactly once
     for c in plan.cells[:3] + plan.cells[-2:]:
-        reps = np.concatenate([ch.reps for ch in plan.chunks(c)])
+        reps = np.concatenate([ch.rep_ids for ch in plan.chunks(c)])
         assert np.array_equal(reps, np.arange(c.reps))
     assert sweep_sizes(30) == (10, 40, 70, 100)
 
 
 def test_cell_config_overrides_only_its_fields():
     base = load_config(None, ["sensing.r_enc=0.8"])
-    plan = build_plan(base, controllers=("sm",), cases=(4,), timers=(0.0,), reps=7, steps=11)
+    plan = build_plan(base, controllers=("sm",), cases=(4,), timers=(0.0,), n_reps=7, steps=11)
     cfg = plan.cells[0].config(base)
     assert (cfg.controller.name, cfg.controller.timer_s, cfg.run.case, cfg.run.reps, cfg.run.steps) == (
         "sm", 0.0, 4, 7, 11)

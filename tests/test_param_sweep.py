@@ -28,7 +28,7 @@ def test_sweep_cells_are_the_direct_simulations_and_resume(tmp_path):
     res = invoke(*ARGS, "--out", str(out))
     assert res.exit_code == 0, res.output
     plan = build_param_sweep_plan(load_config(), "sensing.p_loss", (0, 0.4), controllers=("crw", "minimal"),
-                                  cases=(3,), reps=3, steps=20, chunk_reps=2)
+                                  cases=(3,), n_reps=3, steps=20, chunk_reps=2)
     assert len(plan.cells) == 4
     for cell in plan.cells:
         cfg = load_config(None, [f'controller.name="{cell.controller}"', "run.case=3", "run.reps=3",
@@ -101,6 +101,6 @@ def test_values_parse_as_toml():
 
 def test_sweeping_swarm_sizes_labels_the_cells():
     plan = build_param_sweep_plan(load_config(), "world.robots_b", (10, 40), controllers=("sm",), cases=(1,),
-                            reps=1, steps=5)
+                                  n_reps=1, steps=5)
     assert [c.robots_b for c in plan.cells] == [10, 40]
     assert [c.config(plan.base).world.robots_b for c in plan.cells] == [10, 40]

@@ -29,7 +29,7 @@ def ray_local():
 
 def test_ray_matches_local(tmp_path, ray_local):
     base = tiny_config()
-    plan = build_plan(base, controllers=("sm", "rl", "crw"), cases=(3,), timers=(3.0,), reps=5, steps=30,
+    plan = build_plan(base, controllers=("sm", "rl", "crw"), cases=(3,), timers=(3.0,), n_reps=5, steps=30,
                       sweep=(5, 10), chunk_reps=2)
     local, remote = tmp_path / "local", tmp_path / "ray"
     Runner(local, plan, policy=standin_policy).run(LocalExecutor())

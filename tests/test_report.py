@@ -31,7 +31,7 @@ REPS = 5
 def out(tmp_path_factory):
     d = tmp_path_factory.mktemp("repro")
     base = tiny_config(robots=8)
-    plan = build_plan(base, controllers=("sm", "rl", "crw"), cases=(1, 2, 3), reps=REPS, steps=STEPS,
+    plan = build_plan(base, controllers=("sm", "rl", "crw"), cases=(1, 2, 3), n_reps=REPS, steps=STEPS,
                       sweep=(5, 20), chunk_reps=3)
     Runner(d, plan, policy=standin_policy).run(LocalExecutor())
     make_figures(d)
@@ -151,7 +151,7 @@ def test_no_simulation_guard_catches_every_stepper(no_simulation):
     cfg = tiny_config("run.steps=3")
     with pytest.raises(AssertionError, match="never simulate"):
         run(cfg, reps=1)
-    plan = build_plan(cfg, controllers=("sm",), cases=(1,), reps=1, steps=3, sweep=None)
+    plan = build_plan(cfg, controllers=("sm",), cases=(1,), n_reps=1, steps=3, sweep=None)
     with pytest.raises(AssertionError, match="never simulate"):
         simulate_chunk(plan, Chunk(plan.cells[0], 0, 1), None)
 

@@ -158,7 +158,7 @@ def register(app: typer.Typer) -> None:
         plan = build_plan(
             base, controllers=_csv(controllers, str, "controllers") or DEFAULT_CONTROLLERS,
             cases=_csv(cases, int, "cases") or PAPER_CASES, timers=_csv(timers, float, "timers") or PAPER_TIMERS,
-            reps=reps, steps=steps, sweep=sweep_sizes(sweep_step) if sweep_step else None,
+            n_reps=reps, steps=steps, sweep=sweep_sizes(sweep_step) if sweep_step else None,
             chunk_reps=chunk_reps)
         ex = make_executor(executor, address, threads, cpus_per_task)
         ensure_writable_dir(out)

@@ -51,7 +51,7 @@ def register(app: typer.Typer) -> None:
         base = build_config(config, set_, run__seed=seed, controller__policy=policy)
         plan = build_param_sweep_plan(base, param, parse_values(values),
                                       controllers=_csv(controllers, str, "controllers"),
-                                      cases=_csv(cases, int, "cases"), reps=reps, steps=steps,
+                                      cases=_csv(cases, int, "cases"), n_reps=reps, steps=steps,
                                       chunk_reps=chunk_reps)
         ex = make_executor(executor, address, threads, cpus_per_task)
         ensure_writable_dir(out)

@@ -49,7 +49,7 @@ def simulate_chunk(plan: Plan, chunk: Chunk, policy: Policy | None,
         # replication depends only on (seed, rep).
         late = [f for f in frames if f > 1]
         every = int(np.gcd.reduce(late)) if late else 0
-        roll = Session(cfg, chunk.reps, policy).run(save_every=every, progress=progress)
+        roll = Session(cfg, chunk.rep_ids, policy).run(save_every=every, progress=progress)
         kept = {int(t): roll.positions[0, j] for j, t in enumerate(roll.frames)} if every else {}
         early = [f for f in frames if f not in kept]
         if early:
@@ -59,7 +59,7 @@ def simulate_chunk(plan: Plan, chunk: Chunk, policy: Policy | None,
                     "positions": np.stack([kept[f] for f in frames]).astype(np.float32),
                     "swarm": roll.swarm, "rep": np.int64(chunk.start)}
     else:
-        roll = Session(cfg, chunk.reps, policy).run(progress=progress)
+        roll = Session(cfg, chunk.rep_ids, policy).run(progress=progress)
     table = metrics_table(roll.metrics, roll.names, roll.reps, cell.labels())
     return ChunkResult(chunk, table, snapshot, time.perf_counter() - t0)
 

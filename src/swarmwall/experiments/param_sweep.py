@@ -114,8 +114,8 @@ def parse_values(text: str) -> tuple[Any, ...]:
 
 
 def build_param_sweep_plan(base: Config, param: str, values: tuple[Any, ...], *, controllers: tuple[str, ...],
-                     cases: tuple[int, ...], reps: int, steps: int, chunk_reps: int = 25) -> Plan:
-    """The plan of a sweep: controllers x cases x values, each ``reps`` replications of ``steps``."""
+                     cases: tuple[int, ...], n_reps: int, steps: int, chunk_reps: int = 25) -> Plan:
+    """The plan of a sweep: controllers x cases x values, each ``n_reps`` replications of ``steps``."""
     from swarmwall.controllers import get_controller
 
     check_param(base, param)
@@ -123,20 +123,20 @@ def build_param_sweep_plan(base: Config, param: str, values: tuple[Any, ...], *,
         raise ExperimentError("no controllers selected")
     for name in controllers:
         get_controller(name)
-    if reps < 1 or steps < 1:
+    if n_reps < 1 or steps < 1:
         raise ExperimentError("--reps and --steps must be >= 1")
     cells = []
     for ctrl in controllers:
         for case in cases:
             for v in values:
-                probe = ParamCell("param", ctrl, case, 0.0, 1, 1, reps, steps, base.run.seed, param, json.dumps(v))
+                probe = ParamCell("param", ctrl, case, 0.0, 1, 1, n_reps, steps, base.run.seed, param, json.dumps(v))
                 try:
                     cfg = probe.config(base)
                 except ConfigError as err:
                     raise ExperimentError(f"{param} = {_value_text(v)}: {err}") from None
                 # the label fields follow the swept config (timer or swarm sizes may be the param)
                 cells.append(ParamCell("param", ctrl, case, float(cfg.controller.timer_s), cfg.world.robots_a,
-                                       cfg.world.robots_b, reps, steps, base.run.seed, param, json.dumps(v)))
+                                       cfg.world.robots_b, n_reps, steps, base.run.seed, param, json.dumps(v)))
     return Plan(base, tuple(cells), chunk_reps, snapshot_steps=())
 
 

@@ -91,7 +91,7 @@ class Chunk:
         return f"r{self.start:05d}-{self.stop:05d}"
 
     @property
-    def reps(self) -> np.ndarray:
+    def rep_ids(self) -> np.ndarray:
         """(stop - start,) int64 global replication indices."""
         return np.arange(self.start, self.stop, dtype=np.int64)
 
@@ -151,13 +151,13 @@ def sweep_sizes(step: int = 10, lo: int = 10, hi: int = 100) -> tuple[int, ...]:
 
 def build_plan(base: Config, *, controllers: tuple[str, ...] = DEFAULT_CONTROLLERS,
                cases: tuple[int, ...] = PAPER_CASES, timers: tuple[float, ...] = PAPER_TIMERS,
-               reps: int | None = None, steps: int | None = None, sweep: tuple[int, ...] | None = None,
-               sweep_reps: int = SWEEP_REPS, chunk_reps: int = 25) -> Plan:
+               n_reps: int | None = None, steps: int | None = None, sweep: tuple[int, ...] | None = None,
+               n_sweep_reps: int = SWEEP_REPS, chunk_reps: int = 25) -> Plan:
     """The paper's evaluation (MODEL.md, "Experiments of the paper") on top of ``base``.
 
     Grid: ``cases`` x walling controllers (sm, rl among ``controllers``) x ``timers`` with the base
     swarm sizes, plus the ``crw`` baseline per case when listed. Sweep (``sweep`` = robots per
-    swarm, None for none): case 1, every (robots A, robots B) pair, ``sweep_reps`` runs, the walling
+    swarm, None for none): case 1, every (robots A, robots B) pair, ``n_sweep_reps`` runs, the walling
     controllers, timer = the base config's.
     """
     from swarmwall.controllers import get_controller
@@ -166,9 +166,9 @@ def build_plan(base: Config, *, controllers: tuple[str, ...] = DEFAULT_CONTROLLE
         get_controller(name)
     if not controllers:
         raise ExperimentError("no controllers selected")
-    reps = base.run.reps if reps is None else reps
+    n_reps = base.run.reps if n_reps is None else n_reps
     steps = base.run.steps if steps is None else steps
-    if reps < 1 or steps < 1:
+    if n_reps < 1 or steps < 1:
         raise ExperimentError("--reps and --steps must be >= 1")
     seed = base.run.seed
     na, nb = base.world.robots_a, base.world.robots_b
@@ -177,15 +177,15 @@ def build_plan(base: Config, *, controllers: tuple[str, ...] = DEFAULT_CONTROLLE
     for case in cases:
         for ctrl in walling:
             for timer in timers:
-                cells.append(Cell(GRID, ctrl, case, float(timer), na, nb, reps, steps, seed))
+                cells.append(Cell(GRID, ctrl, case, float(timer), na, nb, n_reps, steps, seed))
         if BASELINE in controllers:
-            cells.append(Cell(GRID, BASELINE, case, float(base.controller.timer_s), na, nb, reps, steps, seed))
+            cells.append(Cell(GRID, BASELINE, case, float(base.controller.timer_s), na, nb, n_reps, steps, seed))
     if sweep:
         for ctrl in walling:
             for a in sweep:
                 for b in sweep:
                     cells.append(Cell(SWEEP, ctrl, SWEEP_CASE, float(base.controller.timer_s), a, b,
-                                      sweep_reps, steps, seed))
+                                      n_sweep_reps, steps, seed))
     plan = Plan(base, tuple(cells), chunk_reps)
     for cell in plan.cells:  # fail now, not after an hour, if some override is invalid
         cell.config(base)
