@@ -9,6 +9,7 @@ stated in docs/robustness.md.
 
 from __future__ import annotations
 
+import argparse
 import subprocess
 import sys
 from pathlib import Path
@@ -41,7 +42,9 @@ def sweep(out: Path, param: str, values: str, opts: dict) -> pa.Table:
 
 
 def main() -> None:
-    out = Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT / "results" / "robustness"
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("out", nargs="?", type=Path, default=ROOT / "results" / "robustness", help="output directory")
+    out = ap.parse_args().out
     figs = ROOT / "docs" / "figures"
     for param, values in SWEEPS.items():
         name = param.split(".")[-1]
