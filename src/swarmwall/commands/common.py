@@ -53,6 +53,19 @@ def build_config(config: Path | None, overrides: list[str] | None, **fields: Any
     return cfg.replace(**given) if given else cfg
 
 
+def option_list(text: str | None, cast, what: str) -> tuple | None:
+    """The items of a comma-separated option ``--what`` cast by ``cast``; None when not given."""
+    if text is None:
+        return None
+    try:
+        items = tuple(cast(x.strip()) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise UserError(f"--{what} expects a comma-separated list, got {text!r}") from None
+    if not items:
+        raise UserError(f"--{what} is empty")
+    return items
+
+
 def ensure_writable_dir(path: Path) -> Path:
     """Create ``path`` if needed and check that files can be written there."""
     try:

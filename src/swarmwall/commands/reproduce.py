@@ -17,7 +17,15 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, ensure_writable_dir, guarded
+from swarmwall.commands.common import (
+    ConfigOpt,
+    SetOpt,
+    UserError,
+    build_config,
+    ensure_writable_dir,
+    guarded,
+    option_list,
+)
 from swarmwall.experiments import runner as _runner
 from swarmwall.experiments.plan import (
     DEFAULT_CONTROLLERS,
@@ -32,18 +40,6 @@ from swarmwall.experiments.plan import (
 QUICK_REPS = 10
 QUICK_STEPS = 1000
 QUICK_SWEEP_STEP = 30
-
-
-def _csv(text: str | None, cast, what: str) -> tuple | None:
-    if text is None:
-        return None
-    try:
-        items = tuple(cast(x.strip()) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise UserError(f"--{what} expects a comma-separated list, got {text!r}") from None
-    if not items:
-        raise UserError(f"--{what} is empty")
-    return items
 
 
 class RichProgress(_runner.ChunkProgress):
@@ -156,8 +152,9 @@ def register(app: typer.Typer) -> None:
         if band not in ("minmax", "p5-95"):
             raise UserError("--band must be minmax or p5-95")
         plan = build_plan(
-            base, controllers=_csv(controllers, str, "controllers") or DEFAULT_CONTROLLERS,
-            cases=_csv(cases, int, "cases") or PAPER_CASES, timers=_csv(timers, float, "timers") or PAPER_TIMERS,
+            base, controllers=option_list(controllers, str, "controllers") or DEFAULT_CONTROLLERS,
+            cases=option_list(cases, int, "cases") or PAPER_CASES,
+            timers=option_list(timers, float, "timers") or PAPER_TIMERS,
             n_reps=reps, steps=steps, sweep=sweep_sizes(sweep_step) if sweep_step else None,
             chunk_reps=chunk_reps)
         ex = make_executor(executor, address, threads, cpus_per_task)

@@ -9,8 +9,8 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from swarmwall.commands.common import ConfigOpt, SetOpt, build_config, ensure_writable_dir, guarded
-from swarmwall.commands.reproduce import RichProgress, _csv, make_executor
+from swarmwall.commands.common import ConfigOpt, SetOpt, build_config, ensure_writable_dir, guarded, option_list
+from swarmwall.commands.reproduce import RichProgress, make_executor
 from swarmwall.experiments import runner as _runner
 from swarmwall.experiments.param_sweep import (
     build_param_sweep_plan,
@@ -50,8 +50,8 @@ def register(app: typer.Typer) -> None:
         then write summary.parquet, summary.md and sweep.png (each metric against the value)."""
         base = build_config(config, set_, run__seed=seed, controller__policy=policy)
         plan = build_param_sweep_plan(base, param, parse_values(values),
-                                      controllers=_csv(controllers, str, "controllers"),
-                                      cases=_csv(cases, int, "cases"), n_reps=reps, steps=steps,
+                                      controllers=option_list(controllers, str, "controllers"),
+                                      cases=option_list(cases, int, "cases"), n_reps=reps, steps=steps,
                                       chunk_reps=chunk_reps)
         ex = make_executor(executor, address, threads, cpus_per_task)
         ensure_writable_dir(out)
