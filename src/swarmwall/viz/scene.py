@@ -1,5 +1,6 @@
 """The one pygame drawing routine of a live world, shared by the viewer, the video renderer and the
-environments' ``render()``; and :class:`LiveWorld`, the single-replication stepper they all draw.
+environments' ``render()``; and :class:`LiveWorld`, the one-replication ``Session`` that the viewer
+and the video draw.
 
 Nothing here simulates on its own: :class:`LiveWorld` steps a ``simulation.Session``, as
 ``simulation.run`` does, so replication ``rep`` under seed ``s`` is the same trajectory whether it
@@ -52,28 +53,6 @@ RANGE_RING = (78, 121, 167, 40)
 SELECT = (0, 150, 136)
 LINK_SAME = (89, 161, 79)
 LINK_OTHER = (225, 87, 89)
-
-# Centre-dot colour of each controller state name; None = no dot. Names come from the controller
-# modules (``controllers.get_controller(name).states``); a state not listed gets a fallback colour.
-STATE_MARKS: dict[str, tuple[int, int, int] | None] = {
-    "moving": None,
-    "random_walk": None,
-    "walling": (225, 87, 89),
-    "standstill": (225, 87, 89),
-    "avoiding": (78, 121, 167),
-    "avoid_non_nestmate": (78, 121, 167),
-    "avoid_nestmate": (89, 161, 79),
-}
-_FALLBACK_MARKS = ((237, 201, 72), (118, 183, 178), (175, 122, 161), (156, 117, 95))
-
-
-def state_marks(states: tuple[str, ...]) -> list[tuple[int, int, int] | None]:
-    """The centre-dot colour of each state code of a controller (index = code)."""
-    out = []
-    for c, name in enumerate(states):
-        out.append(STATE_MARKS[name] if name in STATE_MARKS else _FALLBACK_MARKS[c % len(_FALLBACK_MARKS)])
-    return out
-
 
 HISTORY = ("coverage_a", "coverage_b", "mixing")  # the metrics of the panel's sparkline
 
@@ -278,7 +257,7 @@ class Scene:
         if sel is not None and readings is not None:
             self._draw_selection(surface, sel, ppos + (ox, oy), readings, b)
 
-        marks = state_marks(get_controller(cfg.controller.name).states)
+        marks = get_controller(cfg.controller.name).marks  # centre-dot colour per state code
         r = self.body_px
         tip = 2 * r + 2
         width = 2 if r >= 3 else 1
