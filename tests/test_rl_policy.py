@@ -135,3 +135,26 @@ def test_train_and_evaluate_commands_end_to_end(tmp_path):
     for row in ev["rows"]:
         assert row["lo"] <= row["value"] + 1e-9 or "settling" in row["statistic"]
     assert (tmp_path / "ev" / "evaluate.csv").read_text().startswith("controller,metric,statistic")
+
+
+def test_shipped_policies_by_name(tmp_path, monkeypatch):
+    import shutil
+
+    from swarmwall.rl import policy as P
+
+    assert P.shipped_policies()["paper"] == shipped_policy_path()
+    by_name, default = load_network("paper")[0], load_network(None)[0]
+    for k, v in default.state_dict().items():
+        assert torch.equal(by_name.state_dict()[k], v), k
+    with pytest.raises(CheckpointError, match="shipped: paper"):
+        load_policy("no-such-policy")
+    # a variant in policies/NAME/ is found by its name
+    root = tmp_path / "policies"
+    (root / "variant").mkdir(parents=True)
+    shutil.copy(shipped_policy_path(), root / "policy.pt")
+    shutil.copy(shipped_policy_path(), root / "variant" / "policy.pt")
+    monkeypatch.setattr(P, "_policies_dir", lambda: root)
+    assert sorted(P.shipped_policies()) == ["paper", "variant"]
+    assert P.resolve_path("variant") == root / "variant" / "policy.pt"
+    pol = load_policy("variant", precision="fp32")
+    assert pol(np.zeros((1, 7, 3), np.float32), np.zeros((1, 7), bool)).shape == (1,)

@@ -17,6 +17,8 @@ EXIT_USAGE = 2
 
 ConfigOpt = Annotated[Path | None, typer.Option("--config", "-c", help="TOML config file (default: the paper's)")]
 SetOpt = Annotated[list[str] | None, typer.Option("--set", "-s", help="override, e.g. --set sensing.sigma_d=0.1")]
+PolicyOpt = Annotated[str | None, typer.Option(
+    help="RL policy: a shipped NAME (default: paper), a policy or checkpoint file, or a run dir")]
 PrecisionOpt = Annotated[str | None, typer.Option(
     help="RL policy arithmetic: auto (default: fused kernels, bfloat16 Q/K on CPUs with AMX), fp32 (the exact "
          "fp32 torch network, for exact comparisons) or bf16")]

@@ -9,7 +9,15 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from swarmwall.commands.common import ConfigOpt, PrecisionOpt, SetOpt, build_config, ensure_writable_dir, guarded
+from swarmwall.commands.common import (
+    ConfigOpt,
+    PolicyOpt,
+    PrecisionOpt,
+    SetOpt,
+    build_config,
+    ensure_writable_dir,
+    guarded,
+)
 from swarmwall.config import Config
 
 REPORT_STEPS = (100, 300, 1000, 5000)
@@ -52,7 +60,7 @@ def register(app: typer.Typer) -> None:
     @app.command()
     @guarded
     def evaluate(
-        policy: Annotated[str | None, typer.Option(help="policy file, checkpoint or run dir (default shipped)")] = None,
+        policy: PolicyOpt = None,
         case: Annotated[int | None, typer.Option(help="initial layout 1..5")] = None,
         timer: Annotated[float | None, typer.Option(help="walling timer, seconds")] = None,
         reps: Annotated[int | None, typer.Option(help="replications")] = None,

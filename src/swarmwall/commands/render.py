@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, guarded
+from swarmwall.commands.common import ConfigOpt, PolicyOpt, SetOpt, UserError, build_config, guarded
 
 
 def register(app: typer.Typer) -> None:
@@ -26,7 +26,7 @@ def register(app: typer.Typer) -> None:
         seed: Annotated[int | None, typer.Option(help="master seed (replication 0 is shown)")] = None,
         fps: Annotated[int, typer.Option(help="frames per second of the video")] = 30,
         size: Annotated[int, typer.Option(help="arena size in pixels (multiple of 16)")] = 480,
-        policy: Annotated[str | None, typer.Option(help="RL policy checkpoint (default: shipped)")] = None,
+        policy: PolicyOpt = None,
         config: ConfigOpt = None,
         set_: SetOpt = None,
     ) -> None:

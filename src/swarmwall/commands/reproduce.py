@@ -19,6 +19,7 @@ from rich.progress import (
 
 from swarmwall.commands.common import (
     ConfigOpt,
+    PolicyOpt,
     PrecisionOpt,
     SetOpt,
     UserError,
@@ -129,7 +130,7 @@ def register(app: typer.Typer) -> None:
                                                        "(default 10)")] = None,
         chunk_reps: Annotated[int, typer.Option(help="replications per chunk (the unit of resume / Ray "
                                                 "tasks)")] = 25,
-        policy: Annotated[str | None, typer.Option(help="RL policy checkpoint (default: shipped)")] = None,
+        policy: PolicyOpt = None,
         precision: PrecisionOpt = None,
         seed: Annotated[int | None, typer.Option(help="master seed")] = None,
         threads: Annotated[int | None, typer.Option(help="numba + torch threads, local executor "

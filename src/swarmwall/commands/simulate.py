@@ -13,6 +13,7 @@ from rich.table import Table
 
 from swarmwall.commands.common import (
     ConfigOpt,
+    PolicyOpt,
     PrecisionOpt,
     SetOpt,
     UserError,
@@ -66,7 +67,7 @@ def register(app: typer.Typer) -> None:
         reps: Annotated[int | None, typer.Option(help="replications")] = None,
         steps: Annotated[int | None, typer.Option(help="steps per replication")] = None,
         seed: Annotated[int | None, typer.Option(help="master seed")] = None,
-        policy: Annotated[str | None, typer.Option(help="RL policy checkpoint (default: shipped)")] = None,
+        policy: PolicyOpt = None,
         save_positions: Annotated[bool, typer.Option("--save-positions", help="write positions.npz")] = False,
         save_every: Annotated[int, typer.Option(help="keep positions every K steps")] = 10,
         precision: PrecisionOpt = None,

@@ -9,7 +9,15 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from swarmwall.commands.common import ConfigOpt, SetOpt, build_config, ensure_writable_dir, guarded, option_list
+from swarmwall.commands.common import (
+    ConfigOpt,
+    PolicyOpt,
+    SetOpt,
+    build_config,
+    ensure_writable_dir,
+    guarded,
+    option_list,
+)
 from swarmwall.commands.reproduce import RichProgress, make_executor
 from swarmwall.experiments import runner as _runner
 from swarmwall.experiments.param_sweep import (
@@ -40,7 +48,7 @@ def register(app: typer.Typer) -> None:
         address: Annotated[str | None, typer.Option(help="Ray cluster address (default: start one)")] = None,
         threads: Annotated[int | None, typer.Option(help="kernel threads, local executor (default: all)")] = None,
         cpus_per_task: Annotated[int, typer.Option(help="CPUs per Ray task")] = 1,
-        policy: Annotated[str | None, typer.Option(help="RL policy checkpoint (default: shipped)")] = None,
+        policy: PolicyOpt = None,
         seed: Annotated[int | None, typer.Option(help="master seed")] = None,
         force: Annotated[bool, typer.Option("--force", help="replace results of another sweep in OUT")] = False,
         config: ConfigOpt = None,

@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, guarded
+from swarmwall.commands.common import ConfigOpt, PolicyOpt, SetOpt, UserError, build_config, guarded
 
 
 def register(app: typer.Typer) -> None:
@@ -19,7 +19,7 @@ def register(app: typer.Typer) -> None:
         case: Annotated[int | None, typer.Option(help="initial layout 1..5")] = None,
         timer: Annotated[float | None, typer.Option(help="walling timer, seconds")] = None,
         seed: Annotated[int | None, typer.Option(help="master seed (replication 0 is shown)")] = None,
-        policy: Annotated[str | None, typer.Option(help="RL policy checkpoint (default: shipped)")] = None,
+        policy: PolicyOpt = None,
         size: Annotated[int, typer.Option(help="arena size in pixels")] = 640,
         max_fps: Annotated[int, typer.Option(help="frame-rate cap; 0 = uncapped (benchmarking)")] = 60,
         frames: Annotated[int, typer.Option(help="quit after this many frames; 0 = run until closed")] = 0,

@@ -155,17 +155,43 @@ def network_from_payload(data: dict, source: str) -> QNetwork:
     return net.eval()
 
 
-def shipped_policy_path() -> Path:
-    return Path(str(resources.files("swarmwall") / "policies" / POLICY_NAME))
+# The shipped policy that ``path=None`` means: the paper config, seed 0 (the files at the top of
+# swarmwall/policies/). Other shipped policies live in swarmwall/policies/NAME/ (policy.pt and its
+# manifest.json) and are selected by NAME.
+DEFAULT_SHIPPED = "paper"
+
+
+def _policies_dir() -> Path:
+    return Path(str(resources.files("swarmwall") / "policies"))
+
+
+def shipped_policies() -> dict[str, Path]:
+    """The shipped policies by name: their policy files (``DEFAULT_SHIPPED`` plus every
+    subdirectory of swarmwall/policies/ holding a policy file)."""
+    root = _policies_dir()
+    out = {DEFAULT_SHIPPED: root / POLICY_NAME}
+    if root.is_dir():
+        out.update({d.name: d / POLICY_NAME for d in sorted(root.iterdir()) if (d / POLICY_NAME).is_file()})
+    return out
+
+
+def shipped_policy_path(name: str = DEFAULT_SHIPPED) -> Path:
+    return shipped_policies()[name]
 
 
 def resolve_path(path: str | Path | None) -> Path:
-    if path is None:
-        p = shipped_policy_path()
+    """The policy or checkpoint file of ``path``: None (the default shipped policy), the NAME of a
+    shipped policy, a file, or a run directory holding policy.pt or checkpoint.pt."""
+    shipped = shipped_policies()
+    if path is None or (isinstance(path, str) and path in shipped and not Path(path).exists()):
+        p = shipped[DEFAULT_SHIPPED if path is None else path]
         if not p.is_file():
-            raise CheckpointError(f"no shipped policy in this installation ({p}); pass --policy PATH")
+            raise CheckpointError(f"no shipped policy {path or DEFAULT_SHIPPED!r} in this installation ({p}); "
+                                  "pass --policy PATH")
         return p
     p = Path(path)
+    if not p.exists() and isinstance(path, str) and "/" not in path and not path.endswith(".pt"):
+        raise CheckpointError(f"no shipped policy or file {path!r} (shipped: {', '.join(shipped)})")
     if p.is_dir():
         for name in (POLICY_NAME, CHECKPOINT_NAME):
             if (p / name).is_file():
