@@ -1,0 +1,190 @@
+"""Multi-seed training: one run per seed in ROOT/seed-N, each the single-run trainer's directory.
+
+``train_seeds`` trains every seed that is not finished yet: a seed directory without a checkpoint
+starts fresh, one with a checkpoint resumes it exactly (``rl.run_dir.train_run``), and one whose
+manifest says finished is skipped, so rerunning the same command continues where it stopped. A
+seed's run depends only on its config (``run.seed`` = the seed), never on which process or
+executor ran it, so the local pool and Ray give identical files.
+
+Executors: ``local`` runs one process per seed at a time, at most ``workers`` (default: the cores)
+at once, each with one numba and one torch thread (a 60-robot world and a 64-sample update are far
+too small to split, docs/rl.md); ``ray`` submits one task of one CPU per seed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+
+from swarmwall import runtime
+from swarmwall.config import Config, validate
+from swarmwall.errors import UserError
+
+SEED_DIR = "seed-{}"
+_SEED_DIR_RE = re.compile(r"^seed-(\d+)$")
+LOG_NAME = "train.log"
+LOG_EVERY = 5000
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """Seeds of ``--seeds``: ranges and lists, e.g. "0-4", "0,2,5", "0-2,7" (sorted, unique)."""
+    seeds: set[int] = set()
+    for part in (p.strip() for p in str(text).split(",")):
+        m = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
+        if not m:
+            raise UserError(f"--seeds expects seeds like 0-4 or 0,2,5, got {text!r}")
+        lo, hi = int(m.group(1)), int(m.group(2) if m.group(2) is not None else m.group(1))
+        if hi < lo:
+            raise UserError(f"--seeds: empty range {part!r}")
+        seeds.update(range(lo, hi + 1))
+    return tuple(sorted(seeds))
+
+
+def seed_dir(root: Path, seed: int) -> Path:
+    return Path(root) / SEED_DIR.format(seed)
+
+
+def seed_dirs(root: Path) -> dict[int, Path]:
+    """The seed-N directories of ``root`` that hold a policy or checkpoint, by seed."""
+    from swarmwall.rl.checkpoint import CHECKPOINT_NAME, POLICY_NAME
+
+    root = Path(root)
+    out = {}
+    if root.is_dir():
+        for d in root.iterdir():
+            m = _SEED_DIR_RE.match(d.name)
+            if m and d.is_dir() and ((d / POLICY_NAME).is_file() or (d / CHECKPOINT_NAME).is_file()):
+                out[int(m.group(1))] = d
+    return dict(sorted(out.items()))
+
+
+def seed_config(cfg: Config, seed: int) -> Config:
+    return cfg.replace(**{"run.seed": seed})
+
+
+def _same_run(a: Config, b: Config) -> bool:
+    """Whether two configs describe the same run, up to its length (``--steps`` may extend it)."""
+    return a.replace(**{"rl.total_steps": 1}).digest() == b.replace(**{"rl.total_steps": 1}).digest()
+
+
+def seed_status(cfg: Config, out: Path) -> str:
+    """"new", "partial" or "finished" for the run of ``cfg`` in ``out``; a UserError if ``out``
+    holds a run of another config."""
+    from swarmwall.rl.checkpoint import CHECKPOINT_NAME
+    from swarmwall.rl.run_dir import MANIFEST_NAME
+
+    if not (out / CHECKPOINT_NAME).is_file():
+        return "new"
+    m = json.loads((out / MANIFEST_NAME).read_text()) if (out / MANIFEST_NAME).is_file() else None
+    if m is not None:
+        if not _same_run(validate(m["config"]), cfg):
+            raise UserError(f"{out} holds a run of another config; use another --out or delete it")
+        if m["finished"] and m["total_steps"] == cfg.rl.total_steps:
+            return "finished"
+    return "partial"
+
+
+def train_seed(cfg_data: dict, seed: int, out: str, stop_after: int | None = None, threads: int = 1) -> dict:
+    """Train (or resume, or skip if finished) seed ``seed`` of the config ``cfg_data`` (a dict, so
+    it crosses process boundaries as plain data) in ``out``; returns a summary: seed, status before,
+    steps, finished, wall_time_s, steps_per_s (this session). The body of a worker process or task."""
+    from swarmwall.rl.run_dir import load_resume, train_run
+
+    runtime.set_threads(numba=threads, torch=threads)
+    cfg = seed_config(validate(cfg_data), seed)
+    path = Path(out)
+    path.mkdir(parents=True, exist_ok=True)
+    status = seed_status(cfg, path)
+    summary = {"seed": seed, "dir": str(path), "status": status}
+    if status == "finished":
+        m = json.loads((path / "manifest.json").read_text())
+        return {**summary, "steps": m["steps"], "finished": True, "wall_time_s": m["wall_time_s"],
+                "steps_per_s": None}
+    resume = None
+    if status == "partial":
+        ckpt_cfg, resume = load_resume(path, cfg.rl.total_steps)
+        if not _same_run(ckpt_cfg, cfg):
+            raise UserError(f"{path} holds a run of another config; use another --out or delete it")
+    with open(path / LOG_NAME, "a") as logf:
+        def log(line: str) -> None:
+            logf.write(line + "\n")
+            logf.flush()
+
+        def progress(pr) -> None:
+            if pr.step % LOG_EVERY == 0:
+                log(f"step {pr.step}/{pr.total} eps {pr.epsilon:.3f} loss {pr.loss:.4f} return {pr.ret:.1f} "
+                    f"coverage {pr.coverage:.3f} mixing {pr.mixing:.3f} {pr.steps_per_s:.0f} steps/s")
+
+        m = train_run(cfg, path, resume=resume, stop_after=stop_after, on_progress=progress, log=log)
+    return {**summary, "steps": m["steps"], "finished": m["finished"], "interrupted": m["interrupted"],
+            "wall_time_s": m["wall_time_s"], "steps_per_s": m["session_steps_per_s"]}
+
+
+def train_seeds(cfg: Config, seeds: tuple[int, ...], root: Path, executor: str = "local", workers: int | None = None,
+                stop_after: int | None = None, address: str | None = None,
+                on_done: Callable[[dict], None] = lambda s: None) -> list[dict]:
+    """Train every seed of ``seeds`` into ``root``/seed-N (see the module docstring); returns the
+    summaries in seed order. ``workers`` 1 trains in this process, one seed after the other."""
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    for s in seeds:  # a config mismatch stops the command before anything trains
+        seed_status(seed_config(cfg, s), seed_dir(root, s))
+    jobs = [(cfg.to_dict(), s, str(seed_dir(root, s)), stop_after) for s in seeds]
+    if executor == "ray":
+        results = _run_ray(jobs, address, on_done)
+    elif executor == "local":
+        results = _run_local(jobs, workers, on_done)
+    else:
+        raise UserError(f"--executor must be local or ray, got {executor!r}")
+    return sorted(results, key=lambda r: r["seed"])
+
+
+def _run_local(jobs: list[tuple], workers: int | None, on_done) -> list[dict]:
+    workers = max(1, min(len(jobs), workers or os.cpu_count() or 1))
+    results = []
+    if workers == 1:
+        for job in jobs:
+            results.append(train_seed(*job))
+            on_done(results[-1])
+        return results
+    # spawn: a fresh interpreter per worker (forking a process that holds torch's and numba's thread
+    # pools is unsafe)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        futures = [pool.submit(train_seed, *job) for job in jobs]
+        for f in as_completed(futures):
+            results.append(f.result())
+            on_done(results[-1])
+    return results
+
+
+def _run_ray(jobs: list[tuple], address: str | None, on_done) -> list[dict]:
+    from swarmwall.experiments.executors import import_ray
+
+    ray = import_ray()
+    started = not ray.is_initialized()
+    if started:
+        try:
+            ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        except (ConnectionError, RuntimeError, ValueError) as err:
+            raise UserError(f"cannot start or reach Ray at {address or 'a local instance'}: {err}") from None
+    try:
+        task = ray.remote(num_cpus=1, max_retries=1)(train_seed)
+        pending = [task.remote(*job) for job in jobs]
+        results = []
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            try:
+                results.append(ray.get(ready[0]))
+            except ray.exceptions.RayTaskError as err:
+                cause = getattr(err, "cause", None) or err
+                raise UserError(f"a training task failed: {type(cause).__name__}: {cause}") from None
+            on_done(results[-1])
+        return results
+    finally:
+        if started:
+            ray.shutdown()

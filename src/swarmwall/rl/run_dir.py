@@ -1,0 +1,114 @@
+"""One training run directory: train (fresh or resumed), then its learning-curve figure and manifest.
+
+``train_run`` is the single-run trainer that both ``swarmwall train --out DIR`` and the multi-seed
+``train --seeds`` (``experiments.seed_runs``) call, so a seed's directory is exactly what a single
+run writes: checkpoint.pt, policy.pt, learning_curve.csv/.png, eval.csv and manifest.json.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from swarmwall.config import Config, validate
+from swarmwall.errors import UserError
+from swarmwall.io import atomic_write_bytes, git_commit, versions, write_json
+from swarmwall.rl.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, load
+from swarmwall.rl.train import TrainingProgress, train
+
+MANIFEST_NAME = "manifest.json"
+
+
+def curve_figure(curve: list[dict], evals: list[dict], path: Path) -> None:
+    """Learning curve: episode return, coverage and mixing (training episodes, epsilon-greedy) and
+    the greedy evaluations against the SM."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    steps = np.array([r["step"] for r in curve])
+    cases = np.array([str(r["case"]) for r in curve])
+    for ax, key, label in zip(axes, ("return", "coverage", "mixing"),
+                              ("episode return (mean per robot)", "coverage % ((A+B)/2)", "mixing %"), strict=True):
+        vals = np.array([r[key] for r in curve], float) * (100 if key != "return" else 1)
+        # The layout drawn for an episode dominates its numbers, so each case gets its own series.
+        for j, case in enumerate(sorted(set(cases))):
+            sel = cases == case
+            ax.plot(steps[sel], vals[sel], ".", ms=2.5, alpha=0.35, color=f"C{j}")
+            w = max(1, int(sel.sum()) // 15)
+            if sel.sum() >= 2 * w and w > 1:
+                ax.plot(steps[sel][w - 1:], np.convolve(vals[sel], np.ones(w) / w, "valid"), color=f"C{j}", lw=1.2,
+                        label=f"case {case} (running mean of {w})")
+            else:
+                ax.plot(steps[sel], vals[sel], color=f"C{j}", lw=0.8, label=f"case {case}")
+        if key != "return" and evals:
+            es = [e["step"] for e in evals]
+            ax.plot(es, [100 * e[f"rl_{key}"] for e in evals], "o-", color="k", label="RL greedy eval (5 cases)")
+            if f"sm_{key}" in evals[0]:
+                ax.axhline(100 * evals[0][f"sm_{key}"], color="k", ls="--", lw=1, label="SM eval (5 cases)")
+        ax.set_xlabel("training step")
+        ax.set_title(label, fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=6)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def load_resume(run: Path, steps: int | None = None) -> tuple[Config, dict]:
+    """The config (``steps``, if given, extends rl.total_steps) and checkpoint of the run in ``run``
+    (a directory or its checkpoint file)."""
+    ckpt = load(run / CHECKPOINT_NAME if run.is_dir() else run, CHECKPOINT_FORMAT)
+    cfg = validate(json.loads(ckpt["config"]))
+    if steps is not None:
+        cfg = cfg.replace(**{"rl.total_steps": steps})
+    at = int(ckpt["counters"]["step"])
+    if at > cfg.rl.total_steps:
+        raise UserError(f"the checkpoint is at step {at}, past --steps {steps}")
+    return cfg, ckpt
+
+
+def manifest(cfg: Config, res: dict) -> dict:
+    """manifest.json of a run: config, seed, commit, steps, wall time, both curves, final evaluation
+    and the reproduction check."""
+    return {
+        "command": "train", "config": cfg.to_dict(), "seed": cfg.run.seed, "git_commit": git_commit(),
+        "versions": versions(), "steps": res["step"], "total_steps": cfg.rl.total_steps,
+        "finished": res["finished"], "wall_time_s": round(res["wall_s"], 1),
+        "steps_per_s": round(res["step"] / max(res["wall_s"], 1e-9), 1),
+        "steps_per_s_note": "training steps per second of training wall time (periodic evaluations included)",
+        "learning_curve_file": "learning_curve.csv", "eval_curve_file": "eval.csv",
+        "learning_curve": res["curve"], "eval_curve": res["evals"],
+        "eval_protocol": {"cases": cfg.rl.cases, "reps": list(range(cfg.rl.eval_reps)), "seed": cfg.run.seed,
+                          "steps": cfg.rl.eval_steps, "timer_s": cfg.controller.timer_s,
+                          "policy": "greedy, the folded fp32 torch network (load_policy precision=\"fp32\")",
+                          "metric": "mean over steps 1..T and reps"},
+        "final_eval": {"rl": res.get("final_eval"), "sm": res["sm_eval"]},
+        "check": res.get("check"),
+    }
+
+
+def train_run(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | None = None,
+              on_progress: Callable[[TrainingProgress], None] | None = None,
+              log: Callable[[str], None] = lambda s: None) -> dict:
+    """Train ``cfg`` into ``out`` (continuing ``resume``, a loaded checkpoint, if given) for at most
+    ``stop_after`` steps, then write learning_curve.png and manifest.json. Returns the manifest
+    with ``interrupted`` (stopped by a signal) and ``session_steps_per_s`` added (not stored)."""
+    start = int(resume["counters"]["step"]) if resume is not None else 0
+    t0 = time.perf_counter()
+    res = train(cfg, out, resume=resume, stop_after=stop_after, on_progress=on_progress, log=log)
+    session_wall = time.perf_counter() - t0
+    if res["curve"]:
+        curve_figure(res["curve"], res["evals"], out / "learning_curve.png")
+    m = manifest(cfg, res)
+    write_json(out / MANIFEST_NAME, m)
+    return {**m, "interrupted": res["interrupted"],
+            "session_steps_per_s": (res["step"] - start) / max(session_wall, 1e-9)}

@@ -1,0 +1,96 @@
+"""Multi-seed training (train --seeds): one resumable run per seed, equal to uninterrupted runs."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from helpers import tiny_config  # noqa: E402
+from swarmwall.errors import UserError  # noqa: E402
+from swarmwall.experiments.seed_runs import parse_seeds, seed_dirs, train_seeds  # noqa: E402
+from swarmwall.rl import checkpoint as ck  # noqa: E402
+
+TINY = ["rl.episode_steps=100", "rl.buffer_size=2000", "rl.learning_starts=100", "rl.batch_size=16",
+        "rl.hidden=16", "rl.target_every=50", "rl.eps_steps=200", "rl.eval_every=1000000",
+        "rl.checkpoint_every=1000000", "rl.cases=[1, 3]", "rl.eval_reps=1", "rl.eval_steps=20",
+        "controller.timer_s=0.5", "rl.total_steps=260"]
+
+
+def tiny_rl(*extra: str):
+    return tiny_config(*TINY, *extra)
+
+
+def test_parse_seeds():
+    assert parse_seeds("0-4") == (0, 1, 2, 3, 4)
+    assert parse_seeds("0,2,5") == (0, 2, 5)
+    assert parse_seeds("5, 0-2,2") == (0, 1, 2, 5)
+    for bad in ("", "a", "3-1", "1-", "-1"):
+        with pytest.raises(UserError):
+            parse_seeds(bad)
+
+
+def _same_run(a, b):
+    ca = ck.load(a / ck.CHECKPOINT_NAME, ck.CHECKPOINT_FORMAT)
+    cb = ck.load(b / ck.CHECKPOINT_NAME, ck.CHECKPOINT_FORMAT)
+    for part in ("net", "target"):
+        for k, v in ca[part].items():
+            assert torch.equal(v, cb[part][k]), (part, k)
+    for k, v in ca["replay"].items():
+        if isinstance(v, torch.Tensor):
+            assert torch.equal(v, cb["replay"][k]), k
+    assert (a / "learning_curve.csv").read_bytes() == (b / "learning_curve.csv").read_bytes()
+    ma, mb = (json.loads((d / "manifest.json").read_text()) for d in (a, b))
+    assert ma["learning_curve"] == mb["learning_curve"] and ma["final_eval"] == mb["final_eval"]
+    assert ma["check"] == mb["check"]
+
+
+def test_seeds_train_resume_and_equal_uninterrupted_runs(tmp_path):
+    cfg = tiny_rl()
+    # uninterrupted, both seeds at once in a pool of two processes
+    full = train_seeds(cfg, (0, 1), tmp_path / "a", workers=2)
+    assert [r["finished"] for r in full] == [True, True]
+    # seed 1 interrupted mid-episode, then the same command for both seeds resumes it, starts seed 0
+    part = train_seeds(cfg, (1,), tmp_path / "b", workers=1, stop_after=137)
+    assert part[0]["steps"] == 137 and not part[0]["finished"]
+    m = json.loads((tmp_path / "b" / "seed-1" / "manifest.json").read_text())
+    assert m["steps"] == 137 and m["seed"] == 1 and not m["finished"]
+    done = train_seeds(cfg, (0, 1), tmp_path / "b", workers=1)
+    assert [(r["seed"], r["status"], r["steps"]) for r in done] == [(0, "new", 260), (1, "partial", 260)]
+    for s in (0, 1):
+        _same_run(tmp_path / "a" / f"seed-{s}", tmp_path / "b" / f"seed-{s}")
+    # the seeds differ from each other, and rerunning skips finished seeds
+    c0, c1 = (ck.load(tmp_path / "a" / f"seed-{s}" / ck.CHECKPOINT_NAME, ck.CHECKPOINT_FORMAT) for s in (0, 1))
+    assert any(not torch.equal(v, c1["net"][k]) for k, v in c0["net"].items() if v.is_floating_point())
+    again = train_seeds(cfg, (0, 1), tmp_path / "b", workers=1)
+    assert [r["status"] for r in again] == ["finished", "finished"]
+    assert sorted(seed_dirs(tmp_path / "b")) == [0, 1]
+    m = json.loads((tmp_path / "b" / "seed-0" / "manifest.json").read_text())
+    assert m["seed"] == 0 and m["config"]["run"]["seed"] == 0 and m["finished"] and m["wall_time_s"] > 0
+    assert m["git_commit"] and len(m["learning_curve"]) == 2
+    # another config in the same directory is refused before anything trains
+    with pytest.raises(UserError, match="another config"):
+        train_seeds(tiny_rl("rl.lr=0.01"), (0, 1), tmp_path / "b", workers=1)
+
+
+def test_train_seeds_command(tmp_path):
+    from typer.testing import CliRunner
+
+    from swarmwall.cli import build_app
+
+    runner = CliRunner()
+    args = ["train", "--seeds", "3,4", "--out", str(tmp_path / "r"), "--workers", "1", "--stop-after", "60",
+            "--steps", "120"]
+    for s in TINY[:-1]:
+        args += ["--set", s]
+    r = runner.invoke(build_app(), args)
+    assert r.exit_code == 0, r.output
+    assert "seed 3: stopped at step 60" in r.output and "seed 4: stopped at step 60" in r.output
+    r = runner.invoke(build_app(), [a for a in args if a not in ("--stop-after", "60")])
+    assert r.exit_code == 0, r.output
+    assert "seed 4: finished at step 120" in r.output
+    for bad, msg in ((["--seed", "1"], "drop --resume/--seed"), (["--executor", "slurm"], "local or ray")):
+        r = runner.invoke(build_app(), args + bad)
+        assert r.exit_code == 2 and msg in r.output, r.output
