@@ -68,12 +68,22 @@ class RunConfig(_Section):
     seed: int = Field(0, ge=0, lt=2**63, description="master seed")
 
 
+REWARD_KINDS = ("model", "individual", "mixing_first", "graded")
+
+
 class RewardConfig(_Section):
+    kind: Literal["model", "individual", "mixing_first", "graded"] = Field(
+        "model", description="reward formula (docs/rl.md, 'Reward variants'): model = MODEL.md's; individual = "
+        "each robot's own sensed non-nestmate fraction instead of the shared mixing; mixing_first = mixing "
+        "weighted mixing_over_coverage times; graded = a proximity penalty graded by distance, over every "
+        "sensed non-nestmate within SafeDist")
     w_coverage: float = 1.0
     w_mixing: float = 1.0
     w_proximity: float = 0.5
     w_deadlock: float = 0.1
     deadlock_steps: int = Field(50, ge=1)
+    mixing_over_coverage: float = Field(3.0, ge=0, description="kind mixing_first: the mixing term's weight "
+                                        "is this times w_mixing")
 
 
 class RLConfig(_Section):
