@@ -14,9 +14,11 @@ from swarmwall.commands.common import (
     PolicyOpt,
     PrecisionOpt,
     SetOpt,
+    UserError,
     build_config,
     ensure_writable_dir,
     guarded,
+    option_list,
 )
 from swarmwall.config import Config
 
@@ -67,6 +69,9 @@ def register(app: typer.Typer) -> None:
         steps: Annotated[int | None, typer.Option(help="steps per replication")] = None,
         seed: Annotated[int | None, typer.Option(help="master seed")] = None,
         precision: PrecisionOpt = None,
+        cases: Annotated[str | None, typer.Option(
+            help="multi-seed --policy DIR: layout cases (default 1,2,3,4,5)")] = None,
+        rep_start: Annotated[int, typer.Option(help="first replication id (ids rep_start .. rep_start+reps-1)")] = 0,
         out: Annotated[Path | None, typer.Option("--out", "-o", help="also write evaluate.json / .csv here")] = None,
         config: ConfigOpt = None,
         set_: SetOpt = None,
@@ -86,8 +91,21 @@ def register(app: typer.Typer) -> None:
         cfg = build_config(config, set_, run__case=case, controller__timer_s=timer, run__reps=reps,
                            run__steps=steps, run__seed=seed, controller__policy=policy,
                            controller__precision=precision)
+        if rep_start < 0:
+            raise UserError("--rep-start must be >= 0")
         if out is not None:
             ensure_writable_dir(out)
+        from swarmwall.experiments.seed_runs import seed_dirs
+
+        runs = seed_dirs(Path(policy)) if policy is not None else {}
+        if runs:
+            if case is not None:
+                raise UserError("a multi-seed --policy DIR is evaluated on --cases (default 1,2,3,4,5), not --case")
+            chosen = option_list(cases, int, "cases") or (1, 2, 3, 4, 5)
+            _evaluate_seeds(cfg, runs, chosen, np.arange(rep_start, rep_start + cfg.run.reps), out)
+            return
+        if cases is not None:
+            raise UserError("--cases needs a multi-seed --policy DIR (seed-N subdirectories); use --case")
         pol = load_policy(cfg.controller.policy, precision=cfg.controller.precision)
         console = Console(stderr=True)
         rolls = {}
@@ -98,7 +116,8 @@ def register(app: typer.Typer) -> None:
                 c = cfg.replace(**{"controller.name": name})
                 task = bar.add_task(f"{name} case {cfg.run.case}", total=cfg.run.steps)
                 t0 = time.perf_counter()
-                rolls[name] = run(c, policy=pol if name == "rl" else None, progress=lambda k, t=task: bar.advance(t, k))
+                rolls[name] = run(c, reps=np.arange(rep_start, rep_start + cfg.run.reps),
+                                  policy=pol if name == "rl" else None, progress=lambda k, t=task: bar.advance(t, k))
                 walls[name] = time.perf_counter() - t0
         rows = compare(cfg, rolls)
         table = Table(title=f"RL vs SM, case {cfg.run.case}, timer {cfg.controller.timer_s:g} s, {cfg.run.reps} reps, "
@@ -126,6 +145,64 @@ def register(app: typer.Typer) -> None:
             write_json(out / "evaluate.json", {
                 "command": "evaluate", "policy": cfg.controller.policy or "shipped", "precision": pol.precision,
                 "backend": pol.backend,
-                "config": cfg.to_dict(), "reps": np.arange(cfg.run.reps), "rows": rows,
+                "config": cfg.to_dict(), "reps": np.arange(rep_start, rep_start + cfg.run.reps), "rows": rows,
                 "wall_time_s": walls, "git_commit": git_commit(), "versions": versions()})
             console.print(f"table in {out / 'evaluate.csv'} and {out / 'evaluate.json'}")
+
+
+def _evaluate_seeds(cfg: Config, runs: dict, cases: tuple[int, ...], rep_ids: np.ndarray, out: Path | None) -> None:
+    """Every seed of a ``train --seeds`` directory against the SM on the same replications."""
+    from rich.console import Console
+
+    from swarmwall.experiments.seed_eval import evaluate_seeds, score_rows
+    from swarmwall.io import git_commit, versions, write_csv, write_json
+
+    console = Console(stderr=True)
+    t0 = time.perf_counter()
+    res = evaluate_seeds(cfg, runs, cases, rep_ids, progress=lambda s: console.print(s, highlight=False))
+    typer.echo("")
+    Console().print(seeds_table(res))
+    console.print(f"{len(runs)} seeds x {len(cases)} cases in {time.perf_counter() - t0:.0f} s")
+    if out is not None:
+        write_csv(out / "evaluate_seeds.csv", score_rows(res), ["controller", "seed", "case", "score", "value"])
+        write_json(out / "evaluate_seeds.json", {
+            "command": "evaluate", "policy_dirs": {s: str(p) for s, p in runs.items()}, **res,
+            "config": cfg.to_dict(), "git_commit": git_commit(), "versions": versions()})
+        console.print(f"results in {out / 'evaluate_seeds.json'} and {out / 'evaluate_seeds.csv'}")
+
+
+AGGREGATE_LABELS = {
+    "settling_case1": ("case-1 settling time (steps)", 1.0, 0),
+    "mixing_reduction_case3": ("case-3 mixing reduction vs SM, steps 1-300 (%)", 100.0, 1),
+    "mixing_early_case3": ("case-3 mixing, steps 1-300 (%)", 100.0, 1),
+    "coverage": ("coverage, all cases (%)", 100.0, 1),
+    "mixing": ("mixing, all cases (%)", 100.0, 1),
+}
+
+
+def seeds_table(res: dict):
+    """The console table of ``evaluate_seeds``: one column per seed, then the IQM [95% CI], the
+    SM and the probability that RL improves on it."""
+    from rich.table import Table
+
+    p = res["protocol"]
+    seeds = sorted(res["seeds"])
+    table = Table(title=f"RL seeds vs SM: cases {p['cases']}, timer {p['timer_s']:g} s, replications "
+                        f"{p['rep_ids'][0]}-{p['rep_ids'][-1]}, {p['steps']} steps, world seed {p['world_seed']} "
+                        "(IQM over seeds x cases, stratified bootstrap 95% CI)")
+    table.add_column("score")
+    for s in seeds:
+        table.add_column(f"seed {s}", justify="right")
+    for col in ("IQM [95% CI]", "SM", "P(RL better)"):
+        table.add_column(col, justify="right")
+    for name, agg in res["aggregates"].items():
+        label, scale, nd = AGGREGATE_LABELS[name]
+        score = {"settling_case1": "settling", "mixing_reduction_case3": "mixing_reduction",
+                 "mixing_early_case3": "mixing_early"}.get(name, name)
+        per = [np.mean([res["seeds"][s][c][score] for c in agg["cases"]]) * scale for s in seeds]
+        lo, hi = agg["iqm_ci"]
+        sm = f"{agg['sm'] * scale:.{nd}f}" if "sm" in agg else "0"
+        table.add_row(label, *[f"{v:.{nd}f}" for v in per],
+                      f"{agg['iqm'] * scale:.{nd}f} [{lo * scale:.{nd}f}, {hi * scale:.{nd}f}]", sm,
+                      f"{agg['probability_of_improvement']:.2f}")
+    return table
