@@ -71,6 +71,11 @@ def register(app: typer.Typer) -> None:
         seed: Annotated[int | None, typer.Option(help="master seed")] = None,
         timer: Annotated[float | None, typer.Option(help="walling timer, seconds")] = None,
         quiet: Annotated[bool, typer.Option("--quiet", help="log lines instead of a progress bar")] = False,
+        seeds: Annotated[str | None, typer.Option(help="train one run per seed in OUT/seed-N, e.g. 0-4 "
+                                                  "(rerun to continue interrupted seeds)")] = None,
+        executor: Annotated[str, typer.Option(help="with --seeds: local (one process per core) or ray")] = "local",
+        jobs: Annotated[int | None, typer.Option(help="with --seeds, local: seeds at a time (default: cores)")] = None,
+        address: Annotated[str | None, typer.Option(help="with --seeds, ray: cluster address")] = None,
         config: ConfigOpt = None,
         set_: SetOpt = None,
     ) -> None:
@@ -78,6 +83,9 @@ def register(app: typer.Typer) -> None:
         from swarmwall.rl import require_torch
 
         require_torch()
+        if seeds is not None:
+            _train_seeds(out, resume, seed, seeds, executor, jobs, address, steps, stop_after, timer, config, set_)
+            return
         from rich.console import Console
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -148,6 +156,29 @@ def register(app: typer.Typer) -> None:
                       f"total, {rate:.1f} steps/s this session); run in {out}")
         if res["interrupted"]:
             raise typer.Exit(130)
+
+
+def _train_seeds(out, resume, seed, seeds, executor, jobs, address, steps, stop_after, timer, config, set_) -> None:
+    from swarmwall.rl.seeds import parse_seeds, seed_dir, train_seeds
+
+    if out is None or resume is not None or seed is not None:
+        raise UserError("--seeds trains OUT/seed-N for each seed: give --out DIR, not --resume or --seed")
+    if jobs is not None and jobs < 1:
+        raise UserError("--jobs must be >= 1")
+    args = [*(["--config", str(config)] if config is not None else []),
+            *(x for s in (set_ or []) for x in ("--set", s)),
+            *(["--timer", str(timer)] if timer is not None else [])]
+    chosen = parse_seeds(seeds)
+    build_config(config, set_, controller__timer_s=timer)  # bad config: one line now, not once per seed
+    ensure_writable_dir(out)
+    codes = train_seeds(out, chosen, args, steps=steps, stop_after=stop_after, executor=executor, jobs=jobs,
+                        address=address, log=typer.echo)
+    failed = [s for s, c in codes.items() if c not in (0, 130)]
+    for s, c in codes.items():
+        typer.echo(f"seed {s}: {'ok' if c == 0 else ('interrupted' if c == 130 else f'failed (exit {c})')}"
+                   f" -> {seed_dir(out, s)}")
+    if failed:
+        raise UserError(f"seed(s) {', '.join(map(str, failed))} failed; see their directories, rerun to continue")
 
 
 def _f(v: float, nd: int) -> str:
