@@ -67,3 +67,47 @@ def test_rerun_with_other_arguments_is_refused(tmp_path):
     assert r.exit_code == 2 and "other arguments" in r.output
     r = CliRunner().invoke(build_app(), ["train", "--seeds", "0", "--seed", "3", "--out", str(tmp_path)])
     assert r.exit_code == 2 and "--seeds" in r.output
+
+
+def test_evaluate_a_multi_seed_directory_on_fixed_replications(tmp_path):
+    import json
+    import shutil
+
+    import numpy as np
+
+    from swarmwall.config import load_config
+    from swarmwall.experiments.seed_eval import evaluate_seeds
+    from swarmwall.rl.checkpoint import save
+    from swarmwall.rl.policy import load_policy, shipped_policy_path
+    from swarmwall.rl.train import init_network, policy_payload
+    from swarmwall.simulation import run
+
+    (tmp_path / "seed-0").mkdir()
+    shutil.copy(shipped_policy_path(), tmp_path / "seed-0" / ck.POLICY_NAME)
+    other = load_config(None, ["run.seed=9"])
+    (tmp_path / "seed-1").mkdir()
+    save(tmp_path / "seed-1" / ck.POLICY_NAME, policy_payload(other, init_network(other), 0))
+    cfg = load_config(None, ["run.reps=2", "run.steps=30", "run.seed=4", 'controller.precision="fp32"'])
+    res = evaluate_seeds(cfg, tmp_path, [1, 3], reps_boot=200)
+    assert res["seeds"] == [0, 1] and res["cases"] == [1, 3]
+    # every seed on the same replications: each score is that seed's own rollout of reps 0..1
+    for i, s in enumerate(res["seeds"]):
+        pol = load_policy(tmp_path / f"seed-{s}", precision="fp32")
+        for j, case in enumerate(res["cases"]):
+            roll = run(cfg.replace(**{"run.case": case, "controller.name": "rl"}), policy=pol)
+            assert list(roll.reps) == [0, 1]
+            assert res["rl"]["mixing"][i][j] == float(roll.metric("mixing")[:, 1:].mean())
+    sm = run(cfg.replace(**{"run.case": 3, "controller.name": "sm"}))
+    assert res["sm"]["mixing"][1] == float(sm.metric("mixing")[:, 1:].mean())
+    assert res["rl"]["coverage"][0] != res["rl"]["coverage"][1]  # two different policies
+    for m in ("mixing", "coverage"):
+        a = res["aggregate"][m]
+        assert a["runs"] == 2 and a["tasks"] == 2
+        assert a["iqm_ci"][0] <= a["iqm"] <= a["iqm_ci"][1]
+        assert 0.0 <= a["probability_of_improvement"] <= 1.0
+    r = CliRunner().invoke(build_app(), ["evaluate", "--policy", str(tmp_path), "--cases", "1", "--reps", "2",
+                                         "--steps", "20", "--out", str(tmp_path / "ev")])
+    assert r.exit_code == 0, r.output
+    stored = json.loads((tmp_path / "ev" / "evaluate_seeds.json").read_text())
+    assert stored["seeds"] == [0, 1] and np.isfinite(stored["aggregate"]["mixing"]["iqm"])
+    assert "P(RL < SM)" in r.output

@@ -14,9 +14,11 @@ from swarmwall.commands.common import (
     PolicyOpt,
     PrecisionOpt,
     SetOpt,
+    UserError,
     build_config,
     ensure_writable_dir,
     guarded,
+    option_list,
 )
 from swarmwall.config import Config
 
@@ -51,6 +53,43 @@ def compare(cfg: Config, rolls: dict, n_boot: int = N_BOOT) -> list[dict]:
     return rows
 
 
+def _evaluate_seeds(cfg: Config, directory: Path, cases: tuple[int, ...], out: Path | None) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from swarmwall.experiments.seed_eval import SCORES, evaluate_seeds
+    from swarmwall.io import git_commit, versions, write_json
+
+    if out is not None:
+        ensure_writable_dir(out)
+    console = Console(stderr=True)
+    res = evaluate_seeds(cfg, directory, list(cases), progress=lambda s: console.print(s, highlight=False))
+    table = Table(title=f"{len(res['seeds'])} seeds of {directory}, timer {cfg.controller.timer_s:g} s, "
+                        f"{cfg.run.reps} reps x {cfg.run.steps} steps (eval seed {cfg.run.seed}): mean over the "
+                        "run, %")
+    table.add_column("metric")
+    table.add_column("run")
+    for c in cases:
+        table.add_column(f"case {c}", justify="right")
+    for m in SCORES:
+        table.add_row(m, "SM", *(f"{100 * v:.1f}" for v in res["sm"][m]))
+        for s, row in zip(res["seeds"], res["rl"][m], strict=True):
+            table.add_row(m, f"RL seed {s}", *(f"{100 * v:.1f}" for v in row))
+    typer.echo("")
+    Console().print(table)
+    for m, (_, hib) in SCORES.items():
+        a = res["aggregate"][m]
+        typer.echo(f"{m}: RL IQM {100 * a['iqm']:.1f}% [95% CI {100 * a['iqm_ci'][0]:.1f}, {100 * a['iqm_ci'][1]:.1f}]"
+                   f" (stratified bootstrap over seeds, strata = cases); P(RL {'>' if hib else '<'} SM) = "
+                   f"{a['probability_of_improvement']:.2f} [{a['probability_of_improvement_ci'][0]:.2f}, "
+                   f"{a['probability_of_improvement_ci'][1]:.2f}]")
+    if out is not None:
+        write_json(out / "evaluate_seeds.json", {"command": "evaluate", "policy": str(directory), **res,
+                                                 "config": cfg.to_dict(), "git_commit": git_commit(),
+                                                 "versions": versions()})
+        console.print(f"results in {out / 'evaluate_seeds.json'}")
+
+
 def _row(controller, metric, stat, step, value, lo, hi) -> dict:
     return {"controller": controller, "metric": metric, "statistic": stat, "step": step,
             "value": float(value), "lo": float(lo), "hi": float(hi)}
@@ -68,13 +107,27 @@ def register(app: typer.Typer) -> None:
         seed: Annotated[int | None, typer.Option(help="master seed")] = None,
         precision: PrecisionOpt = None,
         out: Annotated[Path | None, typer.Option("--out", "-o", help="also write evaluate.json / .csv here")] = None,
+        cases: Annotated[str | None, typer.Option(help="with a multi-seed --policy DIR (DIR/seed-N): the layouts "
+                                                  "(default 1,2,3,4,5)")] = None,
         config: ConfigOpt = None,
         set_: SetOpt = None,
     ) -> None:
-        """RL (the trained policy) vs SM on the same seeds: coverage, mixing and settling time, 95% CIs."""
+        """RL (the trained policy) vs SM on the same seeds: coverage, mixing and settling time, 95% CIs.
+        With a multi-seed training directory (``train --seeds``): every seed on the same evaluation
+        replications, per-seed scores and across-seed aggregates (IQM, stratified bootstrap CIs,
+        probability of improvement over the SM)."""
         from swarmwall.rl import require_torch
 
         require_torch()
+        from swarmwall.rl.seeds import seed_runs
+
+        if policy is not None and Path(policy).is_dir() and seed_runs(Path(policy)):
+            cfg = build_config(config, set_, controller__timer_s=timer, run__reps=reps, run__steps=steps,
+                               run__seed=seed, controller__precision=precision)
+            _evaluate_seeds(cfg, Path(policy), option_list(cases, int, "cases") or (1, 2, 3, 4, 5), out)
+            return
+        if cases is not None:
+            raise UserError("--cases is for a multi-seed --policy DIR (DIR/seed-N); use --case")
         from rich.console import Console
         from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
         from rich.table import Table
