@@ -158,7 +158,7 @@ def test_rgb_render_and_infos():
     frame = env.render()
     assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8 and frame.std() > 0
     assert set(infos["a_0"]) >= {"committed", "mode", "metrics"}
-    assert infos["a_0"]["mode"] in rl.MODES
+    assert env.metadata["mode_names"][infos["a_0"]["mode"]] in rl.MODES
     assert obs["b_0"]["mask"].dtype == np.int8 and env.observation_space("b_0").contains(obs["b_0"])
 
 

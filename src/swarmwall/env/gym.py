@@ -7,10 +7,15 @@ returned reward is the team mean of the per-robot rewards; the per-robot rewards
 ``info["rewards"]`` (N,). A single-robot view would have to drive the other N - 1 robots with some
 fixed policy, which turns the problem into a different, non-stationary one.
 
-Observation: ``Dict({"tokens": Box((N, K, 3), float32), "mask": MultiBinary((N, K))})``; action:
-``MultiDiscrete([4] * N)``; episodes are truncated after ``max_steps`` (default
-``rl.episode_steps``), never terminated. ``reset(seed=s)`` shows replication 0 of seed s; later
-resets without a seed move on to replications 1, 2, ...
+Observation: ``Dict({"tokens": Box((N, K, 3), float32), "mask": MultiBinary((N, K))})``, or with
+``obs_format="flat"`` one ``Box((N, K, 4), float32)`` (the mask as a fourth channel); action:
+``MultiDiscrete([4] * N)``, integer modes (``env.spaces.check_actions``); episodes are truncated
+after ``max_steps`` (default ``rl.episode_steps``), never terminated. ``reset(seed=s)`` shows
+replication 0 of seed s; later resets without a seed move on to replications 1, 2, ...
+
+Info (numeric only): "metrics" (M,) float64 of the world, named by ``metadata["metric_names"]``
+(also by name from :meth:`world_metrics`), "committed" (N,) bool, "mode" (N,) int8 codes named by
+``metadata["mode_names"]``, "rep" (the replication index) and, after a step, "rewards" (N,).
 """
 
 from __future__ import annotations
@@ -22,7 +27,8 @@ import numpy as np
 from gymnasium import spaces
 
 from swarmwall.config import Config
-from swarmwall.env.vector import N_ACTIONS, VecEnv, WorldRenderer, token_space
+from swarmwall.env.spaces import N_ACTIONS, check_actions, observation_space
+from swarmwall.env.vector import VecEnv, WorldRenderer
 
 ENV_ID = "swarmwall/MultiRobotWalling-v0"
 
@@ -31,13 +37,17 @@ class MultiRobotWallingEnv(gymnasium.Env):
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 30}
 
     def __init__(self, cfg: Config | None = None, *, case: int | str | None = None, timer_s: float | None = None,
-                 max_steps: int | None = None, render_mode: str | None = None, overrides: list[str] | None = None):
+                 max_steps: int | None = None, render_mode: str | None = None, overrides: list[str] | None = None,
+                 obs_format: str = "dict"):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self._vec = VecEnv(1, cfg, case=case, controller="rl", timer_s=timer_s, max_steps=max_steps,
-                           autoreset=False, overrides=overrides)
-        n, k = self._vec.n_agents, self._vec.k
-        self.observation_space = spaces.Dict({"tokens": token_space(k, (n,)), "mask": spaces.MultiBinary((n, k))})
+                           autoreset=False, overrides=overrides, obs_format=obs_format)
+        n = self._vec.n_agents
+        self.obs_format = self._vec.obs_format
+        self.metadata = {**type(self).metadata, "mode_names": self._vec.mode_names,
+                         "metric_names": tuple(self._vec.metric_names)}
+        self.observation_space = observation_space(self.obs_format, self._vec.k, (n,))
         self.action_space = spaces.MultiDiscrete(np.full(n, N_ACTIONS, np.int64))
         self.render_mode = render_mode
         self._renderer = None
@@ -46,12 +56,18 @@ class MultiRobotWallingEnv(gymnasium.Env):
     def swarm(self) -> np.ndarray:
         return self._vec.swarm
 
-    def _obs(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    def _obs(self, obs):
+        if self.obs_format == "flat":
+            return obs[0]
         return {"tokens": obs["tokens"][0], "mask": obs["mask"][0].astype(np.int8)}
 
     def _info(self, info: dict[str, Any]) -> dict[str, Any]:
-        return {"metrics": dict(zip(self._vec.metric_names, info["metrics"][0].tolist(), strict=True)),
-                "committed": info["committed"][0], "mode": info["mode"][0], "rep": int(info["reps"][0])}
+        return {"metrics": info["metrics"][0], "committed": info["committed"][0], "mode": info["mode"][0],
+                "rep": int(info["reps"][0])}
+
+    def world_metrics(self) -> dict[str, float]:
+        """The world's metrics of the current step by name (coverage_a, coverage_b, mixing, ...)."""
+        return self._vec.world_metrics()
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)  # keeps Gymnasium's np_random contract; the world uses the counter RNG
@@ -61,7 +77,8 @@ class MultiRobotWallingEnv(gymnasium.Env):
         return self._obs(obs), self._info(info)
 
     def step(self, action):
-        obs, rew, term, trunc, info = self._vec.step(np.asarray(action).reshape(1, -1))
+        a = check_actions(action, (self._vec.n_agents,), "action")
+        obs, rew, term, trunc, info = self._vec.step(a[None])
         out = self._info(info)
         out["rewards"] = rew[0]
         if self.render_mode == "human":

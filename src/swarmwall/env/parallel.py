@@ -4,16 +4,22 @@
 Agents: ``a_0 .. a_{n-1}`` (swarm A, orange) then ``b_0 .. b_{m-1}`` (swarm B), all live for the
 whole episode and all truncated together after ``max_cycles`` steps (no terminations).
 
-Observation of an agent: ``Dict({"tokens": Box((K, 3), float32), "mask": MultiBinary(K)})``:
-tokens are (d / UWB range, AoA / pi, same-swarm bit) of the sensed neighbours, nearest first; mask
-is 1 where a neighbour is present (int8, since Gymnasium has no boolean Box); absent slots are
-zero tokens. Channel 0 is bounded below by 0 only (noise can push d a little past the range).
+Observation of an agent (``obs_format="dict"``, the default): ``Dict({"tokens": Box((K, 3),
+float32), "mask": MultiBinary(K)})``: tokens are (d / UWB range, AoA / pi, same-swarm bit) of the
+sensed neighbours, nearest first; mask is 1 where a neighbour is present (int8, since Gymnasium has
+no boolean Box); absent slots are zero tokens. Channel 0 is bounded below by 0 only (noise can push
+d a little past the range). ``obs_format="flat"``: the same numbers as one ``Box((K, 4), float32)``,
+the mask as the fourth channel.
 
 Action: ``Discrete(4)``, the RL modes (0 avoid nestmate, 1 avoid non-nestmate, 2 standstill,
-3 random walk). A robot committed to a STANDSTILL ignores its action; ``infos[agent]["committed"]``
-says whether the agent's next action will be ignored, and ``infos[agent]["mode"]`` names its
-current mode. Reward: MODEL.md's per-robot reward. ``infos[agent]["metrics"]`` holds the world's
-coverage / mixing of that step (one dict shared by all agents).
+3 random walk), each an integer (``env.spaces.check_action``; 2.7, -0.5, "1" or True are errors).
+A robot committed to a STANDSTILL ignores its action. Reward: MODEL.md's per-robot reward.
+
+Infos are numeric only, so that wrappers can turn them into tensors: ``infos[agent]`` =
+``{"committed": bool (its next action will be ignored), "mode": int (its mode code, named by
+metadata["mode_names"]), "metrics": (M,) float64 (the world's metrics of the step, named by
+metadata["metric_names"]; one array shared by all agents)}``; :meth:`world_metrics` gives them
+by name.
 
 Seeding: ``reset(seed=s)`` shows replication 0 of seed s (so ``reset(seed=s)`` is the same world
 as ``simulate --seed s``'s first replication); each later ``reset()`` without a seed moves on to
@@ -30,7 +36,8 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from swarmwall.config import Config
-from swarmwall.env.vector import N_ACTIONS, VecEnv, WorldRenderer, token_space
+from swarmwall.env.spaces import N_ACTIONS, check_action, observation_space
+from swarmwall.env.vector import VecEnv, WorldRenderer
 
 
 class SwarmWallParallelEnv(ParallelEnv):
@@ -39,12 +46,15 @@ class SwarmWallParallelEnv(ParallelEnv):
 
     def __init__(self, cfg: Config | None = None, *, case: int | str | None = None, controller: str | None = "rl",
                  timer_s: float | None = None, max_cycles: int | None = None, render_mode: str | None = None,
-                 overrides: list[str] | None = None, render_size: int = 480):
+                 overrides: list[str] | None = None, render_size: int = 480, obs_format: str = "dict"):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self._vec = VecEnv(1, cfg, case=case, controller=controller, timer_s=timer_s, max_steps=max_cycles,
-                           autoreset=False, overrides=overrides)
+                           autoreset=False, overrides=overrides, obs_format=obs_format)
         self.cfg = self._vec.cfg
+        self.obs_format = self._vec.obs_format
+        self.metadata = {**type(self).metadata, "mode_names": self._vec.mode_names,
+                         "metric_names": tuple(self._vec.metric_names)}
         self.max_cycles = self._vec.max_steps
         self.render_mode = render_mode
         self.render_size = render_size
@@ -52,8 +62,7 @@ class SwarmWallParallelEnv(ParallelEnv):
         self.possible_agents = [f"a_{i}" for i in range(n_a)] + [f"b_{i}" for i in range(self.cfg.world.robots_b)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
-        k = self._vec.k
-        self._obs_space = spaces.Dict({"tokens": token_space(k), "mask": spaces.MultiBinary(k)})
+        self._obs_space = observation_space(self.obs_format, self._vec.k)
         self._act_space = spaces.Discrete(N_ACTIONS)
         self.observation_spaces = dict.fromkeys(self.possible_agents, self._obs_space)
         self.action_spaces = dict.fromkeys(self.possible_agents, self._act_space)
@@ -69,18 +78,24 @@ class SwarmWallParallelEnv(ParallelEnv):
     def states(self) -> tuple[str, ...]:
         return self._vec.spec.states
 
-    def _split(self, obs: dict[str, np.ndarray]) -> dict[str, dict[str, np.ndarray]]:
+    def _split(self, obs) -> dict[str, Any]:
+        if self.obs_format == "flat":
+            return {a: obs[0, i] for a, i in self._index.items()}
         tok = obs["tokens"][0]
         mask = obs["mask"][0].astype(np.int8)
         return {a: {"tokens": tok[i], "mask": mask[i]} for a, i in self._index.items()}
 
     def _infos(self, info: dict[str, Any]) -> dict[str, dict[str, Any]]:
-        metrics = {name: float(v) for name, v in zip(self._vec.metric_names, info["metrics"][0], strict=True)}
+        metrics = info["metrics"][0].copy()
+        metrics.flags.writeable = False  # shared by every agent's info
         committed = info["committed"][0]
         mode = info["mode"][0]
-        names = self.states
-        return {a: {"committed": bool(committed[i]), "mode": names[mode[i]], "metrics": metrics}
+        return {a: {"committed": bool(committed[i]), "mode": int(mode[i]), "metrics": metrics}
                 for a, i in self._index.items()}
+
+    def world_metrics(self) -> dict[str, float]:
+        """The world's metrics of the current step by name (coverage_a, coverage_b, mixing, ...)."""
+        return self._vec.world_metrics()
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         self._vec.max_steps = int(self.max_cycles)  # PettingZoo's api test sets max_cycles after __init__
@@ -100,7 +115,7 @@ class SwarmWallParallelEnv(ParallelEnv):
         for agent, act in actions.items():
             if agent not in self._index:
                 raise ValueError(f"unknown agent {agent!r}")
-            a[0, self._index[agent]] = int(act)
+            a[0, self._index[agent]] = check_action(act, agent)
         obs, rew, term, trunc, info = self._vec.step(a)
         r = rew[0]
         rewards = {ag: float(r[i]) for ag, i in self._index.items()}
@@ -134,7 +149,7 @@ class SwarmWallParallelEnv(ParallelEnv):
 
 def parallel_env(cfg: Config | None = None, **kwargs: Any) -> SwarmWallParallelEnv:
     """The PettingZoo ParallelEnv: ``parallel_env(cfg=None, case=, controller="rl", timer_s=,
-    max_cycles=, render_mode=, overrides=[...])``."""
+    max_cycles=, render_mode=, overrides=[...], obs_format="dict" | "flat")``."""
     return SwarmWallParallelEnv(cfg, **kwargs)
 
 

@@ -3,13 +3,16 @@ step kernel, with arrays shaped (envs, robots, ...). PettingZoo and Gymnasium wr
 
 Observation of every robot: its neighbour tokens (K, 3) float32 = (d / UWB range, AoA / pi,
 same-swarm bit), noisy, nearest first, and the mask (K,) bool of present neighbours (empty slots
-are zero tokens with mask False): ``Readings.tokens``, exactly what the RL policy sees.
+are zero tokens with mask False): ``Readings.tokens``, exactly what the RL policy sees. With
+``obs_format="flat"`` the same numbers come as one (K, 4) float32 array, the mask as the fourth
+channel (``env.spaces``).
 
 Action of every robot: one of the four RL modes (``controllers.rl.MODES``: 0 avoid nestmate,
 1 avoid non-nestmate, 2 standstill, 3 random walk). A robot committed to a STANDSTILL
 (``info["committed"]`` True: it has standstill steps left) ignores its action, as in the paper's
 hybrid. With ``controller="sm"`` or ``"crw"`` the built-in controller acts and actions are ignored
 (pass None); with ``controller="rl"`` and a ``policy`` callable, ``step(None)`` asks the policy.
+Actions follow ``env.spaces.check_actions``: integer modes, anything else is a ValueError.
 
 Reward: ``world.reward.reward`` (MODEL.md), per robot, evaluated on the state the step leads to.
 
@@ -29,15 +32,14 @@ from typing import Any
 import numpy as np
 
 from swarmwall.config import Config, apply_overrides, load_config, validate
-from swarmwall.controllers import get_controller, rl
+from swarmwall.controllers import get_controller
+from swarmwall.env.spaces import check_actions, check_obs_format, format_obs
 from swarmwall.simulation import Policy, make_state, rl_actions
 from swarmwall.viz.scene import kernel_threads
 from swarmwall.world.params import kernel_params
 from swarmwall.world.reward import reward
 from swarmwall.world.state import Readings, WorldState, swarm_ids
 from swarmwall.world.step import advance, metric_columns, sense, state_metrics
-
-N_ACTIONS = rl.N_ACTIONS
 
 
 def env_config(cfg: Config | None = None, case: int | str | None = None, controller: str | None = None,
@@ -64,16 +66,19 @@ class VecEnv:
     Attributes:
         num_envs: E. n_agents: N robots per world (swarm A first). k: neighbour slots K.
         swarm: (N,) int8 swarm of each robot. metric_names: columns of ``info["metrics"]``.
+        mode_names: name of each code of ``info["mode"]``. obs_format: "dict" or "flat".
     """
 
     def __init__(self, num_envs: int, cfg: Config | None = None, *, case: int | str | None = None,
                  controller: str | None = "rl", timer_s: float | None = None, max_steps: int | None = None,
                  seed: int | None = None, policy: Policy | None = None, autoreset: bool = True,
-                 overrides: list[str] | None = None):
+                 overrides: list[str] | None = None, obs_format: str = "dict"):
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.cfg = env_config(cfg, case=case, controller=controller, timer_s=timer_s, overrides=overrides)
         self.spec = get_controller(self.cfg.controller.name)
+        self.obs_format = check_obs_format(obs_format)
+        self.mode_names = self.spec.states
         self.p = kernel_params(self.cfg)
         self.num_envs = int(num_envs)
         self.n_agents = self.cfg.n_robots
@@ -100,34 +105,28 @@ class VecEnv:
         """(E,) replication index of each world in the current episode."""
         return self.state.reps.copy()
 
-    def _obs(self) -> dict[str, np.ndarray]:
-        tokens, mask = self.readings.tokens(self.p.uwb_range)
-        return {"tokens": tokens, "mask": mask}
+    def _obs(self):
+        return format_obs(*self.readings.tokens(self.p.uwb_range), self.obs_format)
 
     def _info(self) -> dict[str, Any]:
         return {"metrics": self.metrics.copy(), "committed": self.state.timer > 0,
                 "mode": self.state.ctrl.copy(), "reps": self.state.reps.copy(), "step": self.episode_step}
+
+    def world_metrics(self, row: int = 0) -> dict[str, float]:
+        """The metrics of world ``row`` at the current step, by name."""
+        return dict(zip(self.metric_names, self.metrics[row].tolist(), strict=True))
 
     def _check_actions(self, actions) -> np.ndarray | None:
         if actions is None:
             if self.spec.needs_policy and self.policy is None:
                 raise ValueError("controller 'rl' needs actions (E, N) or a policy")
             return None
-        a = np.asarray(actions)
-        if a.shape != (self.num_envs, self.n_agents):
-            raise ValueError(f"actions must have shape {(self.num_envs, self.n_agents)}, got {a.shape}")
-        if a.dtype.kind not in "iu":
-            if a.dtype.kind == "f" and np.all(a == np.round(a)):
-                a = a.astype(np.int64)
-            else:
-                raise ValueError(f"actions must be integers, got dtype {a.dtype}")
-        if a.size and (a.min() < 0 or a.max() >= N_ACTIONS):
-            raise ValueError(f"actions must be modes 0..{N_ACTIONS - 1}, got {a.min()}..{a.max()}")
-        return a.astype(np.int8)
+        return check_actions(actions, (self.num_envs, self.n_agents))
 
     # --- API ------------------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """Start a new episode: obs {"tokens": (E, N, K, 3) float32, "mask": (E, N, K) bool}, info."""
+        """Start a new episode: obs {"tokens": (E, N, K, 3) float32, "mask": (E, N, K) bool} (flat:
+        (E, N, K, 4) float32), info."""
         if seed is not None:
             if int(seed) < 0:
                 raise ValueError("seed must be >= 0")
@@ -181,16 +180,6 @@ class VecEnv:
         return obs, rewards, terminated, truncated, info
 
 
-def token_space(k: int, lead: tuple[int, ...] = ()):
-    """Gymnasium Box of neighbour tokens, shape ``lead + (k, 3)``: d / range >= 0, AoA / pi in
-    [-1, 1], same-swarm bit in [0, 1]."""
-    from gymnasium import spaces
-
-    low = np.broadcast_to(np.array([0.0, -1.0, 0.0], np.float32), lead + (k, 3))
-    high = np.broadcast_to(np.array([np.inf, 1.0, 1.0], np.float32), lead + (k, 3))
-    return spaces.Box(low=low.copy(), high=high.copy(), dtype=np.float32)
-
-
 class WorldRenderer:
     """Draws world 0 of a :class:`VecEnv` with the viewer's scene: "rgb_array" returns (H, W, 3)
     uint8, "human" shows it in a pygame window."""
@@ -235,5 +224,5 @@ class WorldRenderer:
 
 def make_vec(num_envs: int, cfg: Config | None = None, **kwargs: Any) -> VecEnv:
     """E worlds in one batch: ``VecEnv(num_envs, cfg, case=..., controller=..., timer_s=...,
-    max_steps=..., seed=..., policy=..., autoreset=..., overrides=[...])``."""
+    max_steps=..., seed=..., policy=..., autoreset=..., overrides=[...], obs_format="dict" | "flat")``."""
     return VecEnv(num_envs, cfg, **kwargs)

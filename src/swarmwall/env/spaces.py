@@ -1,0 +1,106 @@
+"""What the three front ends share: the observation formats and their spaces, and the action rule.
+
+Observation formats (``obs_format``), for one robot with K neighbour slots:
+
+- ``"dict"``: ``{"tokens": (K, 3) float32, "mask": (K,)}``, tokens = (d / UWB range, AoA / pi,
+  same-swarm bit), mask 1 where a neighbour is present; absent slots are zero tokens.
+- ``"flat"``: one ``(K, 4)`` float32 array, the three token features plus the mask as a fourth
+  channel (1.0 present, 0.0 absent), for libraries and MLP policies that take a single ``Box``.
+
+Both hold exactly the same numbers. Actions: an integer mode 0..3 per robot (see :func:`check_actions`).
+
+Gymnasium is imported only by the functions that build spaces, so the batched env needs none.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarmwall.controllers import rl
+
+OBS_FORMATS = ("dict", "flat")
+N_ACTIONS = rl.N_ACTIONS
+# Per-channel bounds of a token: d / range >= 0 (noise can push it past 1, so no finite upper
+# bound), AoA / pi in [-1, 1], same-swarm bit; the flat format adds the mask channel in [0, 1].
+_LOW = (0.0, -1.0, 0.0, 0.0)
+_HIGH = (np.inf, 1.0, 1.0, 1.0)
+
+
+def check_obs_format(obs_format: str) -> str:
+    if obs_format not in OBS_FORMATS:
+        raise ValueError(f"obs_format must be one of {OBS_FORMATS}, got {obs_format!r}")
+    return obs_format
+
+
+def _box(k: int, lead: tuple[int, ...], channels: int):
+    from gymnasium import spaces
+
+    shape = lead + (k, channels)
+    low = np.broadcast_to(np.array(_LOW[:channels], np.float32), shape)
+    high = np.broadcast_to(np.array(_HIGH[:channels], np.float32), shape)
+    return spaces.Box(low=low.copy(), high=high.copy(), dtype=np.float32)
+
+
+def token_space(k: int, lead: tuple[int, ...] = ()):
+    """Gymnasium Box of neighbour tokens, shape ``lead + (k, 3)``."""
+    return _box(k, lead, 3)
+
+
+def observation_space(obs_format: str, k: int, lead: tuple[int, ...] = ()):
+    """The Gymnasium space of ``obs_format`` for ``lead`` robots: a ``Dict(tokens Box(lead + (k, 3)),
+    mask MultiBinary(lead + (k,)))`` (mask int8) or a ``Box(lead + (k, 4))``."""
+    from gymnasium import spaces
+
+    if check_obs_format(obs_format) == "flat":
+        return _box(k, lead, 4)
+    return spaces.Dict({"tokens": token_space(k, lead), "mask": spaces.MultiBinary(lead + (k,))})
+
+
+def flat_obs(tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """The flat format: tokens (..., K, 3) and mask (..., K) -> (..., K, 4) float32."""
+    return np.concatenate([tokens, mask[..., None].astype(np.float32)], axis=-1)
+
+
+def format_obs(tokens: np.ndarray, mask: np.ndarray, obs_format: str):
+    """Tokens (..., K, 3) float32 and mask (..., K) bool in ``obs_format`` (the dict keeps the bool mask;
+    the PettingZoo and Gymnasium front ends cast it to their int8 ``MultiBinary``)."""
+    if obs_format == "flat":
+        return flat_obs(tokens, mask)
+    return {"tokens": tokens, "mask": mask}
+
+
+def check_actions(actions, shape: tuple[int, ...], what: str = "actions") -> np.ndarray:
+    """The action rule of every front end: ``actions`` of ``shape``, each an integer mode
+    0..N_ACTIONS-1. Integer dtypes are accepted, and floats only when every value is exactly an
+    integer (2.0, not 2.7); booleans, strings, NaN and out-of-range values are refused with a
+    ValueError naming the first bad value. Returns int8 modes of ``shape``."""
+    a = np.asarray(actions)
+    if a.shape != tuple(shape):
+        raise ValueError(f"{what} must have shape {tuple(shape)}, got {a.shape}")
+    top = N_ACTIONS - 1
+    rule = f"{what} must be {'an integer mode' if a.ndim == 0 else 'integer modes'} 0..{top}"
+    if a.dtype.kind == "f":
+        bad = ~np.isfinite(a) | (a != np.round(a)) | (a < 0) | (a > top)
+    elif a.dtype.kind in "iu":
+        bad = (a < 0) | (a > top)
+    else:
+        first = _plain(a.flat[0]) if a.size else None
+        raise ValueError(f"{rule}, got {first!r} ({type(first).__name__ if a.ndim == 0 else a.dtype})")
+    if bad.any():
+        where = tuple(int(i) for i in np.argwhere(bad)[0])
+        at = f" at {where}" if where else ""
+        raise ValueError(f"{rule}, got {_plain(a[bad].flat[0])!r}{at}")
+    return a.astype(np.int8)
+
+
+def _plain(x):
+    """A NumPy scalar as the Python value it holds, for error messages."""
+    return x.item() if isinstance(x, np.generic) else x
+
+
+def check_action(value, agent: str) -> int:
+    """One agent's action under the same rule (``agent`` names it in the error): a scalar."""
+    what = f"the action of {agent}"
+    if np.shape(value) != ():
+        raise ValueError(f"{what} must be an integer mode 0..{N_ACTIONS - 1}, got {value!r}")
+    return int(check_actions(value, (), what))
