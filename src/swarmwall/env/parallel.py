@@ -18,7 +18,7 @@ A robot committed to a STANDSTILL ignores its action. Reward: MODEL.md's per-rob
 Infos are numeric only, so that wrappers can turn them into tensors: ``infos[agent]`` =
 ``{"committed": bool (its next action will be ignored), "mode": int (its mode code, named by
 metadata["mode_names"]), "metrics": (M,) float64 (the world's metrics of the step, named by
-metadata["metric_names"]; one array shared by all agents)}``; :meth:`world_metrics` gives them
+metadata["metric_names"])}``; :meth:`world_metrics` gives them
 by name.
 
 Seeding: ``reset(seed=s)`` shows replication 0 of seed s (so ``reset(seed=s)`` is the same world
@@ -86,11 +86,10 @@ class SwarmWallParallelEnv(ParallelEnv):
         return {a: {"tokens": tok[i], "mask": mask[i]} for a, i in self._index.items()}
 
     def _infos(self, info: dict[str, Any]) -> dict[str, dict[str, Any]]:
-        metrics = info["metrics"][0].copy()
-        metrics.flags.writeable = False  # shared by every agent's info
+        metrics = info["metrics"][0]
         committed = info["committed"][0]
         mode = info["mode"][0]
-        return {a: {"committed": bool(committed[i]), "mode": int(mode[i]), "metrics": metrics}
+        return {a: {"committed": bool(committed[i]), "mode": int(mode[i]), "metrics": metrics.copy()}
                 for a, i in self._index.items()}
 
     def world_metrics(self) -> dict[str, float]:
