@@ -19,7 +19,7 @@ from rich.progress import (
 
 from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, ensure_writable_dir, guarded
 from swarmwall.experiments import runner as _runner
-from swarmwall.experiments.grid import (
+from swarmwall.experiments.plan import (
     DEFAULT_CONTROLLERS,
     PAPER_CASES,
     PAPER_TIMERS,
@@ -47,7 +47,7 @@ def _csv(text: str | None, cast, what: str) -> tuple | None:
     return items
 
 
-class RichProgress(_runner.Progress):
+class RichProgress(_runner.ChunkProgress):
     """Two bars: the whole plan in agent-steps (with ETA and cells done), the running chunk in steps."""
 
     def __init__(self, console: Console):

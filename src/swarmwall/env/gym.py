@@ -62,8 +62,8 @@ class MultiRobotWallingEnv(gymnasium.Env):
         return {"tokens": obs["tokens"][0], "mask": obs["mask"][0].astype(np.int8)}
 
     def _info(self, info: dict[str, Any]) -> dict[str, Any]:
-        return {"metrics": info["metrics"][0], "committed": info["committed"][0], "mode": info["mode"][0],
-                "rep": int(info["reps"][0])}
+        return {"metrics": self._vec.metrics_array(info["metrics"]), "committed": info["committed"][0],
+                "mode": info["mode"][0], "rep": int(info["reps"][0])}
 
     def world_metrics(self) -> dict[str, float]:
         """The world's metrics of the current step by name (coverage_a, coverage_b, mixing, ...)."""

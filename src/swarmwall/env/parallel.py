@@ -86,7 +86,7 @@ class SwarmWallParallelEnv(ParallelEnv):
         return {a: {"tokens": tok[i], "mask": mask[i]} for a, i in self._index.items()}
 
     def _infos(self, info: dict[str, Any]) -> dict[str, dict[str, Any]]:
-        metrics = info["metrics"][0]
+        metrics = self._vec.metrics_array(info["metrics"])
         committed = info["committed"][0]
         mode = info["mode"][0]
         return {a: {"committed": bool(committed[i]), "mode": int(mode[i]), "metrics": metrics.copy()}
