@@ -1,0 +1,167 @@
+"""One robot's SM and RL-FSM controllers: readings and heading in, (mode, heading, speed) out.
+
+The decision logic of ``swarmwall.controllers.sm`` and ``.rl`` (numba kernels over the batched
+world) for a single robot, in plain Python and NumPy, decision for decision equal to the simulator:
+the same state machine, walling timer and moving-nestmate reset, and CRW noise drawn from the same
+counter-keyed generator with the key (seed, rep, step, robot). On a real robot ``seed`` and ``rep``
+are any fixed numbers and ``robot`` its id, and ``step`` counts the controller's calls.
+
+Mode codes and names are those of the simulator's controllers (a test checks they agree); they
+are repeated here because importing ``swarmwall.controllers`` would import numba.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
+
+import numpy as np
+
+from swarmwall.robot.behaviours import (
+    OTHER,
+    SAME,
+    Reading,
+    any_within,
+    away_heading,
+    collision_heading,
+    crw_heading,
+    wrap_angle,
+)
+from swarmwall.robot.params import RobotParams
+
+SM_STATES = ("moving", "walling", "avoiding")  # swarmwall.controllers.sm.STATES
+SM_MOVING, SM_WALLING, SM_AVOIDING = 0, 1, 2
+RL_MODES = ("avoid_nestmate", "avoid_non_nestmate", "standstill", "random_walk")  # controllers.rl.MODES
+AVOID_NESTMATE, AVOID_NON_NESTMATE, STANDSTILL, RANDOM_WALK = 0, 1, 2, 3
+
+# (tokens (1, K, 3) float32, mask (1, K) bool) -> the mode 0..3 the robot should take
+Policy = Callable[[np.ndarray, np.ndarray], int]
+
+
+class Decision(NamedTuple):
+    """What the robot does this control step."""
+
+    mode: int  # state (SM) or mode (RL) code after this step's transitions
+    name: str  # its name
+    heading: float  # rad, in [-pi, pi), in the frame of the heading passed in
+    speed: float  # m/s: drive along ``heading`` at this speed (0: stand still)
+    moving: int  # the moving bit to broadcast in the UWB packet
+    timer: int  # walling / standstill steps still owed
+
+
+def as_readings(readings, k: int | None = None) -> list[Reading]:
+    """Readings from (distance, aoa, same, moving) tuples, in the given order (nearest first, as
+    the simulator senses them). More than ``k`` (when given): the ``k`` nearest by distance."""
+    out = [r if isinstance(r, Reading) else Reading(float(r[0]), float(r[1]), int(r[2]), int(r[3]))
+           for r in readings]
+    if k is not None and len(out) > k:
+        out = sorted(out, key=lambda r: r.distance)[:k]
+    return out
+
+
+class _Controller:
+    def __init__(self, params: RobotParams, robot: int = 0, seed: int = 0, rep: int = 0):
+        if min(robot, seed, rep) < 0:
+            raise ValueError("robot, seed and rep must be >= 0")
+        self.params = params
+        self.robot, self.seed, self.rep = int(robot), int(seed), int(rep)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the start: state/mode 0, no timer, step 0."""
+        self.mode = 0
+        self.timer = 0
+        self.step_index = 0
+
+    def _crw(self, heading: float) -> float:
+        return crw_heading(self.seed, self.rep, self.step_index, self.robot, heading, self.params.crw_sigma)
+
+    def step(self, readings: Sequence, heading: float) -> Decision:
+        """One control step from this step's readings and the robot's current heading (odometry)."""
+        rd = as_readings(readings, self.params.k)
+        mode, timer, h, speed = self._decide(rd, float(heading))
+        self.mode, self.timer = mode, timer
+        self.step_index += 1
+        return Decision(mode, self._names[mode], wrap_angle(h), speed, self._moving_bit(mode), timer)
+
+
+class SMController(_Controller):
+    """The paper's state machine (MODEL.md; ``controllers.sm``)."""
+
+    _names = SM_STATES
+
+    def _moving_bit(self, mode: int) -> int:
+        return 1 if mode == SM_MOVING else 0
+
+    def _decide(self, rd: list[Reading], heading: float):
+        p = self.params
+        state, timer = self.mode, self.timer
+        if state == SM_WALLING:
+            if any_within(rd, SAME, p.r_enc, True):
+                timer = p.timer_steps  # MovingNestmateEncounter: hold the wall
+            else:
+                timer -= 1
+                if timer <= 0:
+                    state = SM_AVOIDING
+            if state == SM_WALLING:
+                return SM_WALLING, timer, heading, 0.0
+        if state == SM_AVOIDING:
+            away = away_heading(rd, heading, OTHER, p.safe_dist)
+            if not math.isnan(away):
+                ca = collision_heading(rd, heading, p.r_avoid)
+                return SM_AVOIDING, 0, (away if math.isnan(ca) else ca), p.speed
+            state = SM_MOVING  # AboveSafeDist
+        if any_within(rd, OTHER, p.r_enc, False):
+            return SM_WALLING, p.timer_steps, heading, 0.0
+        ca = collision_heading(rd, heading, p.r_avoid)
+        return SM_MOVING, 0, self._crw(heading if math.isnan(ca) else ca), p.speed
+
+
+class RLController(_Controller):
+    """The RL-FSM hybrid (``controllers.rl``): a free robot asks ``policy`` for its mode; a
+    STANDSTILL commits it for max(1, timer_steps) steps, reset by moving nestmates."""
+
+    _names = RL_MODES
+
+    def __init__(self, params: RobotParams, policy: Policy, robot: int = 0, seed: int = 0, rep: int = 0):
+        self.policy = policy
+        super().__init__(params, robot, seed, rep)
+
+    def _moving_bit(self, mode: int) -> int:
+        return 0 if mode == STANDSTILL else 1
+
+    def observation(self, readings: Sequence) -> tuple[np.ndarray, np.ndarray]:
+        """The policy's input: tokens (1, K, 3) float32 = (d / UWB range, AoA / pi, same bit) and
+        mask (1, K) bool, as ``world.state.Readings.tokens`` computes them."""
+        k = self.params.k
+        rd = as_readings(readings, k)
+        tok = np.zeros((1, k, 3))
+        for s, r in enumerate(rd):
+            tok[0, s] = (r.distance / self.params.uwb_range, r.aoa / np.pi, float(r.same))
+        mask = np.zeros((1, k), bool)
+        mask[0, :len(rd)] = True
+        return tok.astype(np.float32), mask
+
+    def _decide(self, rd: list[Reading], heading: float):
+        p = self.params
+        hold = max(1, p.timer_steps)
+        if self.timer > 0:
+            timer = hold if any_within(rd, SAME, p.r_enc, True) else self.timer
+            return STANDSTILL, timer - 1, heading, 0.0
+        action = int(self.policy(*self.observation(rd)))
+        if not 0 <= action <= RANDOM_WALK:
+            raise ValueError(f"the policy returned {action}, not a mode 0..3")
+        if action == STANDSTILL:
+            return STANDSTILL, hold - 1, heading, 0.0
+        h = math.nan
+        if action == AVOID_NESTMATE:
+            h = away_heading(rd, heading, SAME, math.inf)
+        elif action == AVOID_NON_NESTMATE:
+            h = away_heading(rd, heading, OTHER, math.inf)
+        if math.isnan(h):  # RANDOM_WALK, or nobody of that kind sensed
+            h = self._crw(heading)
+        ca = collision_heading(rd, heading, p.r_avoid)
+        if not math.isnan(ca):
+            h = ca
+        return action, 0, h, p.speed
