@@ -12,13 +12,12 @@ from shapely.geometry import MultiPoint, Polygon
 from swarmwall.metrics.hull import (
     clip_convex,
     convex_hull,
-    hull_metrics_batch,
     make_scratch,
     polygon_area,
     scratch_rows,
     swarm_hull_metrics,
 )
-from swarmwall.metrics.settling import bootstrap_mean_ci, settling_time, settling_time_ci
+from swarmwall.metrics.settling import bootstrap_mean_ci, settled_level, settling_time, settling_time_ci
 
 ARENA = 100.0
 HYP = settings(max_examples=80, deadline=None)
@@ -37,10 +36,10 @@ def as_pts(points):
 
 def hull_np(pts):
     n = pts.shape[0]
-    idx = np.arange(n, dtype=np.int64)
+    buf = pts.copy()
     out = np.empty((n + 1, 2))
-    m = convex_hull(pts, idx, n, out)
-    return m, out[:m].copy(), idx
+    m = convex_hull(buf, n, out)
+    return m, out[:m].copy(), buf
 
 
 def ref_hull(pts):
@@ -72,9 +71,9 @@ def metrics(pos, swarm):
 def test_hull_matches_references(points):
     pts = as_pts(points)
     n = pts.shape[0]
-    m, hull, idx = hull_np(pts)
-    # idx is permuted, never changed as a set.
-    assert sorted(idx.tolist()) == list(range(n))
+    m, hull, buf = hull_np(pts)
+    # the points are sorted in place, never changed as a multiset.
+    assert sorted(map(tuple, buf.tolist())) == sorted(map(tuple, pts.tolist())) and buf.shape[0] == n
     area = polygon_area(hull, m)
     ref = ref_hull(pts)
     assert close(area, ref.area), (area, ref.area)
@@ -130,11 +129,11 @@ def test_hull_vertices_match_scipy_exact_coordinates(points):
         assert (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]) > 0.0
 
 
-def test_hull_uses_only_selected_indices():
-    pts = np.array([[0, 0], [10, 0], [10, 10], [0, 10], [5, 5], [6, 5], [5, 6]], dtype=np.float64)
-    idx = np.array([4, 5, 6, 0, 0, 0, 0], dtype=np.int64)  # entries past n are ignored
+def test_hull_uses_only_the_first_n_points():
+    # rows past n are ignored
+    pts = np.array([[5, 5], [6, 5], [5, 6], [0, 0], [10, 0], [10, 10], [0, 10]], dtype=np.float64)
     out = np.empty((8, 2))
-    m = convex_hull(pts, idx, 3, out)
+    m = convex_hull(pts, 3, out)
     assert m == 3
     assert polygon_area(out, m) == pytest.approx(0.5)
 
@@ -274,19 +273,18 @@ def test_scratch_too_small_raises():
         swarm_hull_metrics(pos, np.zeros(5, dtype=np.int8), ARENA, np.empty((scratch_rows(5) - 1, 2)))
 
 
-def test_scratch_is_reusable_and_batch_agrees():
+def test_scratch_is_reusable():
     rng = np.random.default_rng(7)
     n = 80  # > insertion-sort threshold: exercises heapsort
     pos = rng.uniform(0, 10, (6, n, 2))
     pos[2] = np.round(pos[2])  # duplicates and collinear points
     swarm = (np.arange(n) % 2).astype(np.int8)
-    batch = hull_metrics_batch(pos, swarm, ARENA)
-    assert batch.shape == (6, 3)
+    fresh = [swarm_hull_metrics(pos[b], swarm, ARENA, make_scratch(n)) for b in range(6)]
     sc = make_scratch(n)
     sc[:] = np.nan  # garbage in the workspace must not matter
     for b in range(6):
         single = swarm_hull_metrics(pos[b], swarm, ARENA, sc)
-        assert tuple(batch[b]) == single
+        assert fresh[b] == single
         ha, hb = ref_hull(pos[b][swarm == 0]), ref_hull(pos[b][swarm == 1])
         assert close(single[0], ha.area / ARENA) and close(single[1], hb.area / ARENA)
         inter = ha.intersection(hb).area
@@ -371,3 +369,22 @@ def test_bootstrap_mean_ci():
         bootstrap_mean_ci([])
     with pytest.raises(ValueError):
         bootstrap_mean_ci([1.0, 2.0], level=1.5)
+
+
+def test_settled_level_is_the_tail_of_steps_1_to_T():
+    # steps 0..T with T = 20: step 0 is the layout and never counts
+    x = np.arange(21.0)[None, :].repeat(2, axis=0)
+    assert settled_level(x, 0.1).tolist() == [19.5, 19.5]  # ceil(0.1 * 20) = 2 steps: 19, 20
+    assert settled_level(x, 1.0)[0] == np.arange(1.0, 21.0).mean()  # the whole run, without step 0
+    assert settled_level(np.arange(16.0)[None], 0.1)[0] == 14.5  # T = 15: ceil(1.5) = 2 steps
+    assert settled_level(np.array([[0.3]]), 0.5)[0] == 0.3  # T = 0: the one stored value
+    v = np.stack([x, 2 * x], axis=-1)  # (R, T + 1, M): the step axis is axis 1
+    assert settled_level(v, 0.1).tolist() == [[19.5, 39.0], [19.5, 39.0]]
+
+
+def test_settling_time_measures_against_the_settled_level():
+    # T = 10, tail 0.1: the level is step 10's value alone (0.51); counting step 0 as well
+    # (ceil(0.1 * 11) = 2 values) it would be 0.49, and step 9 would be inside the band
+    curve = np.array([0.0] * 9 + [0.47, 0.51])
+    assert settling_time(curve, tol=0.02, tail=0.1) == 10
+
