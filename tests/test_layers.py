@@ -24,8 +24,8 @@ LAYERS: dict[str, int] = {
     "swarmwall.world.step": 2, "swarmwall.world.rollout": 2,
     # 3: the stepper
     "swarmwall.simulation": 3,
-    # 4: learning
-    "swarmwall.rl": 4,
+    # 4: learning; one robot's controller (numpy only; takes its numbers from the config lazily)
+    "swarmwall.rl": 4, "swarmwall.robot": 4,
     # 5: experiments on stored results
     "swarmwall.experiments": 5, "swarmwall.benchmark": 5,
     # 6: figures, scene, viewer, video; the environments (front ends that draw with the scene)
