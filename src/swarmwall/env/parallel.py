@@ -18,8 +18,7 @@ A robot committed to a STANDSTILL ignores its action. Reward: MODEL.md's per-rob
 Infos are numeric only, so that wrappers can turn them into tensors: ``infos[agent]`` =
 ``{"committed": bool (its next action will be ignored), "mode": int (its mode code, named by
 metadata["mode_names"]), "metrics": (M,) float64 (the world's metrics of the step, named by
-metadata["metric_names"])}``; :meth:`world_metrics` gives them
-by name.
+metadata["metric_names"])}``; :meth:`world_metrics` gives them by name.
 
 Seeding: ``reset(seed=s)`` shows replication 0 of seed s (so ``reset(seed=s)`` is the same world
 as ``simulate --seed s``'s first replication); each later ``reset()`` without a seed moves on to
