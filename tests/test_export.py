@@ -90,6 +90,7 @@ def test_export_command(tmp_path):
     assert res.exit_code == 0, res.output  # fresh rollouts of the policy as the check
     assert "rollouts of cases 1, 3, 5 (5 steps)" in res.output
     for bad in (["--out", str(tmp_path)], ["--out", str(out), "--policy", str(tmp_path / "none.pt")],
-                ["--out", str(out), "--check-obs", str(tmp_path / "p.onnx")]):
+                ["--out", str(out), "--check-obs", str(tmp_path / "p.onnx")], ["--out", str(out), "--check-steps", "0"],
+                ["--out", str(out), "--check-steps", str(10**12)]):
         res = runner.invoke(build_app(), ["export", *bad])
         assert res.exit_code == 2 and res.output.count("\n") == 1 and res.output.startswith("error: "), res.output

@@ -9,6 +9,8 @@ import typer
 
 from swarmwall.commands.common import UserError, guarded
 
+MAX_CHECK_STEPS = 5000  # the check rollouts' length; more adds nothing but minutes
+
 
 def register(app: typer.Typer) -> None:
     @app.command()
@@ -24,8 +26,8 @@ def register(app: typer.Typer) -> None:
         greedy actions equal torch's on recorded rollout observations (exit 1 if not)."""
         from swarmwall.rl import export as ex
 
-        if check_steps < 1:
-            raise UserError(f"--check-steps must be >= 1, got {check_steps}")
+        if not 1 <= check_steps <= MAX_CHECK_STEPS:
+            raise UserError(f"--check-steps must be in 1..{MAX_CHECK_STEPS}, got {check_steps}")
         if out.is_dir():
             raise UserError(f"--out {out} is a directory; give the .onnx file to write")
         ex.require_onnx()
