@@ -58,7 +58,7 @@ def test_neighbour_count_is_the_mask_and_metadata(model):
         q_long, _ = sess.run(None, {"tokens": longer, "mask": np.pad(mask, ((0, 0), (0, 5)))})
         np.testing.assert_array_equal(q_junk, q)
         np.testing.assert_allclose(q_long, q, rtol=0, atol=1e-5 * max(1.0, np.abs(q).max()))
-        q_torch = load_policy(None).q_values(tok, mask)
+        q_torch = load_policy(None, precision="fp32").q_values(tok, mask)
         np.testing.assert_allclose(q, q_torch, rtol=0, atol=1e-5 * max(1.0, np.abs(q_torch).max()))
         assert act[0] == q_torch.argmax()
         if count == 0:  # a robot alone: the head's bias, the learned "alone" preference

@@ -128,7 +128,7 @@ def test_rl_replay_robot_by_robot_with_the_onnx_policy(tmp_path):
     cfg = load_config(None, ["run.case=3", 'controller.name="rl"', "run.seed=5"])
     params = RobotParams.from_config(cfg)
     assert (policy.k, policy.uwb_range) == (params.k, params.uwb_range)
-    frames = record(cfg, rep=1, steps=200, policy=load_policy(None))  # the simulator runs torch
+    frames = record(cfg, rep=1, steps=200, policy=load_policy(None, precision="fp32"))  # the exact fp32 torch path
     ctrls = [RLController(params, policy, robot=i, seed=5, rep=1) for i in range(cfg.n_robots)]
     seen = replay(frames, ctrls, cfg)  # the robots run onnxruntime
     assert seen["decisions"] == 200 * cfg.n_robots

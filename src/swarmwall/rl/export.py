@@ -209,14 +209,15 @@ class CheckResult:
 
 
 def check(path: str | Path, policy: str | Path | None, tokens: np.ndarray, mask: np.ndarray) -> CheckResult:
-    """onnxruntime vs torch (the folded greedy policy ``simulate`` runs) on tokens (M, K, 3) and
-    mask (M, K): the largest Q-value difference and the number of differing greedy actions."""
+    """onnxruntime vs torch (the folded fp32 greedy policy, ``precision="fp32"``: the exact path the
+    fp32 export is compared with) on tokens (M, K, 3) and mask (M, K): the largest Q-value
+    difference and the number of differing greedy actions."""
     from swarmwall.rl.policy import load_policy
 
     tokens = np.ascontiguousarray(tokens, np.float32)
     mask = np.ascontiguousarray(mask, bool)
     q_onnx, act_onnx = session(path).run(["q_values", "action"], {"tokens": tokens, "mask": mask})
-    greedy = load_policy(policy)
+    greedy = load_policy(policy, precision="fp32")
     q_torch = greedy.q_values(tokens, mask)
     act_torch = q_torch.argmax(axis=-1)
     diff = np.abs(q_onnx - q_torch)
@@ -235,7 +236,7 @@ def record_observations(policy: str | Path | None, cases=(1, 3, 5), reps: int = 
     from swarmwall.rl.policy import load_policy
     from swarmwall.simulation import Session
 
-    greedy = load_policy(policy)
+    greedy = load_policy(policy, precision="fp32")
     toks, masks = [], []
     for case in cases:
         sets = [f"run.case={case}", 'controller.name="rl"', f"run.seed={seed}"] + list(overrides or [])
