@@ -111,3 +111,14 @@ def test_precision_selection(net):
     assert make_policy(net, "bf16").precision == "bf16"
     with pytest.raises(ValueError, match="precision"):
         make_policy(net, "fp16")
+
+
+def test_absent_key_lanes_never_poison_a_robot(net):
+    # a robot with many strongly-attended neighbours, then robots with fewer: the key lanes the
+    # later robots do not use still hold the first robot's keys in the kernel's buffers
+    tok, mask = random_obs(400, seed=6)
+    tok[::2] *= 40.0  # large tokens -> large scores
+    mask[::2] = True
+    q = FusedPolicy(net, "fp32").q_values(tok, mask)
+    assert np.isfinite(q).all()
+    np.testing.assert_allclose(q[1::2], network_q(net, tok[1::2], mask[1::2]), rtol=0, atol=1e-4)

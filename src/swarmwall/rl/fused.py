@@ -119,9 +119,10 @@ def _exp_lanes(x, k_bits, scale):
     """exp of x (L,) float32 in place, for x <= 0 (softmax arguments): Cody-Waite range
     reduction and the degree-6 polynomial of the Cephes expf (relative error ~1e-7), written so
     that it vectorises (libm's exp does not); 2^k is built in k_bits (int32) and read through its
-    float32 view ``scale``. Arguments below -87 give exp(-87)."""
+    float32 view ``scale``. Arguments are clamped to [-87, 0]: the lanes of absent keys hold stale
+    scores of any size, which the caller multiplies by 0 (an overflowed 2^k would make that NaN)."""
     for j in range(x.shape[0]):
-        v = max(x[j], np.float32(-87.0))
+        v = min(max(x[j], np.float32(-87.0)), np.float32(0.0))
         kf = np.floor(v * _LOG2E + np.float32(0.5))
         f = v - kf * _LN2_HI - kf * _LN2_LO
         y = np.float32(1.9875691500e-4)
