@@ -4,6 +4,8 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= results/paper
+# The finished paper run's report, figures (PNG) and manifest are committed here (not the Parquet files).
+PUBLISH ?= docs/results/paper
 
 .PHONY: run test quick bench lint clean
 
@@ -15,8 +17,9 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install -q -e '.[all,dev]' -c constraints.txt
 	touch $(STAMP)
 
+# The paper's whole evaluation into $(OUT) (resumable: rerun to continue), then published into $(PUBLISH).
 run: $(STAMP)
-	$(BIN)/swarmwall reproduce --out $(OUT) --executor local
+	$(BIN)/swarmwall reproduce --out $(OUT) --executor local --publish $(PUBLISH)
 
 quick: $(STAMP)
 	$(BIN)/swarmwall reproduce --out results/quick --quick

@@ -4,7 +4,9 @@ report equal to the number recomputed here from the Parquet files alone."""
 from __future__ import annotations
 
 import json
+import os
 import re
+import shutil
 
 import numpy as np
 import pyarrow as pa
@@ -15,8 +17,10 @@ from typer.testing import CliRunner
 
 from helpers import standin_policy, tiny_config
 from swarmwall.cli import build_app
+from swarmwall.errors import ExperimentError
 from swarmwall.experiments.executors import LocalExecutor
 from swarmwall.experiments.plan import build_plan
+from swarmwall.experiments.publish import publish
 from swarmwall.experiments.report import fmt_ci, verdict, write_report
 from swarmwall.experiments.runner import Runner
 from swarmwall.metrics.settling import bootstrap_mean_ci, settling_time
@@ -164,8 +168,6 @@ def test_figures_never_simulate(out, no_simulation):
 
 
 def test_report_never_simulates(out, no_simulation, tmp_path):
-    import shutil
-
     copy = tmp_path / "copy"
     shutil.copytree(out, copy)
     (copy / "report.json").unlink()
@@ -178,3 +180,63 @@ def test_figures_of_a_non_result_dir_is_one_line_error(tmp_path):
     assert res.exit_code == 2 and res.output.startswith("error:") and len(res.output.strip().splitlines()) == 1
     res = CliRunner().invoke(build_app(), ["figures", str(tmp_path / "missing")])
     assert res.exit_code == 2
+
+
+def test_manifest_and_report_record_cpu_time_per_part(out):
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["parts"].keys() == m["wall_time_by_kind_controller_s"].keys() == {
+        "grid/sm", "grid/rl", "grid/crw", "sweep/sm", "sweep/rl"}
+    metas = [json.loads(p.read_text()) for p in (out / "cells").rglob("r*.json")]
+    for key, part in m["parts"].items():
+        kind, ctrl = key.split("/")
+        mine = [x for x in metas if x["cell"].startswith(f"{kind}-{ctrl}-")]
+        assert part["cells"] == len({x["cell"] for x in mine})
+        assert part["wall_time_s"] == pytest.approx(sum(x["wall_time_s"] for x in mine), abs=1e-2)
+        assert part["cpu_time_s"] == pytest.approx(sum(x["cpu_time_s"] for x in mine), abs=1e-2)
+        assert part["cpu_utilisation"] == pytest.approx(part["cpu_time_s"] / part["wall_time_s"], rel=1e-2)
+        assert 0 < part["cpu_utilisation"] <= os.cpu_count() + 0.5
+    run = m["runs"][-1]
+    assert run["wall_time_s"] >= sum(p["wall_time_s"] for p in m["parts"].values())
+    assert 0 < run["cpu_utilisation"] <= os.cpu_count() + 0.5
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["parts"] == m["parts"] and rep["runs"][-1]["cpu_time_s"] == run["cpu_time_s"]
+    md = (out / "report.md").read_text()
+    for key, part in m["parts"].items():
+        assert (f"| {key} | {part['cells']} | {part['wall_time_s']:.1f} | {part['cpu_time_s']:.1f} | "
+                f"{part['cpu_utilisation']:.2f} |") in md
+
+
+def test_publish_copies_exactly_the_report_figures_and_manifest(out, tmp_path):
+    dest = tmp_path / "docs" / "results" / "paper"
+    (dest / "figures").mkdir(parents=True)
+    (dest / "figures" / "old_figure.png").write_bytes(b"stale")  # from an earlier publication
+    (dest / "README.txt").write_text("kept")  # not ours: left alone
+    written = publish(out, dest)
+    pngs = sorted(p.name for p in (out / "figures").glob("*.png"))
+    expected = {"report.md", "report.html", "report.json", "manifest.json", *(f"figures/{n}" for n in pngs)}
+    assert {p.relative_to(dest).as_posix() for p in written} == expected
+    on_disk = {p.relative_to(dest).as_posix() for p in dest.rglob("*") if p.is_file()}
+    assert on_disk == expected | {"README.txt"}
+    for name in expected:
+        assert (dest / name).read_bytes() == (out / name).read_bytes(), name
+    assert len(pngs) == 6 and not list(dest.rglob("*.parquet")) and not list(dest.rglob("*.pdf"))
+
+
+def test_publish_refuses_an_incomplete_or_stale_run(out, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    m = json.loads((copy / "manifest.json").read_text())
+    cell = next(iter(m["cells"]))
+    m["complete"], m["cells"][cell]["complete"] = False, False
+    (copy / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(ExperimentError, match=r"incomplete \(\d+ of \d+ cells done\)"):
+        publish(copy, tmp_path / "dest")
+    m["complete"], m["cells"][cell]["complete"] = True, True
+    m["updated"] = "9999-01-01T00:00:00+00:00"  # results newer than the report
+    (copy / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(ExperimentError, match="predates"):
+        publish(copy, tmp_path / "dest")
+    assert not (tmp_path / "dest").exists()
+    res = CliRunner().invoke(build_app(), ["reproduce", "--out", str(tmp_path / "o"), "--no-figures",
+                                           "--publish", str(tmp_path / "dest")])
+    assert res.exit_code == 2 and res.output.startswith("error: --publish needs the figures")

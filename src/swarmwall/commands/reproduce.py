@@ -14,7 +14,6 @@ from rich.progress import (
     TaskID,
     TextColumn,
     TimeElapsedColumn,
-    TimeRemainingColumn,
 )
 
 from swarmwall.commands.common import (
@@ -26,6 +25,7 @@ from swarmwall.commands.common import (
     guarded,
     option_list,
 )
+from swarmwall.experiments import cost
 from swarmwall.experiments import runner as _runner
 from swarmwall.experiments.plan import (
     DEFAULT_CONTROLLERS,
@@ -43,17 +43,26 @@ QUICK_SWEEP_STEP = 30
 
 
 class RichProgress(_runner.ChunkProgress):
-    """Two bars: the whole plan in agent-steps (with ETA and cells done), the running chunk in steps."""
+    """Two bars: the whole plan weighted by expected cost (``experiments.cost``), with cells done,
+    the current part, elapsed time and an ETA corrected by what this run has measured; and the
+    running chunk in steps."""
 
     def __init__(self, console: Console):
         self.bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(bar_width=24),
                             TextColumn("{task.percentage:>3.0f}%"), TextColumn("{task.fields[extra]}"),
-                            TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
+                            TimeElapsedColumn(), TextColumn("{task.fields[eta]}"),
                             console=console, transient=True)
         self.total: TaskID | None = None
         self.current: TaskID | None = None
         self.cells_left: dict[str, int] = {}
+        self.rates = cost.RateTracker()
+        self.left: dict[str, float] = {}
+        self.done_units = 0.0
         self._shown: Chunk | None = None
+        self._running: tuple[Chunk, float] | None = None  # chunk, perf_counter at its start
+        self._steps_done = 0
+        self._t0 = time.perf_counter()
+        self._busy = 0.0  # summed chunk wall times (> elapsed when an executor runs chunks concurrently)
 
     def __enter__(self) -> RichProgress:
         self.bar.__enter__()
@@ -62,19 +71,36 @@ class RichProgress(_runner.ChunkProgress):
     def __exit__(self, *exc) -> None:
         self.bar.__exit__(*exc)
 
-    def _cells_text(self) -> str:
+    def _fields(self, part: str) -> dict[str, str]:
         done = sum(1 for v in self.cells_left.values() if v == 0)
-        return f"cells {done}/{len(self.cells_left)}"
+        running = None
+        if self._running is not None and self._steps_done:
+            ch, t = self._running
+            running = (cost.part(ch), cost.units(ch) * self._steps_done / ch.cell.steps, time.perf_counter() - t)
+        left = dict(self.left)
+        if running is not None:
+            left[running[0]] -= running[1]
+        eta = self.rates.remaining_s(left, running)
+        elapsed = time.perf_counter() - self._t0
+        concurrency = max(1.0, self._busy / elapsed) if elapsed > 0 else 1.0
+        eta_text = "ETA -:--:--" if eta is None else f"ETA {_hms(eta / concurrency)}"
+        return {"extra": f"cells {done}/{len(self.cells_left)}  {part}", "eta": eta_text}
 
     def start(self, plan: Plan, done: list[Chunk], pending: list[Chunk]) -> None:
         self.cells_left = {c.id: 0 for c in plan.cells}
         for ch in pending:
             self.cells_left[ch.cell.id] += 1
-        total = sum(ch.work for ch in done + pending)
-        self.unit = max(1, total // 10_000)  # the bar counts in units of agent-steps, short numbers
-        self.done_work = sum(ch.work for ch in done)
-        self.total = self.bar.add_task("all cells", total=total / self.unit, completed=self.done_work / self.unit,
-                                       extra=self._cells_text())
+        self.left = cost.units_by_part(pending)
+        self.done_units = sum(cost.units(ch) for ch in done)
+        total = self.done_units + sum(self.left.values())
+        self.unit = max(1.0, total / 10_000)  # the bar counts in short numbers
+        first = cost.part(pending[0]) if pending else "done"
+        self.total = self.bar.add_task("all cells", total=total / self.unit, completed=self.done_units / self.unit,
+                                       **self._fields(first))
+
+    def chunk_started(self, chunk: Chunk) -> None:
+        self._running = (chunk, time.perf_counter())
+        self._steps_done = 0
 
     def steps(self, chunk: Chunk, k: int) -> None:
         # The chunk bar appears with the first step report (Ray tasks report none, only completion).
@@ -83,16 +109,32 @@ class RichProgress(_runner.ChunkProgress):
                 self.bar.remove_task(self.current)
             reps = f"reps {chunk.start}-{chunk.stop - 1}"
             self.current = self.bar.add_task(f"{chunk.cell.id} {reps}", total=chunk.cell.steps,
-                                             extra=f"of {chunk.cell.steps} steps")
+                                             extra=f"of {chunk.cell.steps} steps", eta="")
             self._shown = chunk
+            if self._running is None or self._running[0] is not chunk:
+                self.chunk_started(chunk)
+        self._steps_done += k
         self.bar.advance(self.current, k)
-        self.bar.advance(self.total, k * chunk.work / chunk.cell.steps / self.unit)
+        frac = self._steps_done / chunk.cell.steps
+        self.bar.update(self.total, completed=(self.done_units + frac * cost.units(chunk)) / self.unit,
+                        **self._fields(cost.part(chunk)))
 
     def chunk_done(self, chunk: Chunk, wall_s: float) -> None:
         # Set, not advance: executors without step callbacks (Ray) move the overall bar only here.
-        self.done_work += chunk.work
+        u = cost.units(chunk)
+        self.rates.add(cost.part(chunk), u, wall_s)
+        self._busy += wall_s
+        self.left[cost.part(chunk)] -= u
+        self.done_units += u
         self.cells_left[chunk.cell.id] -= 1
-        self.bar.update(self.total, completed=self.done_work / self.unit, extra=self._cells_text())
+        if self._running is not None and self._running[0] is chunk:
+            self._running = None
+        self.bar.update(self.total, completed=self.done_units / self.unit, **self._fields(cost.part(chunk)))
+
+
+def _hms(seconds: float) -> str:
+    s = int(round(seconds))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
 
 
 def make_executor(executor: str, address: str | None, threads: int | None, cpus_per_task: int):
@@ -136,6 +178,9 @@ def register(app: typer.Typer) -> None:
         band: Annotated[str, typer.Option(help="figure band: minmax or p5-95")] = "minmax",
         force: Annotated[bool, typer.Option("--force", help="replace results of another config in OUT")] = False,
         figures: Annotated[bool, typer.Option("--figures/--no-figures", help="draw figures and report")] = True,
+        publish: Annotated[Path | None, typer.Option(help="then copy the report, figures (PNG) and manifest of "
+                                                     "the finished run into this directory, e.g. "
+                                                     "docs/results/paper")] = None,
         config: ConfigOpt = None,
         set_: SetOpt = None,
     ) -> None:
@@ -151,6 +196,10 @@ def register(app: typer.Typer) -> None:
             raise UserError("--sweep-step must be >= 0")
         if band not in ("minmax", "p5-95"):
             raise UserError("--band must be minmax or p5-95")
+        if publish is not None and not figures:
+            raise UserError("--publish needs the figures and the report: drop --no-figures")
+        if publish is not None and publish.resolve() == out.resolve():
+            raise UserError("--publish must name another directory than --out")
         plan = build_plan(
             base, controllers=option_list(controllers, str, "controllers") or DEFAULT_CONTROLLERS,
             cases=option_list(cases, int, "cases") or PAPER_CASES,
@@ -175,3 +224,8 @@ def register(app: typer.Typer) -> None:
             paths = make_figures(out, band=band)
             rep = write_report(out)
             console.print(f"{len(paths)} figure files in {out / 'figures'}; report: {rep}")
+        if publish is not None:
+            from swarmwall.experiments.publish import publish as publish_run
+
+            written = publish_run(out, publish)
+            console.print(f"published {len(written)} files into {publish}")

@@ -3,6 +3,7 @@ warm-up that compiles the kernels before the first timed chunk."""
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -25,6 +26,13 @@ class ChunkResult:
     table: pa.Table
     snapshot: dict[str, np.ndarray] | None
     wall_s: float
+    cpu_s: float | None = None  # CPU time of the simulating process (all its threads) and its children
+
+
+def cpu_seconds() -> float:
+    """CPU time so far of this process (every thread) and its waited-for children, s."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
 
 
 def simulate_chunk(plan: Plan, chunk: Chunk, policy: Policy | None,
@@ -40,7 +48,7 @@ def simulate_chunk(plan: Plan, chunk: Chunk, policy: Policy | None,
         policy = None
     elif policy is None:
         raise ExperimentError(f"cell {cell.id} needs an RL policy")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), cpu_seconds()
     snapshot = None
     if chunk.has_snapshot:
         frames = plan.snapshot_frames(cell.steps)
@@ -61,7 +69,7 @@ def simulate_chunk(plan: Plan, chunk: Chunk, policy: Policy | None,
     else:
         roll = Session(cfg, chunk.rep_ids, policy).run(progress=progress)
     table = metrics_table(roll.metrics, roll.names, roll.reps, cell.labels())
-    return ChunkResult(chunk, table, snapshot, time.perf_counter() - t0)
+    return ChunkResult(chunk, table, snapshot, time.perf_counter() - t0, cpu_seconds() - c0)
 
 
 def warm_up(plan: Plan, chunks: list[Chunk], policy: Policy | None) -> None:

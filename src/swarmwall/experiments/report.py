@@ -383,6 +383,10 @@ def compute(out: Path, n_boot: int = 1000, seed: int = 0) -> dict[str, Any]:
         "cells_done": len(data.cells), "cells_planned": len(plan_cells),
         "claims": [c.to_dict() for c in claims], "summary": summary, "vs_crw": vs_rows,
         "timing": manifest.get("wall_time_by_kind_controller_s", {}),
+        "parts": manifest.get("parts", {}),
+        "runs": [{k: r.get(k) for k in ("started", "git_commit", "executor", "cpus", "load_avg_at_start",
+                                        "wall_time_s", "cpu_time_s", "cpu_utilisation")}
+                 for r in manifest.get("runs", [])],
         "missing": [c.id for c in plan_cells if c.id not in {x.id for x in data.cells}],
     }
 
@@ -491,15 +495,42 @@ def render_markdown(rep: dict[str, Any], manifest: dict[str, Any], figures: list
                      f"{fmt_ci(r['coverage_b'])} | {fmt_ci(r['mixing'])} |")
         L.append("")
     if rep["timing"]:
-        L += ["## Where the time went", "", "| cells | wall time (s) |", "|---|---|"]
-        for k, v in sorted(rep["timing"].items()):
-            L.append(f"| {k} | {v:.1f} |")
-        L.append("")
+        L += _timing_lines(rep)
     if figures:
         L += ["## Figures", ""]
         for f in figures:
             L += [f"![{Path(f).stem}]({f})", ""]
     return "\n".join(L) + "\n"
+
+
+def _timing_lines(rep: dict[str, Any]) -> list[str]:
+    """Wall time, CPU time and CPU utilisation (CPU time / wall time) per part and per run."""
+    parts = rep.get("parts") or {}
+
+    def num(v: float | None, fmt: str) -> str:
+        return "-" if v is None else format(v, fmt)
+
+    L = ["## Where the time went", "", "Sums over each part's chunks; CPU utilisation = CPU time / wall time of "
+         "the simulating process (all threads), so its ceiling is the number of cores.", "",
+         "| part | cells | wall time (s) | CPU time (s) | CPU utilisation |", "|---|---|---|---|---|"]
+    for k, wall in sorted(rep["timing"].items()):
+        p = parts.get(k, {})
+        L.append(f"| {k} | {p.get('cells', '-')} | {wall:.1f} | {num(p.get('cpu_time_s'), '.1f')} | "
+                 f"{num(p.get('cpu_utilisation'), '.2f')} |")
+    runs = [r for r in rep.get("runs", []) if r.get("wall_time_s") is not None]
+    if runs:
+        L += ["", "| run started | commit | cores | load at start | wall time (s) | CPU time (s) | CPU utilisation |",
+              "|---|---|---|---|---|---|---|"]
+        for r in runs:
+            load = "-" if not r.get("load_avg_at_start") else "/".join(f"{x:g}" for x in r["load_avg_at_start"])
+            L.append(f"| {r['started']} | `{str(r.get('git_commit'))[:12]}` | {r.get('cpus')} | {load} | "
+                     f"{r['wall_time_s']:.1f} | {num(r.get('cpu_time_s'), '.1f')} | "
+                     f"{num(r.get('cpu_utilisation'), '.2f')} |")
+        L.append("")
+        L.append("A run's times cover its whole simulation phase, kernel compilation included; figures and the "
+                 "report are not in them.")
+    L.append("")
+    return L
 
 
 def render_html(markdown: str, out: Path) -> str:

@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import errno
 import os
+import time
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, Protocol
 
 from swarmwall.controllers import get_controller
-from swarmwall.experiments.chunks import ChunkResult
+from swarmwall.experiments.chunks import ChunkResult, cpu_seconds
 from swarmwall.experiments.plan import (
     Chunk,
     ExperimentError,
@@ -85,6 +86,8 @@ class Runner:
         self.digest = plan_digest(plan, self.fingerprint)
         self._policy_info = policy_info(self.policy, plan.base.controller.policy) if self.policy else None
         self._walls: dict[tuple[str, str], float | None] = {}
+        self._cpus: dict[tuple[str, str], float | None] = {}
+        self._clock: tuple[float, float] | None = None  # (wall, CPU) when this invocation started running
         self._started = _now()
         # Timings are only comparable with the machine's load: other jobs share the cores.
         self._load = [round(x, 2) for x in os.getloadavg()] if hasattr(os, "getloadavg") else None
@@ -124,6 +127,7 @@ class Runner:
                 (done if ok else pending).append(ch)
                 if ok:
                     self._walls[(ch.cell.id, ch.id)] = meta.get("wall_time_s")
+                    self._cpus[(ch.cell.id, ch.id)] = meta.get("cpu_time_s")
             self.write_manifest(done, executor=None)
         except OSError as err:
             raise _write_failed(err, root, 0) from None
@@ -213,6 +217,7 @@ class Runner:
         return held()
 
     def _run(self, executor: Executor, progress: ChunkProgress) -> dict[str, Any]:
+        self._clock = (time.perf_counter(), cpu_seconds())
         done, pending = self.prepare()
         # Cheap cells first: SM / CRW finish (and can be looked at) long before the RL cells, whose
         # network inference dominates the run time.
@@ -239,9 +244,11 @@ class Runner:
         write_json(meta, {"cell": ch.cell.id, "chunk": ch.id, "reps": [ch.start, ch.stop],
                           "digest": self.chunk_digests[(ch.cell.id, ch.id)], "rows": res.table.num_rows,
                           "identity": self.identities[(ch.cell.id, ch.id)],
-                          "wall_time_s": round(res.wall_s, 3), "executor": executor})
+                          "wall_time_s": round(res.wall_s, 3), "cpu_time_s": _round(res.cpu_s),
+                          "executor": executor})
         write_table(parquet, res.table)
         self._walls[(ch.cell.id, ch.id)] = round(res.wall_s, 3)
+        self._cpus[(ch.cell.id, ch.id)] = _round(res.cpu_s)
 
     def write_manifest(self, done: list[Chunk], executor: str | None) -> dict[str, Any]:
         old = self.dir.read_manifest() or {}
@@ -250,6 +257,10 @@ class Runner:
         runs = old.get("runs", []) if same else []
         this = {"started": self._started, "executor": executor, "git_commit": self._commit,
                 "versions": self._versions, "cpus": os.cpu_count(), "load_avg_at_start": self._load}
+        if self._clock is not None:
+            # This invocation's driver process, kernel warm-up included (chunk times exclude it).
+            wall, cpu = time.perf_counter() - self._clock[0], cpu_seconds() - self._clock[1]
+            this.update(wall_time_s=round(wall, 3), cpu_time_s=round(cpu, 3), cpu_utilisation=_ratio(cpu, wall))
         if runs and runs[-1].get("started") == this["started"]:
             runs[-1] = this
         else:
@@ -257,16 +268,27 @@ class Runner:
         done_ids = {(ch.cell.id, ch.id) for ch in done}
         cells: dict[str, Any] = {}
         by_ctrl: dict[str, float] = {}
+        parts: dict[str, dict[str, float]] = {}
         for cell in self.plan.cells:
-            chunks = {}
+            chunks, cpu, timed_wall = {}, 0.0, 0.0
             for ch in self.plan.chunks(cell):
-                if (cell.id, ch.id) in done_ids:
-                    chunks[ch.id] = self._walls.get((cell.id, ch.id))
+                key = (cell.id, ch.id)
+                if key in done_ids:
+                    chunks[ch.id] = self._walls.get(key)
+                    if self._cpus.get(key) is not None and chunks[ch.id] is not None:
+                        cpu += self._cpus[key]
+                        timed_wall += chunks[ch.id]
             wall = sum(w for w in chunks.values() if w is not None)
             complete = len(chunks) == len(self.plan.chunks(cell))
-            cells[cell.id] = {"complete": complete, "wall_time_s": round(wall, 3), "chunks": chunks}
+            cells[cell.id] = {"complete": complete, "wall_time_s": round(wall, 3), "cpu_time_s": round(cpu, 3),
+                              "chunks": chunks}
             key = f"{cell.kind}/{cell.controller}"
             by_ctrl[key] = round(by_ctrl.get(key, 0.0) + wall, 3)
+            p = parts.setdefault(key, {"cells": 0, "wall_time_s": 0.0, "cpu_time_s": 0.0, "timed_wall_s": 0.0})
+            p["cells"] += 1
+            p["wall_time_s"] += wall
+            p["cpu_time_s"] += cpu
+            p["timed_wall_s"] += timed_wall
         manifest = {
             "format": FORMAT, "command": self.command, "digest": self.digest, "config": self.plan.base.to_dict(),
             "seed": self.plan.base.run.seed, "plan": self.plan.to_dict(),
@@ -274,12 +296,26 @@ class Runner:
                 "fingerprint": self.fingerprint, "source": self.plan.base.controller.policy or "shipped",
                 "info": self._policy_info},
             "cells": cells, "wall_time_by_kind_controller_s": by_ctrl,
+            # CPU time / wall time of each part's chunks (those stored with a CPU time: older
+            # chunk files have none); 2.0 = both cores of a 2-core machine busy throughout.
+            "parts": {k: {"cells": p["cells"], "wall_time_s": round(p["wall_time_s"], 3),
+                          "cpu_time_s": round(p["cpu_time_s"], 3),
+                          "cpu_utilisation": _ratio(p["cpu_time_s"], p["timed_wall_s"])}
+                      for k, p in parts.items()},
             "complete": all(c["complete"] for c in cells.values()),
             "created": old.get("created", now) if same else now,
             "updated": now, "runs": runs,
         }
         write_json(self.dir.manifest_path, manifest)
         return manifest
+
+
+def _round(x: float | None) -> float | None:
+    return None if x is None else round(x, 3)
+
+
+def _ratio(cpu: float, wall: float) -> float | None:
+    return round(cpu / wall, 3) if wall > 0 else None
 
 
 def _now() -> str:
