@@ -50,21 +50,21 @@ def _same_run(a, b):
 def test_seeds_train_resume_and_equal_uninterrupted_runs(tmp_path):
     cfg = tiny_rl()
     # uninterrupted, both seeds at once in a pool of two processes
-    full = train_seeds(cfg, (0, 1), tmp_path / "a", workers=2)
+    full = train_seeds(cfg, (0, 1), tmp_path / "a", jobs=2)
     assert [r["finished"] for r in full] == [True, True]
     # seed 1 interrupted mid-episode, then the same command for both seeds resumes it, starts seed 0
-    part = train_seeds(cfg, (1,), tmp_path / "b", workers=1, stop_after=137)
+    part = train_seeds(cfg, (1,), tmp_path / "b", jobs=1, stop_after=137)
     assert part[0]["steps"] == 137 and not part[0]["finished"]
     m = json.loads((tmp_path / "b" / "seed-1" / "manifest.json").read_text())
     assert m["steps"] == 137 and m["seed"] == 1 and not m["finished"]
-    done = train_seeds(cfg, (0, 1), tmp_path / "b", workers=1)
+    done = train_seeds(cfg, (0, 1), tmp_path / "b", jobs=1)
     assert [(r["seed"], r["status"], r["steps"]) for r in done] == [(0, "new", 260), (1, "partial", 260)]
     for s in (0, 1):
         _same_run(tmp_path / "a" / f"seed-{s}", tmp_path / "b" / f"seed-{s}")
     # the seeds differ from each other, and rerunning skips finished seeds
     c0, c1 = (ck.load(tmp_path / "a" / f"seed-{s}" / ck.CHECKPOINT_NAME, ck.CHECKPOINT_FORMAT) for s in (0, 1))
     assert any(not torch.equal(v, c1["net"][k]) for k, v in c0["net"].items() if v.is_floating_point())
-    again = train_seeds(cfg, (0, 1), tmp_path / "b", workers=1)
+    again = train_seeds(cfg, (0, 1), tmp_path / "b", jobs=1)
     assert [r["status"] for r in again] == ["finished", "finished"]
     assert sorted(seed_dirs(tmp_path / "b")) == [0, 1]
     m = json.loads((tmp_path / "b" / "seed-0" / "manifest.json").read_text())
@@ -72,7 +72,7 @@ def test_seeds_train_resume_and_equal_uninterrupted_runs(tmp_path):
     assert m["git_commit"] and len(m["learning_curve"]) == 2
     # another config in the same directory is refused before anything trains
     with pytest.raises(UserError, match="another config"):
-        train_seeds(tiny_rl("rl.lr=0.01"), (0, 1), tmp_path / "b", workers=1)
+        train_seeds(tiny_rl("rl.lr=0.01"), (0, 1), tmp_path / "b", jobs=1)
 
 
 def test_train_seeds_command(tmp_path):
@@ -81,7 +81,7 @@ def test_train_seeds_command(tmp_path):
     from swarmwall.cli import build_app
 
     runner = CliRunner()
-    args = ["train", "--seeds", "3,4", "--out", str(tmp_path / "r"), "--workers", "1", "--stop-after", "60",
+    args = ["train", "--seeds", "3,4", "--out", str(tmp_path / "r"), "--jobs", "1", "--stop-after", "60",
             "--steps", "120"]
     for s in TINY[:-1]:
         args += ["--set", s]

@@ -24,7 +24,7 @@ def register(app: typer.Typer) -> None:
         seeds: Annotated[str | None, typer.Option(
             help="train one run per seed into --out/seed-N, e.g. 0-4 or 0,2,5; rerun to resume")] = None,
         executor: Annotated[str, typer.Option(help="--seeds: local (one process per core) or ray")] = "local",
-        workers: Annotated[int | None, typer.Option(help="--seeds, local: processes at once (default: cores)")] = None,
+        jobs: Annotated[int | None, typer.Option(help="--seeds, local: processes at once (default: cores)")] = None,
         address: Annotated[str | None, typer.Option(help="--seeds, ray: cluster address (default: local)")] = None,
         timer: Annotated[float | None, typer.Option(help="walling timer, seconds")] = None,
         quiet: Annotated[bool, typer.Option("--quiet", help="log lines instead of a progress bar")] = False,
@@ -42,15 +42,15 @@ def register(app: typer.Typer) -> None:
                 raise UserError("--seeds trains (and resumes) every seed in --out; drop --resume/--seed")
             if out is None:
                 raise UserError("--seeds needs --out DIR")
-            if workers is not None and workers < 1:
-                raise UserError("--workers must be >= 1")
+            if jobs is not None and jobs < 1:
+                raise UserError("--jobs must be >= 1")
             cfg = build_config(config, set_, rl__total_steps=steps, controller__timer_s=timer)
-            _train_seeds(cfg, seeds, out, executor, workers, stop_after, address)
+            _train_seeds(cfg, seeds, out, executor, jobs, stop_after, address)
             return
         _train_one(out, resume, steps, stop_after, seed, timer, quiet, config, set_)
 
 
-def _train_seeds(cfg, seeds: str, out: Path, executor: str, workers, stop_after, address) -> None:
+def _train_seeds(cfg, seeds: str, out: Path, executor: str, jobs, stop_after, address) -> None:
     from swarmwall.experiments.seed_runs import LOG_NAME, parse_seeds, train_seeds
 
     chosen = parse_seeds(seeds)
@@ -64,7 +64,7 @@ def _train_seeds(cfg, seeds: str, out: Path, executor: str, workers, stop_after,
         typer.echo(f"seed {s['seed']}: {what} at step {s['steps']} ({s['wall_time_s']:.0f} s of training{rate})",
                    err=True)
 
-    results = train_seeds(cfg, chosen, out, executor, workers, stop_after, address, on_done=done)
+    results = train_seeds(cfg, chosen, out, executor, jobs, stop_after, address, on_done=done)
     if any(r.get("interrupted") for r in results):
         raise typer.Exit(130)
 

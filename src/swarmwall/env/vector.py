@@ -3,13 +3,16 @@
 
 Observation of every robot: its neighbour tokens (K, 3) float32 = (d / UWB range, AoA / pi,
 same-swarm bit), noisy, nearest first, and the mask (K,) bool of present neighbours (empty slots
-are zero tokens with mask False): ``Readings.tokens``, exactly what the RL policy sees.
+are zero tokens with mask False): ``Readings.tokens``, exactly what the RL policy sees. With
+``obs_format="flat"`` the same numbers come as one (K, 4) float32 array, the mask as the fourth
+channel (``env.spaces``).
 
 Action of every robot: one of the four RL modes (``controllers.rl.MODES``: 0 avoid nestmate,
 1 avoid non-nestmate, 2 standstill, 3 random walk). A robot committed to a STANDSTILL
 (``info["committed"]`` True: it has standstill steps left) ignores its action, as in the paper's
 hybrid. With ``controller="sm"`` or ``"crw"`` the built-in controller acts and actions are ignored
 (pass None); with ``controller="rl"`` and a ``policy`` callable, ``step(None)`` asks the policy.
+Actions follow ``env.spaces.check_actions``: integer modes, anything else is a ValueError.
 
 Reward: ``world.reward.reward`` (MODEL.md), per robot, evaluated on the state the step leads to.
 
@@ -29,13 +32,12 @@ from typing import Any
 import numpy as np
 
 from swarmwall.config import Config, apply_overrides, load_config, validate
-from swarmwall.controllers import get_controller, rl
+from swarmwall.controllers import get_controller
+from swarmwall.env.spaces import check_actions, check_obs_format, format_obs
 from swarmwall.simulation import Policy, Session
 from swarmwall.world.reward import reward
 from swarmwall.world.state import Readings, WorldState, swarm_ids
 from swarmwall.world.step import metric_columns
-
-N_ACTIONS = rl.N_ACTIONS
 
 
 def env_config(cfg: Config | None = None, case: int | str | None = None, controller: str | None = None,
@@ -62,16 +64,19 @@ class VecEnv:
     Attributes:
         num_envs: E. n_agents: N robots per world (swarm A first). k: neighbour slots K.
         swarm: (N,) int8 swarm of each robot. metric_names: the names of ``info["metrics"]``.
+        mode_names: name of each code of ``info["mode"]``. obs_format: "dict" or "flat".
     """
 
     def __init__(self, num_envs: int, cfg: Config | None = None, *, case: int | str | None = None,
                  controller: str | None = "rl", timer_s: float | None = None, max_steps: int | None = None,
                  seed: int | None = None, policy: Policy | None = None, autoreset: bool = True,
-                 overrides: list[str] | None = None):
+                 overrides: list[str] | None = None, obs_format: str = "dict"):
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.cfg = env_config(cfg, case=case, controller=controller, timer_s=timer_s, overrides=overrides)
         self.spec = get_controller(self.cfg.controller.name)
+        self.obs_format = check_obs_format(obs_format)
+        self.mode_names = self.spec.states
         self.num_envs = int(num_envs)
         self.n_agents = self.cfg.n_robots
         self.k = self.cfg.sensing.k
@@ -106,34 +111,33 @@ class VecEnv:
         """(E,) replication index of each world in the current episode."""
         return self.state.reps.copy()
 
-    def _obs(self) -> dict[str, np.ndarray]:
-        tokens, mask = self.session.observation()
-        return {"tokens": tokens, "mask": mask}
+    def _obs(self):
+        return format_obs(*self.session.observation(), self.obs_format)
 
     def _info(self) -> dict[str, Any]:
         return {"metrics": {name: v.copy() for name, v in self.metrics.items()}, "committed": self.state.timer > 0,
                 "mode": self.state.ctrl.copy(), "reps": self.state.reps.copy(), "step": self.episode_step}
+
+    def world_metrics(self, row: int = 0) -> dict[str, float]:
+        """The metrics of world ``row`` at the current step, by name."""
+        return {name: float(v[row]) for name, v in self.metrics.items()}
+
+    def metrics_array(self, metrics: dict[str, np.ndarray], row: int = 0) -> np.ndarray:
+        """(M,) float64 metrics of world ``row`` from an ``info["metrics"]`` dict, in ``metric_names``
+        order: the fixed-shape form the PettingZoo and Gymnasium infos carry."""
+        return np.array([metrics[name][row] for name in self.metric_names], np.float64)
 
     def _check_actions(self, actions) -> np.ndarray | None:
         if actions is None:
             if self.spec.needs_policy and self.policy is None:
                 raise ValueError("controller 'rl' needs actions (E, N) or a policy")
             return None
-        a = np.asarray(actions)
-        if a.shape != (self.num_envs, self.n_agents):
-            raise ValueError(f"actions must have shape {(self.num_envs, self.n_agents)}, got {a.shape}")
-        if a.dtype.kind not in "iu":
-            if a.dtype.kind == "f" and np.all(a == np.round(a)):
-                a = a.astype(np.int64)
-            else:
-                raise ValueError(f"actions must be integers, got dtype {a.dtype}")
-        if a.size and (a.min() < 0 or a.max() >= N_ACTIONS):
-            raise ValueError(f"actions must be modes 0..{N_ACTIONS - 1}, got {a.min()}..{a.max()}")
-        return a.astype(np.int8)
+        return check_actions(actions, (self.num_envs, self.n_agents))
 
     # --- API ------------------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """Start a new episode: obs {"tokens": (E, N, K, 3) float32, "mask": (E, N, K) bool}, info."""
+        """Start a new episode: obs {"tokens": (E, N, K, 3) float32, "mask": (E, N, K) bool} (flat:
+        (E, N, K, 4) float32), info."""
         if seed is not None:
             if int(seed) < 0:
                 raise ValueError("seed must be >= 0")
@@ -175,16 +179,6 @@ class VecEnv:
             info["final_reps"] = self.state.reps.copy()
             obs, _ = self.reset()
         return obs, rewards, terminated, truncated, info
-
-
-def token_space(k: int, lead: tuple[int, ...] = ()):
-    """Gymnasium Box of neighbour tokens, shape ``lead + (k, 3)``: d / range >= 0, AoA / pi in
-    [-1, 1], same-swarm bit in [0, 1]."""
-    from gymnasium import spaces
-
-    low = np.broadcast_to(np.array([0.0, -1.0, 0.0], np.float32), lead + (k, 3))
-    high = np.broadcast_to(np.array([np.inf, 1.0, 1.0], np.float32), lead + (k, 3))
-    return spaces.Box(low=low.copy(), high=high.copy(), dtype=np.float32)
 
 
 class WorldRenderer:
@@ -232,5 +226,5 @@ class WorldRenderer:
 
 def make_vec(num_envs: int, cfg: Config | None = None, **kwargs: Any) -> VecEnv:
     """E worlds in one batch: ``VecEnv(num_envs, cfg, case=..., controller=..., timer_s=...,
-    max_steps=..., seed=..., policy=..., autoreset=..., overrides=[...])``."""
+    max_steps=..., seed=..., policy=..., autoreset=..., overrides=[...], obs_format="dict" | "flat")``."""
     return VecEnv(num_envs, cfg, **kwargs)

@@ -86,7 +86,9 @@ def evaluate_seeds(cfg: Config, policies: dict[int, Path], cases: tuple[int, ...
             sc = per_seed[s][case]
             base = sm[case]["mixing_early"]
             sc["mixing_reduction"] = float(1.0 - sc["mixing_early"] / base) if base > 0 else float("nan")
-    return {"protocol": protocol(cfg, cases, rep_ids), "sm": sm, "seeds": per_seed,
+    pol = next(iter(loaded.values()), None)
+    backend = {"precision_used": getattr(pol, "precision", None), "backend": getattr(pol, "backend", None)}
+    return {"protocol": {**protocol(cfg, cases, rep_ids), **backend}, "sm": sm, "seeds": per_seed,
             "aggregates": aggregates(sm, per_seed, cases, n_boot, cfg.run.seed)}
 
 

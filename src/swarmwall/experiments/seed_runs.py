@@ -6,7 +6,7 @@ manifest says finished is skipped, so rerunning the same command continues where
 seed's run depends only on its config (``run.seed`` = the seed), never on which process or
 executor ran it, so the local pool and Ray give identical files.
 
-Executors: ``local`` runs one process per seed at a time, at most ``workers`` (default: the cores)
+Executors: ``local`` runs one process per seed at a time, at most ``jobs`` (default: the cores)
 at once, each with one numba and one torch thread (a 60-robot world and a 64-sample update are far
 too small to split, docs/rl.md); ``ray`` submits one task of one CPU per seed.
 """
@@ -125,44 +125,44 @@ def train_seed(cfg_data: dict, seed: int, out: str, stop_after: int | None = Non
             "wall_time_s": m["wall_time_s"], "steps_per_s": m["session_steps_per_s"]}
 
 
-def train_seeds(cfg: Config, seeds: tuple[int, ...], root: Path, executor: str = "local", workers: int | None = None,
+def train_seeds(cfg: Config, seeds: tuple[int, ...], root: Path, executor: str = "local", jobs: int | None = None,
                 stop_after: int | None = None, address: str | None = None,
                 on_done: Callable[[dict], None] = lambda s: None) -> list[dict]:
     """Train every seed of ``seeds`` into ``root``/seed-N (see the module docstring); returns the
-    summaries in seed order. ``workers`` 1 trains in this process, one seed after the other."""
+    summaries in seed order. ``jobs`` 1 trains in this process, one seed after the other."""
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
     for s in seeds:  # a config mismatch stops the command before anything trains
         seed_status(seed_config(cfg, s), seed_dir(root, s))
-    jobs = [(cfg.to_dict(), s, str(seed_dir(root, s)), stop_after) for s in seeds]
+    tasks = [(cfg.to_dict(), s, str(seed_dir(root, s)), stop_after) for s in seeds]
     if executor == "ray":
-        results = _run_ray(jobs, address, on_done)
+        results = _run_ray(tasks, address, on_done)
     elif executor == "local":
-        results = _run_local(jobs, workers, on_done)
+        results = _run_local(tasks, jobs, on_done)
     else:
         raise UserError(f"--executor must be local or ray, got {executor!r}")
     return sorted(results, key=lambda r: r["seed"])
 
 
-def _run_local(jobs: list[tuple], workers: int | None, on_done) -> list[dict]:
-    workers = max(1, min(len(jobs), workers or os.cpu_count() or 1))
+def _run_local(tasks: list[tuple], jobs: int | None, on_done) -> list[dict]:
+    jobs = max(1, min(len(tasks), jobs or os.cpu_count() or 1))
     results = []
-    if workers == 1:
-        for job in jobs:
-            results.append(train_seed(*job))
+    if jobs == 1:
+        for task in tasks:
+            results.append(train_seed(*task))
             on_done(results[-1])
         return results
     # spawn: a fresh interpreter per worker (forking a process that holds torch's and numba's thread
     # pools is unsafe)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        futures = [pool.submit(train_seed, *job) for job in jobs]
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
+        futures = [pool.submit(train_seed, *task) for task in tasks]
         for f in as_completed(futures):
             results.append(f.result())
             on_done(results[-1])
     return results
 
 
-def _run_ray(jobs: list[tuple], address: str | None, on_done) -> list[dict]:
+def _run_ray(tasks: list[tuple], address: str | None, on_done) -> list[dict]:
     from swarmwall.experiments.executors import import_ray
 
     ray = import_ray()
@@ -173,8 +173,8 @@ def _run_ray(jobs: list[tuple], address: str | None, on_done) -> list[dict]:
         except (ConnectionError, RuntimeError, ValueError) as err:
             raise UserError(f"cannot start or reach Ray at {address or 'a local instance'}: {err}") from None
     try:
-        task = ray.remote(num_cpus=1, max_retries=1)(train_seed)
-        pending = [task.remote(*job) for job in jobs]
+        remote = ray.remote(num_cpus=1, max_retries=1)(train_seed)
+        pending = [remote.remote(*t) for t in tasks]
         results = []
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
