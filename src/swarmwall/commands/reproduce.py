@@ -219,11 +219,14 @@ def register(app: typer.Typer) -> None:
             console.print(f"  {key:<12} {secs:8.1f} s")
         if figures:
             from swarmwall.experiments.report import write_report
-            from swarmwall.viz.figures import make_figures
+            from swarmwall.viz.figures import FORMATS, make_figures
 
-            paths = make_figures(out, band=band)
+            t1 = time.perf_counter()
+            # --quick is a first look: PNG only (the report embeds PNGs); PDFs are for print.
+            paths = make_figures(out, band=band, formats=("png",) if quick else FORMATS)
             rep = write_report(out)
-            console.print(f"{len(paths)} figure files in {out / 'figures'}; report: {rep}")
+            console.print(f"{len(paths)} figure files in {out / 'figures'}; report: {rep} "
+                          f"({time.perf_counter() - t1:.1f} s)")
         if publish is not None:
             from swarmwall.experiments.publish import publish as publish_run
 
