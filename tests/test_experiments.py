@@ -307,3 +307,33 @@ def test_a_grown_config_schema_still_resumes(tmp_path):
     changed = tiny_plan(controllers=("sm",), cases=(1,), extra=[f"minimal.{key}={value * 2 + 1}"])
     with pytest.raises(ExperimentError, match=f"minimal.{key}"):
         Runner(tmp_path, changed).prepare()
+
+
+def test_progress_line_weights_cells_and_shows_part_and_eta():
+    import io
+
+    from rich.console import Console
+
+    from swarmwall.commands.reproduce import RichProgress, _hms
+    from swarmwall.experiments import cost
+
+    plan = build_plan(tiny_config(), controllers=("sm", "rl"), cases=(1,), timers=(3.0,), n_reps=4, steps=10,
+                      chunk_reps=2)
+    chunks = plan.all_chunks()  # sm r0-2, sm r2-4, rl r0-2, rl r2-4
+    with RichProgress(Console(file=io.StringIO())) as prog:
+        prog._t0 -= 1000  # as if the run had been going for a while (no concurrency correction)
+        prog.start(plan, [], chunks)
+        task = prog.bar.tasks[0]
+        assert task.fields["extra"] == "cells 0/2  grid/sm" and task.fields["eta"] == "ETA -:--:--"
+        assert task.total == pytest.approx(sum(cost.units(c) for c in chunks) / prog.unit)
+        prog.chunk_started(chunks[0])
+        prog.chunk_done(chunks[0], wall_s=10.0)
+        # one SM chunk measured: the rest is estimated at its rate, RL weighted by its relative cost
+        rate = 10.0 / cost.units(chunks[0])
+        expected = rate * sum(cost.units(c) for c in chunks[1:])
+        assert task.fields["eta"] == f"ETA {_hms(expected)}" and expected > 100
+        prog.chunk_done(chunks[1], wall_s=10.0)
+        prog.chunk_started(chunks[2])
+        prog.chunk_done(chunks[2], wall_s=100.0)  # RL is slower than its prior: the last chunk uses RL's rate
+        assert task.fields["extra"] == "cells 1/2  grid/rl" and task.fields["eta"] == "ETA 0:01:40"
+        assert task.completed == pytest.approx(sum(cost.units(c) for c in chunks[:3]) / prog.unit)
