@@ -130,18 +130,27 @@ def train_seeds(cfg: Config, seeds: tuple[int, ...], root: Path, executor: str =
                 on_done: Callable[[dict], None] = lambda s: None) -> list[dict]:
     """Train every seed of ``seeds`` into ``root``/seed-N (see the module docstring); returns the
     summaries in seed order. ``jobs`` 1 trains in this process, one seed after the other."""
-    root = Path(root)
-    root.mkdir(parents=True, exist_ok=True)
-    for s in seeds:  # a config mismatch stops the command before anything trains
-        seed_status(seed_config(cfg, s), seed_dir(root, s))
-    tasks = [(cfg.to_dict(), s, str(seed_dir(root, s)), stop_after) for s in seeds]
+    return train_many([(seed_config(cfg, s), seed_dir(root, s)) for s in seeds], executor, jobs, stop_after,
+                      address, on_done)
+
+
+def train_many(runs: list[tuple[Config, Path]], executor: str = "local", jobs: int | None = None,
+               stop_after: int | None = None, address: str | None = None,
+               on_done: Callable[[dict], None] = lambda s: None) -> list[dict]:
+    """Train several runs (config with its seed, directory) at once, e.g. the seeds of several
+    configs in one pool; returns the summaries in the order of ``runs``."""
+    for cfg, out in runs:  # a config mismatch stops the command before anything trains
+        Path(out).mkdir(parents=True, exist_ok=True)
+        seed_status(cfg, Path(out))
+    tasks = [(cfg.to_dict(), cfg.run.seed, str(out), stop_after) for cfg, out in runs]
     if executor == "ray":
         results = _run_ray(tasks, address, on_done)
     elif executor == "local":
         results = _run_local(tasks, jobs, on_done)
     else:
         raise UserError(f"--executor must be local or ray, got {executor!r}")
-    return sorted(results, key=lambda r: r["seed"])
+    order = {str(out): i for i, (_, out) in enumerate(runs)}
+    return sorted(results, key=lambda r: order[r["dir"]])
 
 
 def _run_local(tasks: list[tuple], jobs: int | None, on_done) -> list[dict]:

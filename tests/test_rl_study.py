@@ -1,0 +1,61 @@
+"""The study driver (benchmarks/rl_study.py) end to end on its tiny --smoke configuration."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("torch")
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def load_driver():
+    spec = importlib.util.spec_from_file_location("rl_study", ROOT / "benchmarks" / "rl_study.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_study_smoke_end_to_end_and_resumable(tmp_path):
+    study = load_driver()
+    doc = tmp_path / "rl-study.md"
+    doc.write_text((ROOT / "docs" / "rl-study.md").read_text())
+    out = tmp_path / "study"
+    args = ["--smoke", "--out", str(out), "--doc", str(doc), "--jobs", "1"]
+    study.main(args)
+    plan = study.study_plan(True)
+    # the paper config's runs were continued past the common budget, their policies there copied aside
+    short = study.short_name(plan, "model")
+    assert short != "model" and (out / "train" / short / "seed-1" / "policy.pt").is_file()
+    m = json.loads((out / "train" / "model" / "seed-1" / "manifest.json").read_text())
+    assert m["steps"] == plan["variants"]["model"][2] and m["finished"]
+    selection = json.loads((out / "selection.json").read_text())
+    assert selection["chosen"] in (short, "individual") and selection["rule"] == study.SELECTION_RULE
+    validation = json.loads((out / "validation" / "individual.json").read_text())
+    evaluation = json.loads((out / "evaluation" / "individual.json").read_text())
+    v, e = validation["protocol"], evaluation["protocol"]
+    assert set(v["rep_ids"]).isdisjoint(e["rep_ids"]) and v["world_seed"] != e["world_seed"]
+    text = doc.read_text()
+    results = text[text.index("## Results: validation"):]
+    assert "(not run yet)" not in results
+    for name in (short, "individual", "model"):
+        assert f"| {name} |" in results and (out / "figures" / f"rl_vs_sm_{name}.png").stat().st_size > 0
+    assert text[:text.index("## Results: validation")] == (ROOT / "docs" / "rl-study.md").read_text()[
+        :text.index("## Results: validation")]
+    # a rerun recomputes nothing: same evaluation files, same selection, same tables
+    before = {p: p.read_bytes() for p in (out / "evaluation").glob("*.json")}
+    study.main(args)
+    assert {p: p.read_bytes() for p in (out / "evaluation").glob("*.json")} == before
+    assert json.loads((out / "selection.json").read_text()) == selection
+    assert doc.read_text() == text
+    # the selection rule on hand-made validation aggregates
+    def agg(cov, red, settle):
+        return {"aggregates": {"coverage": {"iqm": cov, "sm": 0.5}, "mixing_reduction_case3": {"iqm": red},
+                               "settling_case1": {"iqm": settle}}}
+    pick = study.select({"a": agg(0.40, 0.30, 100), "b": agg(0.46, 0.10, 200), "c": agg(0.47, 0.098, 150)})
+    assert pick["coverage_kept"] == ["b", "c"] and pick["chosen"] == "c"  # a costs > 5 points; b, c tie
+    assert study.select({"a": agg(0.1, 0.2, 0), "b": agg(0.1, 0.3, 0)})["chosen"] == "b"
