@@ -94,3 +94,17 @@ def test_train_seeds_command(tmp_path):
     for bad, msg in ((["--seed", "1"], "drop --resume/--seed"), (["--executor", "slurm"], "local or ray")):
         r = runner.invoke(build_app(), args + bad)
         assert r.exit_code == 2 and msg in r.output, r.output
+
+
+def test_ray_executor_trains_the_same_runs(tmp_path):
+    ray = pytest.importorskip("ray")
+    cfg = tiny_rl("rl.total_steps=120")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        remote = train_seeds(cfg, (0, 1), tmp_path / "ray", executor="ray")
+    finally:
+        ray.shutdown()
+    assert [(r["seed"], r["finished"]) for r in remote] == [(0, True), (1, True)]
+    train_seeds(cfg, (0, 1), tmp_path / "local", jobs=1)
+    for s in (0, 1):
+        _same_run(tmp_path / "local" / f"seed-{s}", tmp_path / "ray" / f"seed-{s}")
