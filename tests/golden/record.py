@@ -26,7 +26,7 @@ REPRODUCE_OUT = HERE / "reproduce.npz"
 REPORT_OUT = HERE / "report.json"
 REPRODUCE_ARGS = ["--reps", "3", "--steps", "80", "--sweep-step", "45", "--chunk-reps", "2"]
 # report.json fields that describe the run rather than its results
-VOLATILE = ("generated", "timing", "directory")
+VOLATILE = ("generated", "timing", "parts", "runs", "directory")  # times, machine, paths
 REPS = np.array([0, 3, 17, 99])
 STEPS = 120
 

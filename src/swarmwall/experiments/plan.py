@@ -96,12 +96,6 @@ class Chunk:
         return np.arange(self.start, self.stop, dtype=np.int64)
 
     @property
-    def work(self) -> int:
-        """Agent-steps, the unit of progress (sensing cost grows faster, but this is what ETA needs)."""
-        c = self.cell
-        return (self.stop - self.start) * c.steps * (c.robots_a + c.robots_b)
-
-    @property
     def has_snapshot(self) -> bool:
         """The chunk that holds replication 0 of a grid cell also stores its position snapshots."""
         return self.cell.kind == GRID and self.start == 0
