@@ -40,8 +40,9 @@ def test_shipped_policy_loads_with_its_manifest():
 
 
 def test_shipped_policy_reproduces_its_recorded_check_exactly():
+    # the manifest was recorded with the exact fp32 torch network, the path precision="fp32" selects
     m = manifest()
-    got = reproduction_check(validate(m["config"]), load_policy(None))
+    got = reproduction_check(validate(m["config"]), load_policy(None, precision="fp32"))
     want = m["check"]
     for key, value in want.items():
         assert got[key] == value, key
@@ -52,7 +53,7 @@ def test_shipped_policy_reproduces_its_recorded_evaluation_of_case_1_exactly():
     m = manifest()
     cfg = validate(m["config"])
     cfg = cfg.replace(**{"rl.cases": [1]})
-    got = evaluate_controller(cfg, "rl", load_policy(None))
+    got = evaluate_controller(cfg, "rl", load_policy(None, precision="fp32"))
     assert got["1"] == m["final_eval"]["rl"]["1"]
 
 
@@ -134,3 +135,26 @@ def test_train_and_evaluate_commands_end_to_end(tmp_path):
     for row in ev["rows"]:
         assert row["lo"] <= row["value"] + 1e-9 or "settling" in row["statistic"]
     assert (tmp_path / "ev" / "evaluate.csv").read_text().startswith("controller,metric,statistic")
+
+
+def test_shipped_policies_by_name(tmp_path, monkeypatch):
+    import shutil
+
+    from swarmwall.rl import policy as P
+
+    assert P.shipped_policies()["paper"] == shipped_policy_path()
+    by_name, default = load_network("paper")[0], load_network(None)[0]
+    for k, v in default.state_dict().items():
+        assert torch.equal(by_name.state_dict()[k], v), k
+    with pytest.raises(CheckpointError, match="shipped: paper"):
+        load_policy("no-such-policy")
+    # a variant in policies/NAME/ is found by its name
+    root = tmp_path / "policies"
+    (root / "variant").mkdir(parents=True)
+    shutil.copy(shipped_policy_path(), root / "policy.pt")
+    shutil.copy(shipped_policy_path(), root / "variant" / "policy.pt")
+    monkeypatch.setattr(P, "_policies_dir", lambda: root)
+    assert sorted(P.shipped_policies()) == ["paper", "variant"]
+    assert P.resolve_path("variant") == root / "variant" / "policy.pt"
+    pol = load_policy("variant", precision="fp32")
+    assert pol(np.zeros((1, 7, 3), np.float32), np.zeros((1, 7), bool)).shape == (1,)
