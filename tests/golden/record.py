@@ -28,7 +28,7 @@ REPORT_OUT = HERE / "report.json"
 # controller.precision of sets_for) pins; the default, "auto", may run bfloat16 arithmetic.
 REPRODUCE_ARGS = ["--reps", "3", "--steps", "80", "--sweep-step", "45", "--chunk-reps", "2", "--precision", "fp32"]
 # report.json fields that describe the run rather than its results
-VOLATILE = ("generated", "timing", "directory")
+VOLATILE = ("generated", "timing", "parts", "runs", "directory")  # times, machine, paths
 REPS = np.array([0, 3, 17, 99])
 STEPS = 120
 
