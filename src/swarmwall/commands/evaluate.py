@@ -76,7 +76,10 @@ def register(app: typer.Typer) -> None:
         config: ConfigOpt = None,
         set_: SetOpt = None,
     ) -> None:
-        """RL (the trained policy) vs SM on the same seeds: coverage, mixing and settling time, 95% CIs."""
+        """RL (the trained policy) vs SM on the same seeds: coverage, mixing and settling time, 95% CIs.
+        With a multi-seed training directory (``train --seeds``): every seed on the same evaluation
+        replications, per-seed scores and across-seed aggregates (IQM, stratified bootstrap CIs,
+        probability of improvement over the SM)."""
         from swarmwall.rl import require_torch
 
         require_torch()
