@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import io
 import json
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -101,14 +100,14 @@ def train_run(cfg: Config, out: Path, resume: dict | None = None, stop_after: in
               log: Callable[[str], None] = lambda s: None) -> dict:
     """Train ``cfg`` into ``out`` (continuing ``resume``, a loaded checkpoint, if given) for at most
     ``stop_after`` steps, then write learning_curve.png and manifest.json. Returns the manifest
-    with ``interrupted`` (stopped by a signal) and ``session_steps_per_s`` added (not stored)."""
+    with ``interrupted`` (stopped by a signal) and ``session_steps_per_s`` (training steps per second
+    of this call's training time, the final evaluation excluded) added (not stored)."""
     start = int(resume["counters"]["step"]) if resume is not None else 0
-    t0 = time.perf_counter()
+    start_wall = float(resume["counters"]["wall_s"]) if resume is not None else 0.0
     res = train(cfg, out, resume=resume, stop_after=stop_after, on_progress=on_progress, log=log)
-    session_wall = time.perf_counter() - t0
     if res["curve"]:
         curve_figure(res["curve"], res["evals"], out / "learning_curve.png")
     m = manifest(cfg, res)
     write_json(out / MANIFEST_NAME, m)
     return {**m, "interrupted": res["interrupted"],
-            "session_steps_per_s": (res["step"] - start) / max(session_wall, 1e-9)}
+            "session_steps_per_s": (res["step"] - start) / max(res["wall_s"] - start_wall, 1e-9)}
