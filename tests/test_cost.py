@@ -28,13 +28,16 @@ def test_weights_order(plan):
     sm, rl, crw = (first_chunk(plan, "grid", c) for c in ("sm", "rl", "crw"))
     assert cost.units(rl) > 3 * cost.units(sm)
     assert cost.units(crw) == pytest.approx(cost.units(sm))
-    # proportional to replications and steps
-    assert cost.units(Chunk(sm.cell, 0, 20)) == pytest.approx(2 * cost.units(Chunk(sm.cell, 5, 15)))
+    # affine in replications (a per-step cost whatever the chunk's size), proportional to steps
+    u = [cost.units(Chunk(sm.cell, 0, n)) for n in (0, 10, 20)]
+    assert u[0] > 0 and u[2] - u[1] == pytest.approx(u[1] - u[0])
+    assert cost.units(Chunk(rl.cell, 0, 0)) > cost.units(Chunk(sm.cell, 0, 0))
     longer = Chunk(replace(sm.cell, steps=2 * sm.cell.steps), sm.start, sm.stop)
     assert cost.units(longer) == pytest.approx(2 * cost.units(sm))
-    # superlinear in the robot count: twice the robots cost more than twice as much
+    # convex in the robot count: each doubling adds more than twice what the previous one added
     sizes = [cost.units(first_chunk(plan, "sweep", "sm", n, n)) for n in (10, 20, 40, 80)]
-    assert all(b > 2 * a for a, b in zip(sizes, sizes[1:], strict=False))
+    steps = np.diff(sizes)
+    assert np.all(steps > 0) and np.all(steps[1:] > 2 * steps[:-1])
     assert cost.part(rl) == "grid/rl" and cost.part(first_chunk(plan, "sweep", "sm", 10, 10)) == "sweep/sm"
 
 

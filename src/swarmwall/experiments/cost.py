@@ -1,20 +1,27 @@
 """Expected cost of the chunks of a plan, and its correction by what a run has measured: the
 whole-run ETA of ``swarmwall reproduce``.
 
-A chunk's *cost units* are ``reps x steps x robots x per_agent(controller) x (1 + robots / DENSITY_ROBOTS)``:
+A chunk's *cost units* (SM agent-steps at low density) are
+``steps x (per_step(controller) + reps x robots x per_agent(controller) x (1 + robots / DENSITY_ROBOTS))``:
 
 - ``per_agent`` is the controller's cost per agent-step relative to SM (``RELATIVE``). An RL robot
   that is free to decide queries the Q-network, which costs several SM steps; CRW is as cheap as SM.
 - The size term: sensing and overlap resolution scan the robots within range of each robot, and
   in the fixed arena their number grows with the robot count, so the cost per agent-step grows
   with it too (the paper's size sweep spans 20 to 200 robots per world).
+- ``per_step`` (``STEP``) is what a step of a chunk costs whatever its size: kernel launches, and
+  for RL the policy call's Python and torch overhead. It dominates the size sweep's 2-replication
+  chunks of few robots.
 
-The numbers are priors from docs/reproduction.md's measured paper-scale run (grid SM ~76 s,
-RL ~420 s per cell; size-sweep SM cells 0.5 s at 20 robots to 10 s at 200 robots). They only need
-the right order: a :class:`RateTracker` measures seconds per unit in every *part* of the run
-(``"grid/sm"``, ``"sweep/rl"``, ...) as chunks complete, and the ETA of a part uses its own measured
-rate as soon as it has one, the same controller's rate from another part before that, and the
-rate of everything measured so far (which already includes the relative cost) otherwise.
+The numbers are priors: RL's 5.5 from docs/reproduction.md's measured paper-scale run (grid SM
+~76 s, RL ~420 s per cell); the size and per-step terms from a least-squares fit of the size-sweep
+cells of one ``--quick`` run (docs/benchmarks.md: a step costs 0.18 ms for SM = 166 SM agent-steps,
+1.6 ms for RL = 75 RL agent-steps; density 74 robots for SM) and of the paper-scale SM sweep (0.5 s
+at 20 robots to 10 s at 200, density ~160), rounded. They only need the right order: a
+:class:`RateTracker` measures seconds per unit in every *part* of the run (``"grid/sm"``,
+``"sweep/rl"``, ...) as chunks complete, and the ETA of a part uses its own measured rate as soon as
+it has one, the same controller's rate from another part before that, and the rate of everything
+measured so far (which already includes the relative cost) otherwise.
 """
 
 from __future__ import annotations
@@ -25,7 +32,9 @@ from swarmwall.experiments.plan import Chunk
 
 RELATIVE = {"sm": 1.0, "crw": 1.0, "rl": 5.5}
 DEFAULT_RELATIVE = 1.0
-DENSITY_ROBOTS = 160.0
+STEP = {"sm": 150.0, "crw": 150.0, "rl": 400.0}
+DEFAULT_STEP = 150.0
+DENSITY_ROBOTS = 100.0
 
 
 def part(chunk: Chunk) -> str:
@@ -38,7 +47,7 @@ def units(chunk: Chunk) -> float:
     c = chunk.cell
     robots = c.robots_a + c.robots_b
     per_agent = RELATIVE.get(c.controller, DEFAULT_RELATIVE) * (1.0 + robots / DENSITY_ROBOTS)
-    return (chunk.stop - chunk.start) * c.steps * robots * per_agent
+    return c.steps * (STEP.get(c.controller, DEFAULT_STEP) + (chunk.stop - chunk.start) * robots * per_agent)
 
 
 def units_by_part(chunks: Iterable[Chunk]) -> dict[str, float]:
