@@ -331,7 +331,7 @@ def test_progress_line_weights_cells_and_shows_part_and_eta():
         # one SM chunk measured: the rest is estimated at its rate, RL weighted by its relative cost
         rate = 10.0 / cost.units(chunks[0])
         expected = rate * sum(cost.units(c) for c in chunks[1:])
-        assert task.fields["eta"] == f"ETA {_hms(expected)}" and expected > 100
+        assert task.fields["eta"] == f"ETA {_hms(expected)}" and expected > 3 * 10.0  # RL costs more than SM
         prog.chunk_done(chunks[1], wall_s=10.0)
         prog.chunk_started(chunks[2])
         prog.chunk_done(chunks[2], wall_s=100.0)  # RL is slower than its prior: the last chunk uses RL's rate
