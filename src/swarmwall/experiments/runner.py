@@ -285,7 +285,7 @@ class Runner:
             key = f"{cell.kind}/{cell.controller}"
             by_ctrl[key] = round(by_ctrl.get(key, 0.0) + wall, 3)
             p = parts.setdefault(key, {"cells": 0, "wall_time_s": 0.0, "cpu_time_s": 0.0, "timed_wall_s": 0.0})
-            p["cells"] += 1
+            p["cells"] += complete  # cells done
             p["wall_time_s"] += wall
             p["cpu_time_s"] += cpu
             p["timed_wall_s"] += timed_wall
