@@ -54,3 +54,39 @@ def test_missing_and_broken_files(tmp_path):
     bad.write_text("[world\narena=")
     with pytest.raises(ConfigError, match="not valid TOML"):
         load_config(bad)
+
+
+@pytest.mark.parametrize("override, message", [
+    ("world.arena=inf", "finite"),
+    ("world.arena=1e300", "0 < arena <= 10000"),
+    ("world.dt=inf", "finite"),
+    ("world.dt=1e-300", "0.0001 <= dt <= 10"),
+    ("world.speed=inf", "finite"),
+    ("world.crw_sigma=1e30", "crw_sigma <= 100"),
+    ("sensing.sigma_d=inf", "finite"),
+    ("sensing.uwb_range=inf", "finite"),
+    ("sensing.sigma_aoa_deg=nan", "finite"),
+    ("sensing.safe_dist=inf", "finite"),
+    ("controller.timer_s=1e300", "timer_s <= 3600"),
+    ("run.reps=1000000000000", "reps <= 1e+06"),
+    ("run.steps=1000000000000", "steps <= 1e+08"),
+    ("rl.lr=inf", "finite"),
+    ("rl.reward.w_coverage=nan", "finite"),
+    ("rl.num_envs=1000000000", "num_envs <= 4096"),
+    ("rl.hidden=6", "multiple of heads"),
+    ("rl.cases=[]", "at least 1"),
+    ("minimal.wheels_kin=[nan, 1.0]", "finite"),
+])
+def test_values_out_of_their_physical_range_are_refused_with_the_range(override, message):
+    with pytest.raises(ConfigError) as err:
+        load_config(None, [override])
+    assert message in str(err.value) and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("content", [bytes(range(256)) * 4, b"\xff\xfe[world]\narena = 5\n", b"\x00\x01\x02"])
+def test_binary_or_non_utf8_config_files_give_one_line(tmp_path, content):
+    bad = tmp_path / "bad.toml"
+    bad.write_bytes(content)
+    with pytest.raises(ConfigError) as err:
+        load_config(bad)
+    assert "\n" not in str(err.value) and str(bad) in str(err.value)

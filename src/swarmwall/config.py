@@ -11,8 +11,9 @@ import json
 import math
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
+import annotated_types
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 
@@ -20,20 +21,31 @@ class ConfigError(ValueError):
     """A configuration problem, phrased as one line for the user."""
 
 
+# Documented physical ranges (docs/reliability.md). They are generous for the model (a 10 km arena,
+# a million replications) yet keep every product the kernels form finite and every count an int64.
+MAX_LENGTH = 1e4
+"""Any length or distance, m."""
+MAX_REPS = 10**6
+MAX_STEPS = 10**8
+MAX_WEIGHT = 1e6
+"""Any reward weight, in absolute value."""
+
+
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # Every float must be finite: inf and nan are refused by the model, whatever the field.
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class WorldConfig(_Section):
-    arena: float = Field(10.0, gt=0, description="side of the square arena, m")
-    dt: float = Field(0.1, gt=0, description="time step, s")
+    arena: float = Field(10.0, gt=0, le=MAX_LENGTH, description="side of the square arena, m")
+    dt: float = Field(0.1, ge=1e-4, le=10, description="time step, s")
     robots_a: int = Field(30, ge=1, le=100_000, description="robots in swarm A (orange)")
     robots_b: int = Field(30, ge=1, le=100_000, description="robots in swarm B (black)")
-    radius: float = Field(0.1, gt=0, description="robot body radius, m")
-    speed: float = Field(0.2, ge=0, description="speed when moving, m/s")
-    crw_sigma: float = Field(0.2, ge=0, description="correlated random walk: heading += N(0, sigma) rad/step")
+    radius: float = Field(0.1, gt=0, le=MAX_LENGTH, description="robot body radius, m")
+    speed: float = Field(0.2, ge=0, le=100, description="speed when moving, m/s")
+    crw_sigma: float = Field(0.2, ge=0, le=100, description="correlated random walk: heading += N(0, sigma) rad/step")
     overlap_iters: int = Field(8, ge=1, le=100, description="overlap-resolution sweeps per step")
-    grid_min: int = Field(128, ge=1, description="use cell-list neighbour searches from this many robots "
+    grid_min: int = Field(128, ge=1, le=10**9, description="use cell-list neighbour searches from this many robots "
                           "(numerical only: results are identical to the brute-force search)")
 
     @model_validator(mode="after")
@@ -45,68 +57,78 @@ class WorldConfig(_Section):
 
 class SensingConfig(_Section):
     k: int = Field(7, ge=1, le=32, description="nearest neighbours sensed")
-    uwb_range: float = Field(3.0, gt=0, description="UWB range, m")
-    sigma_d: float = Field(0.05, ge=0, description="distance noise std, m")
-    sigma_aoa_deg: float = Field(5.0, ge=0, description="angle-of-arrival noise std, degrees")
+    uwb_range: float = Field(3.0, gt=0, le=MAX_LENGTH, description="UWB range, m")
+    sigma_d: float = Field(0.05, ge=0, le=MAX_LENGTH, description="distance noise std, m")
+    sigma_aoa_deg: float = Field(5.0, ge=0, le=360, description="angle-of-arrival noise std, degrees")
     p_loss: float = Field(0.0, ge=0, le=1, description="probability a reading is dropped")
-    r_enc: float = Field(1.0, gt=0, description="encounter distance, m")
-    safe_dist: float = Field(1.5, gt=0, description="SafeDist, m")
-    r_avoid: float = Field(0.3, gt=0, description="collision-avoidance trigger distance, m")
+    r_enc: float = Field(1.0, gt=0, le=MAX_LENGTH, description="encounter distance, m")
+    safe_dist: float = Field(1.5, gt=0, le=MAX_LENGTH, description="SafeDist, m")
+    r_avoid: float = Field(0.3, gt=0, le=MAX_LENGTH, description="collision-avoidance trigger distance, m")
 
 
 class ControllerConfig(_Section):
     name: str = Field("sm", description="controller: sm, crw, rl, potential, minimal")
-    timer_s: float = Field(3.0, ge=0, description="walling timer, s")
+    # with dt >= 1e-4 s the timer is at most 3.6e7 steps, an int64 for the kernels
+    timer_s: float = Field(3.0, ge=0, le=3600, description="walling timer, s")
     policy: str | None = Field(None, description="RL policy checkpoint; None = the shipped policy")
 
 
 class RunConfig(_Section):
-    case: int = Field(1, ge=1, description="initial layout (1..5 or a registered layout)")
-    reps: int = Field(100, ge=1, description="replications")
-    steps: int = Field(5000, ge=1, description="steps per replication")
+    case: int = Field(1, ge=1, le=10**6, description="initial layout (1..5 or a registered layout)")
+    reps: int = Field(100, ge=1, le=MAX_REPS, description="replications")
+    steps: int = Field(5000, ge=1, le=MAX_STEPS, description="steps per replication")
     seed: int = Field(0, ge=0, lt=2**63, description="master seed")
 
 
 class RewardConfig(_Section):
-    w_coverage: float = 1.0
-    w_mixing: float = 1.0
-    w_proximity: float = 0.5
-    w_deadlock: float = 0.1
-    deadlock_steps: int = Field(50, ge=1)
+    w_coverage: float = Field(1.0, ge=-MAX_WEIGHT, le=MAX_WEIGHT)
+    w_mixing: float = Field(1.0, ge=-MAX_WEIGHT, le=MAX_WEIGHT)
+    w_proximity: float = Field(0.5, ge=-MAX_WEIGHT, le=MAX_WEIGHT)
+    w_deadlock: float = Field(0.1, ge=-MAX_WEIGHT, le=MAX_WEIGHT)
+    deadlock_steps: int = Field(50, ge=1, le=MAX_STEPS)
 
 
 class RLConfig(_Section):
-    total_steps: int = Field(500_000, ge=1)
-    episode_steps: int = Field(1000, ge=1)
-    num_envs: int = Field(1, ge=1, description="parallel training worlds (each 2 x 30 robots)")
-    buffer_size: int = Field(100_000, ge=1)
-    batch_size: int = Field(64, ge=1)
+    total_steps: int = Field(500_000, ge=1, le=10**10)
+    episode_steps: int = Field(1000, ge=1, le=MAX_STEPS)
+    num_envs: int = Field(1, ge=1, le=4096, description="parallel training worlds (each 2 x 30 robots)")
+    buffer_size: int = Field(100_000, ge=1, le=10**8)
+    batch_size: int = Field(64, ge=1, le=65536)
     gamma: float = Field(0.99, ge=0, le=1)
-    lr: float = Field(1e-3, gt=0)
-    target_every: int = Field(1000, ge=1)
+    lr: float = Field(1e-3, gt=0, le=1)
+    target_every: int = Field(1000, ge=1, le=10**10)
     eps_start: float = Field(1.0, ge=0, le=1)
     eps_end: float = Field(0.01, ge=0, le=1)
-    eps_steps: int = Field(50_000, ge=1)
-    learning_starts: int = Field(1000, ge=0)
-    grad_clip: float = Field(10.0, gt=0)
-    hidden: int = Field(128, ge=4)
-    heads: int = Field(4, ge=1)
+    eps_steps: int = Field(50_000, ge=1, le=10**10)
+    learning_starts: int = Field(1000, ge=0, le=10**10)
+    grad_clip: float = Field(10.0, gt=0, le=1e6)
+    hidden: int = Field(128, ge=4, le=4096, description="attention width; a multiple of heads")
+    heads: int = Field(4, ge=1, le=64)
     dropout: float = Field(0.2, ge=0, lt=1)
-    cases: list[int] = Field(default_factory=lambda: [1, 2, 3, 4, 5])
-    eval_every: int = Field(50_000, ge=1)
-    eval_reps: int = Field(4, ge=1)
-    eval_steps: int = Field(1000, ge=1)
-    checkpoint_every: int = Field(25_000, ge=1)
+    cases: list[Annotated[int, Field(ge=1, le=10**6)]] = Field(default_factory=lambda: [1, 2, 3, 4, 5],
+                                                             min_length=1, max_length=1000)
+    eval_every: int = Field(50_000, ge=1, le=10**10)
+    eval_reps: int = Field(4, ge=1, le=MAX_REPS)
+    eval_steps: int = Field(1000, ge=1, le=MAX_STEPS)
+    checkpoint_every: int = Field(25_000, ge=1, le=10**10)
     torch_threads: int = Field(1, ge=1, le=256, description="torch intra-op threads while training")
     reward: RewardConfig = RewardConfig()
 
+    @model_validator(mode="after")
+    def _heads_divide(self) -> RLConfig:
+        if self.hidden % self.heads:
+            raise ValueError(f"hidden ({self.hidden}) must be a multiple of heads ({self.heads})")
+        return self
+
 
 class MetricsConfig(_Section):
-    settle_tol: float = Field(0.02, gt=0, description="settling band, fraction (0.02 = 2 points)")
+    settle_tol: float = Field(0.02, gt=0, le=1, description="settling band, fraction (0.02 = 2 points)")
     settle_tail: float = Field(0.1, gt=0, le=1, description="tail fraction defining the final level")
-    cluster_dist: float = Field(0.5, gt=0, description="single-linkage distance for same-swarm clusters, m")
+    cluster_dist: float = Field(0.5, gt=0, le=MAX_LENGTH,
+                                description="single-linkage distance for same-swarm clusters, m")
     knn: int = Field(7, ge=1, le=64, description="neighbours of the same-swarm-fraction metric (true positions)")
-    contact_tol: float = Field(0.01, ge=0, description="cross-swarm contact: centres closer than 2 radius + this, m")
+    contact_tol: float = Field(0.01, ge=0, le=MAX_LENGTH,
+                               description="cross-swarm contact: centres closer than 2 radius + this, m")
     stationary_frac: float = Field(0.1, ge=0, le=1, description="stationary: moved less than this fraction "
                                    "of speed * dt in the step")
 
@@ -114,11 +136,11 @@ class MetricsConfig(_Section):
 class PotentialConfig(_Section):
     """Differential potentials (Santos et al. 2014; Kumar et al. 2010), see docs/baselines.md."""
 
-    alpha: float = Field(1.0, gt=0, description="potential gain, 1/s^2")
-    d_same: float = Field(0.5, gt=0, description="preferred distance between nestmates d_AA, m")
-    d_other: float = Field(1.5, gt=0, description="preferred distance between non-nestmates d_AB, m")
-    damping: float = Field(1.0, ge=0, description="gain of the relative-velocity (alignment) term, 1/s")
-    accel_max: float = Field(1.0, gt=0, description="acceleration limit, m/s^2")
+    alpha: float = Field(1.0, gt=0, le=1e6, description="potential gain, 1/s^2")
+    d_same: float = Field(0.5, gt=0, le=MAX_LENGTH, description="preferred distance between nestmates d_AA, m")
+    d_other: float = Field(1.5, gt=0, le=MAX_LENGTH, description="preferred distance between non-nestmates d_AB, m")
+    damping: float = Field(1.0, ge=0, le=1e6, description="gain of the relative-velocity (alignment) term, 1/s")
+    accel_max: float = Field(1.0, gt=0, le=1e6, description="acceleration limit, m/s^2")
 
     @model_validator(mode="after")
     def _ordered(self) -> PotentialConfig:
@@ -131,8 +153,8 @@ class MinimalConfig(_Section):
     """Minimalistic segregation (Mitrano et al. 2019), see docs/baselines.md."""
 
     beam_deg: float = Field(15.0, gt=0, le=180, description="half-angle of the line-of-sight beam, degrees")
-    sensor_range: float = Field(3.0, gt=0, description="range of the line-of-sight sensor, m")
-    wheel_base: float = Field(0.2, gt=0, description="distance between the wheels, m")
+    sensor_range: float = Field(3.0, gt=0, le=MAX_LENGTH, description="range of the line-of-sight sensor, m")
+    wheel_base: float = Field(0.2, gt=0, le=MAX_LENGTH, description="distance between the wheels, m")
     wheels_nothing: list[float] = Field(default_factory=lambda: [-1.0, 1.0 / 3.0],
                                         description="(left, right) wheel speed, fraction of world.speed")
     wheels_kin: list[float] = Field(default_factory=lambda: [1.0 / 3.0, 1.0],
@@ -144,7 +166,7 @@ class MinimalConfig(_Section):
     def _wheels(self) -> MinimalConfig:
         for name in ("wheels_nothing", "wheels_kin", "wheels_other"):
             v = getattr(self, name)
-            if len(v) != 2 or any(abs(x) > 1.0 for x in v):
+            if len(v) != 2 or not all(abs(x) <= 1.0 for x in v):
                 raise ValueError(f"{name} must be two wheel speeds in [-1, 1], got {v}")
         return self
 
@@ -207,14 +229,48 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
     return data
 
 
+def field_range(loc: tuple[Any, ...]) -> str:
+    """The documented range of the field at ``loc`` (e.g. ``("world", "dt")``) as ``lo <= x <= hi``,
+    or "" when the field has no bounds."""
+    model: Any = Config
+    info = None
+    for key in loc:
+        fields = getattr(model, "model_fields", None)
+        if fields is None or key not in fields:
+            break
+        info = fields[key]
+        model = info.annotation
+    if info is None:
+        return ""
+    lo = hi = ""
+    for m in info.metadata:
+        if isinstance(m, annotated_types.Gt):
+            lo = f"{m.gt:g} < "
+        elif isinstance(m, annotated_types.Ge):
+            lo = f"{m.ge:g} <= "
+        elif isinstance(m, annotated_types.Lt):
+            hi = f" < {m.lt:g}"
+        elif isinstance(m, annotated_types.Le):
+            hi = f" <= {m.le:g}"
+    return f"{lo}{loc[-1]}{hi}" if lo or hi else ""
+
+
 def _first_error(err: ValidationError) -> str:
     e = err.errors()[0]
     where = ".".join(str(p) for p in e["loc"]) or "config"
     if e["type"] == "extra_forbidden":
         return f"invalid config: {where}: unknown key"
     got = e.get("input")
-    shown = "" if got is None or isinstance(got, dict) else f" (got {got!r})"
-    return f"invalid config: {where}: {e['msg']}{shown}"
+    shown = "" if got is None or isinstance(got, dict) else f" (got {_short(got)})"
+    allowed = field_range(tuple(e["loc"]))
+    allowed = f"; allowed: {allowed}" if allowed else ""
+    msg = e["msg"].removeprefix("Value error, ")
+    return f"invalid config: {where}: {msg}{shown}{allowed}"
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def validate(data: dict[str, Any]) -> Config:
@@ -230,11 +286,13 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
     if path is not None:
         p = Path(path)
         try:
-            data = tomllib.loads(p.read_text())
+            data = tomllib.loads(p.read_bytes().decode("utf-8"))
+        except UnicodeDecodeError as err:
+            raise ConfigError(f"config file {p} is not UTF-8 text (byte {err.start})") from None
         except FileNotFoundError:
             raise ConfigError(f"config file not found: {p}") from None
         except tomllib.TOMLDecodeError as err:
-            raise ConfigError(f"config file {p} is not valid TOML: {err}") from None
+            raise ConfigError(f"config file {p} is not valid TOML: {' '.join(str(err).split())}") from None
         except OSError as err:
             raise ConfigError(f"cannot read config file {p}: {err.strerror}") from None
     return validate(apply_overrides(data, overrides or []))

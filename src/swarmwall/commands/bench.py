@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from swarmwall.commands.common import guarded
+from swarmwall.commands.common import UserError, guarded
 
 
 def register(app: typer.Typer) -> None:
@@ -19,6 +19,9 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Agent-steps per second of the SM controller (case 3, 100 x 60 robots) and per-step scaling."""
         from swarmwall.benchmark import run_benchmarks
+
+        if not 1 <= repeats <= 1000:
+            raise UserError("--repeats must be in 1..1000 (the median of that many timed runs)")
 
         res = run_benchmarks(repeats=repeats, echo=(None if json_out else typer.echo))
         if json_out:

@@ -80,6 +80,10 @@ def register(app: typer.Typer) -> None:
             raise UserError(f"--precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
         cfg = build_config(config, set_, run__case=case, controller__timer_s=timer, run__reps=reps,
                            run__steps=steps, run__seed=seed, controller__policy=policy)
+        from swarmwall import budget
+
+        budget.check("this evaluation (RL and SM)", 2 * budget.run_bytes(cfg, cfg.run.reps),
+                     2.0 * cfg.run.reps * cfg.run.steps * cfg.n_robots)
         if out is not None:
             ensure_writable_dir(out)
         pol = load_policy(cfg.controller.policy, precision=precision)

@@ -33,6 +33,7 @@ from swarmwall.experiments.grid import (
 QUICK_REPS = 10
 QUICK_STEPS = 1000
 QUICK_SWEEP_STEP = 30
+MAX_THREADS = 4096
 
 
 def _csv(text: str | None, cast, what: str) -> tuple | None:
@@ -103,8 +104,10 @@ class RichProgress(_runner.Progress):
 def make_executor(executor: str, address: str | None, threads: int | None, cpus_per_task: int):
     from swarmwall.experiments.executors import LocalExecutor, RayExecutor, import_ray
 
-    if threads is not None and threads < 1:
-        raise UserError("--threads must be >= 1")
+    if threads is not None and not 1 <= threads <= MAX_THREADS:
+        raise UserError(f"--threads must be in 1..{MAX_THREADS}")
+    if not 1 <= cpus_per_task <= MAX_THREADS:
+        raise UserError(f"--cpus-per-task must be in 1..{MAX_THREADS}")
     if executor == "local":
         if address is not None:
             raise UserError("--address is for --executor ray")

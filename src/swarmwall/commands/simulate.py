@@ -11,8 +11,9 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from swarmwall import budget
 from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, ensure_writable_dir, guarded
-from swarmwall.config import Config
+from swarmwall.config import MAX_STEPS, Config
 from swarmwall.controllers import get_controller
 from swarmwall.experiments.store import (
     git_commit,
@@ -74,8 +75,10 @@ def register(app: typer.Typer) -> None:
                            controller__timer_s=timer, run__reps=reps, run__steps=steps, run__seed=seed,
                            controller__policy=policy)
         get_controller(cfg.controller.name)
-        if save_every < 1:
-            raise UserError("--save-every must be >= 1")
+        if not 1 <= save_every <= MAX_STEPS:
+            raise UserError(f"--save-every must be in 1..{MAX_STEPS}")
+        # positions are always kept for the snapshot (every save_every steps, plus the last)
+        budget.check_run(cfg, frames=cfg.run.steps // save_every + 2)
         ensure_writable_dir(out)
         console = Console(stderr=True)
         t0 = time.perf_counter()

@@ -107,6 +107,9 @@ def register(app: typer.Typer) -> None:
             cfg = build_config(config, set_, rl__total_steps=steps, run__seed=seed, controller__timer_s=timer)
             if (out / CHECKPOINT_NAME).exists():
                 raise UserError(f"{out} already holds a training run; continue it with --resume {out}")
+        from swarmwall import budget
+
+        budget.check_training(cfg)
         ensure_writable_dir(out)
         console = Console(stderr=True)
         start = int(ckpt["counters"]["step"]) if ckpt is not None else 0

@@ -39,9 +39,11 @@ class LocalExecutor:
         torch = sys.modules.get("torch")  # only if the RL policy brought it in
         torch_before = torch.get_num_threads() if torch is not None else None
         if self.threads is not None:
-            numba.set_num_threads(max(1, min(self.threads, numba.config.NUMBA_NUM_THREADS)))
+            threads = max(1, min(self.threads, numba.config.NUMBA_NUM_THREADS))
+            numba.set_num_threads(threads)
             if torch is not None:
-                torch.set_num_threads(max(1, self.threads))
+                # torch starts every thread asked for: more than the cores only oversubscribes them
+                torch.set_num_threads(threads)
         try:
             warm_up(plan, chunks, policy)
             for ch in chunks:

@@ -153,6 +153,9 @@ class Plan:
                 "cells": [c.to_dict() for c in self.cells]}
 
 
+MAX_CHUNKS = 100_000
+
+
 def sweep_sizes(step: int = 10, lo: int = 10, hi: int = 100) -> tuple[int, ...]:
     """Robots per swarm of the sweep: ``lo, lo + step, ...`` up to ``hi``."""
     if step < 1:
@@ -197,9 +200,22 @@ def build_plan(base: Config, *, controllers: tuple[str, ...] = DEFAULT_CONTROLLE
                 for b in sweep:
                     cells.append(Cell(SWEEP, ctrl, SWEEP_CASE, float(base.controller.timer_s), a, b,
                                       sweep_reps, steps, seed))
-    plan = Plan(base, tuple(cells), chunk_reps)
-    for cell in plan.cells:  # fail now, not after an hour, if some override is invalid
-        cell.config(base)
+    return check_budget(Plan(base, tuple(cells), chunk_reps))
+
+
+def check_budget(plan: Plan) -> Plan:
+    """Validate every cell's config (fail now, not after an hour, if some override is invalid) and
+    refuse a plan whose chunk memory or total work is over the limits of ``swarmwall.budget``."""
+    from swarmwall import budget
+
+    chunk_bytes = 0.0
+    for cell in plan.cells:
+        chunk_bytes = max(chunk_bytes, budget.run_bytes(cell.config(plan.base), min(plan.chunk_reps, cell.reps)))
+    work = float(sum(c.reps * c.steps * (c.robots_a + c.robots_b) for c in plan.cells))
+    budget.check("this plan", chunk_bytes, work)
+    n_chunks = sum(-(-c.reps // plan.chunk_reps) for c in plan.cells)
+    if n_chunks > MAX_CHUNKS:
+        raise ExperimentError(f"this plan has {n_chunks} chunks (files), more than {MAX_CHUNKS}: raise --chunk-reps")
     return plan
 
 

@@ -27,7 +27,7 @@ import numpy as np
 import pyarrow as pa
 
 from swarmwall.config import Config, ConfigError, apply_overrides, validate
-from swarmwall.experiments.grid import Cell, ExperimentError, Plan
+from swarmwall.experiments.grid import Cell, ExperimentError, Plan, check_budget
 from swarmwall.experiments.runner import cell_array
 from swarmwall.experiments.store import write_table
 
@@ -147,7 +147,7 @@ def build_sweep_plan(base: Config, param: str, values: tuple[Any, ...], *, contr
                 # the label fields follow the swept config (timer or swarm sizes may be the param)
                 cells.append(ParamCell("param", ctrl, case, float(cfg.controller.timer_s), cfg.world.robots_a,
                                        cfg.world.robots_b, reps, steps, base.run.seed, param, json.dumps(v)))
-    return Plan(base, tuple(cells), chunk_reps, snapshot_steps=())
+    return check_budget(Plan(base, tuple(cells), chunk_reps, snapshot_steps=()))
 
 
 def summarize(out: Path, plan: Plan) -> pa.Table:

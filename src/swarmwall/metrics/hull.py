@@ -170,6 +170,9 @@ def _chain_rows(buf, n, out):
         out[k, 1] = py
         k += 1
     lower = k + 1
+    # The n + 1 bound holds for exact orientations; rounded ones (nearly collinear points) or nan
+    # coordinates can keep a point in both chains, so the chain is also capped at ``out``'s rows.
+    cap = out.shape[0]
     for i in range(n - 2, -1, -1):
         px = buf[i, 0]
         py = buf[i, 1]
@@ -177,6 +180,8 @@ def _chain_rows(buf, n, out):
             k >= lower and _cross(out[k - 2, 0], out[k - 2, 1], out[k - 1, 0], out[k - 1, 1], px, py) <= 0.0
         ):
             k -= 1
+        if k >= cap:
+            break
         out[k, 0] = px
         out[k, 1] = py
         k += 1
@@ -223,6 +228,9 @@ def convex_hull(pts, idx, n, out):
         out[k, 1] = py
         k += 1
     lower = k + 1
+    # The n + 1 bound holds for exact orientations; rounded ones (nearly collinear points) or nan
+    # coordinates can keep a point in both chains, so the chain is also capped at ``out``'s rows.
+    cap = out.shape[0]
     for i in range(n - 2, -1, -1):
         px = pts[idx[i], 0]
         py = pts[idx[i], 1]
@@ -230,6 +238,8 @@ def convex_hull(pts, idx, n, out):
             k >= lower and _cross(out[k - 2, 0], out[k - 2, 1], out[k - 1, 0], out[k - 1, 1], px, py) <= 0.0
         ):
             k -= 1
+        if k >= cap:
+            break
         out[k, 0] = px
         out[k, 1] = py
         k += 1

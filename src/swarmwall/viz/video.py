@@ -18,11 +18,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from swarmwall.config import Config
+from swarmwall.config import MAX_STEPS, Config
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")  # no banner on stdout
 
 FORMATS = (".mp4", ".gif")
+MAX_SIZE = 4096
+"""Largest arena side in pixels: a 4K frame, still encodable by every H.264 level that ffmpeg picks."""
 
 
 class VideoError(ValueError):
@@ -46,15 +48,15 @@ def check_request(out: Path, steps: int, every: int, fps: int, size: int) -> str
     ext = Path(out).suffix.lower()
     if ext not in FORMATS:
         raise VideoError(f"--out must end in .mp4 or .gif, got {str(out)!r}")
-    if steps < 0:
-        raise VideoError("--steps must be >= 0")
-    if every < 1:
-        raise VideoError("--every must be >= 1")
-    if fps < 1:
-        raise VideoError("--fps must be >= 1")
-    if size < 64 or size % 16:
+    if not 0 <= steps <= MAX_STEPS:
+        raise VideoError(f"--steps must be in 0..{MAX_STEPS}")
+    if not 1 <= every <= MAX_STEPS:
+        raise VideoError(f"--every must be in 1..{MAX_STEPS}")
+    if not 1 <= fps <= 240:
+        raise VideoError("--fps must be in 1..240")
+    if size < 64 or size > MAX_SIZE or size % 16:
         # H.264 needs dimensions that are multiples of 16 (else imageio rescales); one rule for both
-        raise VideoError("--size must be a multiple of 16 and >= 64")
+        raise VideoError(f"--size must be a multiple of 16 in 64..{MAX_SIZE}")
     return ext
 
 

@@ -29,10 +29,21 @@ from numba import njit
 _SAFE = 1e-9
 
 
+# No grid has more cells per side than this: coordinates beyond go to the border cells, which
+# keeps every search exact (see the module docstring) and bounds the (nc * nc + 1,) offsets.
+MAX_SIDE = 4096
+
+
 @njit(cache=True)
 def grid_size(arena, cell):
-    """Cells per side for cells of side ``cell`` covering [0, arena]."""
-    return int(arena / cell) + 1
+    """Cells per side for cells of side ``cell`` covering [0, arena], in 1..``MAX_SIDE`` (also for
+    an infinite, nan or negative extent, whose float-to-int conversion would be undefined)."""
+    q = arena / cell
+    if q < 0.0:
+        return 1
+    if not q < MAX_SIDE - 1:
+        return MAX_SIDE
+    return int(q) + 1
 
 
 @njit(cache=True)
@@ -43,12 +54,13 @@ def min_cell_side(arena, n):
 
 @njit(inline="always", cache=True)
 def cell_coord(x, cell, nc):
-    c = int(np.floor(x / cell))
-    if c < 0:
+    # clamped as a float: converting a huge or nan quotient to int is undefined
+    q = np.floor(x / cell)
+    if not q >= 0.0:
         return 0
-    if c >= nc:
+    if q >= nc:
         return nc - 1
-    return c
+    return int(q)
 
 
 @njit(cache=True)

@@ -17,9 +17,17 @@ from swarmwall.world import grid
 TWO_PI = 2.0 * np.pi
 
 
+# Beyond this the subtraction loop of ``wrap_angle`` would take more than a few turns (or forever,
+# for inf), so the exact float remainder takes over.
+_WRAP_LOOP_MAX = 8.0 * np.pi
+
+
 @njit(inline="always", cache=True)
 def wrap_angle(a):
-    """Angle in [-pi, pi). Cheaper than a float modulo for the angles met here (|a| < 5 pi)."""
+    """Angle in [-pi, pi); nan for a non-finite angle. For the angles met here (|a| < 5 pi) a few
+    subtractions, cheaper than a float modulo; any larger angle costs one ``fmod``."""
+    if abs(a) > _WRAP_LOOP_MAX:
+        a = np.fmod(a, TWO_PI)
     while a >= np.pi:
         a -= TWO_PI
     while a < -np.pi:

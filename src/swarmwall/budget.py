@@ -1,0 +1,105 @@
+"""Upfront estimates of the memory and work of a run, refused above a limit before anything starts.
+
+A request that cannot finish (a trillion replications) or cannot fit (metrics of 10^8 steps held
+in memory) is refused with one line instead of ending in a hang or an out-of-memory kill.
+
+The limits are the user's, set in the environment so that they never enter a config digest:
+``SWARMWALL_MAX_MEMORY_GB`` (default: 80% of the physical memory) and ``SWARMWALL_MAX_AGENT_STEPS``
+(default 1e12 robot-steps, about a day of simulation on one core). The estimates are deliberately
+generous upper bounds of what the code holds at once; they are not measurements.
+"""
+
+from __future__ import annotations
+
+import os
+
+from swarmwall.config import Config, ConfigError
+
+MEMORY_ENV = "SWARMWALL_MAX_MEMORY_GB"
+WORK_ENV = "SWARMWALL_MAX_AGENT_STEPS"
+DEFAULT_AGENT_STEPS = 1e12
+
+# Bytes per robot of one replication: state (positions, velocities, heading, modes, timers) plus
+# scratch of the metrics (hulls, cell lists), and per sensed neighbour slot (ids, distance, angle,
+# flags, RL tokens). Upper bounds read off world/state.py and world/step.py.
+_ROBOT_BYTES = 400
+_SLOT_BYTES = 64
+# Bytes per metric value kept per step: the float64 array, plus the tidy table built from it
+# (label columns, Arrow buffers) when it is written.
+_METRIC_BYTES = 8 * 4
+_METRIC_COLUMNS = 24
+
+
+def _env_float(name: str, default: float) -> float:
+    raw = os.environ.get(name)
+    if raw is None or raw.strip() == "":
+        return default
+    try:
+        value = float(raw)
+    except ValueError:
+        raise ConfigError(f"{name} must be a number, got {raw!r}") from None
+    if not value > 0 or value != value or value == float("inf"):
+        raise ConfigError(f"{name} must be a finite positive number, got {raw!r}")
+    return value
+
+
+def physical_memory() -> float:
+    """Physical memory in bytes (a large number where the platform does not say)."""
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return 64e9
+
+
+def memory_limit() -> float:
+    """The memory a run may plan to hold, bytes."""
+    return _env_float(MEMORY_ENV, 0.8 * physical_memory() / 1e9) * 1e9
+
+
+def work_limit() -> float:
+    """The robot-steps a command may plan to simulate."""
+    return _env_float(WORK_ENV, DEFAULT_AGENT_STEPS)
+
+
+def run_bytes(cfg: Config, reps: int, steps: int | None = None, frames: int = 0) -> float:
+    """Memory of ``reps`` replications of ``cfg`` simulated together for ``steps`` steps (default
+    ``cfg.run.steps``), keeping ``frames`` position frames of every replication."""
+    steps = cfg.run.steps if steps is None else steps
+    n = cfg.n_robots
+    state = reps * n * (_ROBOT_BYTES + _SLOT_BYTES * cfg.sensing.k)
+    metrics = reps * (steps + 1) * _METRIC_COLUMNS * _METRIC_BYTES
+    positions = reps * frames * n * 2 * 4
+    return float(state + metrics + positions)
+
+
+def _gb(x: float) -> str:
+    return f"{x / 1e9:.3g} GB"
+
+
+def check(what: str, memory: float = 0.0, agent_steps: float = 0.0) -> None:
+    """Refuse (``ConfigError``, one line) a request whose memory estimate or work is over the limit."""
+    mem_max = memory_limit()
+    if memory > mem_max:
+        raise ConfigError(f"{what} would hold about {_gb(memory)} in memory, over the limit of {_gb(mem_max)} "
+                          f"(fewer replications or steps, or raise {MEMORY_ENV})")
+    work_max = work_limit()
+    if agent_steps > work_max:
+        raise ConfigError(f"{what} is {agent_steps:.3g} robot-steps of simulation, over the limit of "
+                          f"{work_max:.3g} (fewer replications or steps, or raise {WORK_ENV})")
+
+
+def check_run(cfg: Config, reps: int | None = None, frames: int = 0, what: str = "this run") -> None:
+    """``check`` for ``reps`` (default ``cfg.run.reps``) replications of ``cfg`` run in one batch."""
+    reps = cfg.run.reps if reps is None else reps
+    check(what, run_bytes(cfg, reps, frames=frames), float(reps) * cfg.run.steps * cfg.n_robots)
+
+
+def check_training(cfg: Config) -> None:
+    """``check`` for ``swarmwall train``: the replay buffer (held twice while a checkpoint is written),
+    the training worlds and an evaluation run; work = training steps of every training world."""
+    rl = cfg.rl
+    # obs and next_obs (K tokens of 3 float32 + a bool mask each), action int64, reward, discount
+    transition = 2 * cfg.sensing.k * (3 * 4 + 1) + 8 + 4 + 4
+    memory = (2 * rl.buffer_size * transition + run_bytes(cfg, rl.num_envs, steps=1)
+              + run_bytes(cfg, rl.eval_reps, steps=rl.eval_steps))
+    check("this training run", memory, float(rl.total_steps) * rl.num_envs * cfg.n_robots)
