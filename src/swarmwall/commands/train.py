@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 
 from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, ensure_writable_dir, guarded
-from swarmwall.config import validate
+from swarmwall.config import ConfigError, apply_overrides, validate
 
 MANIFEST_NAME = "manifest.json"
 
@@ -82,26 +82,34 @@ def register(app: typer.Typer) -> None:
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
         from swarmwall.experiments.store import git_commit, versions, write_json
-        from swarmwall.rl.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, load
+        from swarmwall.rl.checkpoint import (
+            CHECKPOINT_FORMAT,
+            CHECKPOINT_NAME,
+            CheckpointError,
+            load,
+            stored_config,
+            stored_count,
+        )
         from swarmwall.rl.train import train as run_training
 
         if stop_after is not None and stop_after < 0:
             raise UserError("--stop-after must be >= 0 (0: only export policy.pt and manifest.json)")
         if resume is None and out is None:
             raise UserError("give --out DIR (or --resume DIR)")
-        ckpt = None
+        ckpt = path = None
         if resume is not None:
             if config is not None or set_ or seed is not None or timer is not None:
                 raise UserError("--resume continues with the checkpoint's config; drop --config/--set/--seed/--timer")
-            ckpt = load(resume / CHECKPOINT_NAME if resume.is_dir() else resume, CHECKPOINT_FORMAT)
-            import json
-
-            data = json.loads(ckpt["config"])
-            if steps is not None:
-                data["rl"]["total_steps"] = steps
-            cfg = validate(data)
-            if int(ckpt["counters"]["step"]) > cfg.rl.total_steps:
-                raise UserError(f"the checkpoint is at step {int(ckpt['counters']['step'])}, past --steps {steps}")
+            path = resume / CHECKPOINT_NAME if resume.is_dir() else resume
+            ckpt = load(path, CHECKPOINT_FORMAT)
+            data = stored_config(ckpt, path)
+            try:
+                cfg = validate(apply_overrides(data, [f"rl.total_steps={steps}"] if steps is not None else []))
+            except ConfigError as err:
+                raise CheckpointError(f"{path}: its stored config is not valid: {err}") from None
+            at = stored_count(ckpt, "step", path, section="counters")
+            if at > cfg.rl.total_steps:
+                raise UserError(f"the checkpoint is at step {at}, past --steps {cfg.rl.total_steps}")
             out = out or (resume if resume.is_dir() else resume.parent)
         else:
             cfg = build_config(config, set_, rl__total_steps=steps, run__seed=seed, controller__timer_s=timer)
@@ -112,7 +120,7 @@ def register(app: typer.Typer) -> None:
         budget.check_training(cfg)
         ensure_writable_dir(out)
         console = Console(stderr=True)
-        start = int(ckpt["counters"]["step"]) if ckpt is not None else 0
+        start = at if ckpt is not None else 0
         t0 = time.perf_counter()
         with Progress(TextColumn("[bold]train"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       TextColumn("{task.description}"), TimeElapsedColumn(), TimeRemainingColumn(),
@@ -126,8 +134,11 @@ def register(app: typer.Typer) -> None:
                 if quiet and pr.step % 5000 == 0:  # a plain log line for runs under nohup
                     console.print(f"step {pr.step}/{cfg.rl.total_steps} {desc}", highlight=False)
 
-            res = run_training(cfg, out, resume=ckpt, stop_after=stop_after, on_progress=show,
-                               log=lambda s: console.print(s, highlight=False))
+            try:
+                res = run_training(cfg, out, resume=ckpt, stop_after=stop_after, on_progress=show,
+                                   log=lambda s: console.print(s, highlight=False))
+            except CheckpointError as err:
+                raise CheckpointError(f"{path}: {err}") from None
         session_wall = time.perf_counter() - t0
         curve_figure(res["curve"], res["evals"], out / "learning_curve.png") if res["curve"] else None
         manifest = {

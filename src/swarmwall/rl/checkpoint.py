@@ -15,6 +15,7 @@ execution.
 from __future__ import annotations
 
 import io
+import json
 import pickle
 import zipfile
 from pathlib import Path
@@ -68,3 +69,27 @@ def load(path: str | Path, expect: str | tuple[str, ...]) -> dict[str, Any]:
         raise CheckpointError(f"{path} has format version {data.get('version')!r}; this swarmwall reads "
                               f"version {VERSION}")
     return data
+
+
+def stored_config(data: dict[str, Any], source: str | Path) -> dict[str, Any]:
+    """The config a checkpoint or policy file stores (a JSON object in a string), as a dict."""
+    raw = data.get("config")
+    try:
+        cfg = json.loads(raw) if isinstance(raw, str) else None
+    except ValueError:
+        cfg = None
+    if not isinstance(cfg, dict):
+        raise CheckpointError(f"{source}: its config is not a JSON object (damaged or foreign file)")
+    return cfg
+
+
+def stored_count(data: dict[str, Any], key: str, source: str | Path, section: str | None = None) -> int:
+    """A non-negative integer entry (``data[section][key]``, or ``data[key]``) of a checkpoint."""
+    node = data.get(section) if section else data
+    value = node.get(key) if isinstance(node, dict) else None
+    if isinstance(value, torch.Tensor) and value.numel() == 1 and not value.is_floating_point():
+        value = int(value.item())
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        where = f"{section}.{key}" if section else key
+        raise CheckpointError(f"{source}: {where} is {value!r}, not a count (damaged or foreign file)")
+    return value

@@ -6,13 +6,14 @@ file, a training checkpoint, or a run directory holding either.
 
 from __future__ import annotations
 
-import json
 from contextlib import contextmanager
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
+from pydantic import ValidationError
 
+from swarmwall.config import RLConfig
 from swarmwall.rl import require_torch
 
 torch = require_torch()  # the entry point of `simulate --controller rl`: a one-line error without torch
@@ -24,6 +25,7 @@ from swarmwall.rl.checkpoint import (  # noqa: E402
     POLICY_NAME,
     CheckpointError,
     load,
+    stored_config,
 )
 from swarmwall.rl.network import QNetwork  # noqa: E402
 
@@ -156,10 +158,25 @@ def _folded_q(f: dict, x: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
 
 
 def network_from_payload(data: dict, source: str) -> QNetwork:
+    """The Q-network of a loaded policy file or checkpoint. Its shape is validated like a config's
+    (``rl.hidden``, ``rl.heads``, ``rl.dropout``) before anything is allocated, so a plausible but
+    wrong payload (heads = 0, hidden = 10**9) is refused with one line."""
     try:
-        net = QNetwork(hidden=int(data["hidden"]), heads=int(data["heads"]), dropout=float(data["dropout"]))
+        shape = {k: data[k] for k in ("hidden", "heads", "dropout")}
+    except KeyError as err:
+        raise CheckpointError(f"{source}: no {err.args[0]!r} entry (damaged or foreign file)") from None
+    try:
+        rl = RLConfig(**{k: v.item() if isinstance(v, torch.Tensor) and v.numel() == 1 else v
+                         for k, v in shape.items()})
+    except ValidationError as err:
+        e = err.errors()[0]
+        where = ".".join(str(x) for x in e["loc"]) or "network shape"
+        raise CheckpointError(f"{source}: implausible network shape: {where}: "
+                              f"{e['msg'].removeprefix('Value error, ')}") from None
+    try:
+        net = QNetwork(hidden=rl.hidden, heads=rl.heads, dropout=rl.dropout)
         net.load_state_dict(data["net"])
-    except (KeyError, TypeError, ValueError, RuntimeError) as err:
+    except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as err:
         raise CheckpointError(f"{source}: network weights do not match the Q-network "
                               f"({type(err).__name__}: {str(err).splitlines()[0][:120]})") from None
     return net.eval()
@@ -191,7 +208,7 @@ def load_network(path: str | Path | None) -> tuple[QNetwork, dict]:
     data = load(p, (POLICY_FORMAT, CHECKPOINT_FORMAT))
     meta = {k: v for k, v in data.items() if k in ("format", "version", "hidden", "heads", "dropout", "steps")}
     if "config" in data:
-        meta["config"] = json.loads(data["config"])
+        meta["config"] = stored_config(data, p)
     return network_from_payload(data, str(p)), meta
 
 

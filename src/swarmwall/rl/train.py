@@ -38,10 +38,18 @@ from numba import njit
 from torch.nn import functional as F
 
 from swarmwall import rng
+from swarmwall.commands.common import UserError
 from swarmwall.config import Config
 from swarmwall.controllers import RL_ID
 from swarmwall.controllers.rl import N_ACTIONS
-from swarmwall.rl.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, POLICY_FORMAT, POLICY_NAME, VERSION
+from swarmwall.rl.checkpoint import (
+    CHECKPOINT_FORMAT,
+    CHECKPOINT_NAME,
+    POLICY_FORMAT,
+    POLICY_NAME,
+    VERSION,
+    CheckpointError,
+)
 from swarmwall.rl.checkpoint import save as save_file
 from swarmwall.rl.network import QNetwork, build_network
 from swarmwall.rl.policy import GreedyPolicy
@@ -318,25 +326,50 @@ def train(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | 
         curve: list[dict] = []
         evals: list[dict] = []
         if resume is not None:
-            net.load_state_dict(resume["net"])
-            target.load_state_dict(resume["target"])
-            opt.load_state_dict(resume["optim"])
-            replay.load_state_dict(resume["replay"])
-            gen_sample.set_state(resume["rng"]["sample"])
-            gen_dropout.set_state(resume["rng"]["dropout"])
-            c = resume["counters"]
-            step, episode, ep_t, wall_before = int(c["step"]), int(c["episode"]), int(c["ep_t"]), float(c["wall_s"])
-            state = state_from_tensors(resume["world"])
-            cases = [int(x) for x in resume["cases"]]
-            pend = resume["pending"]
-            p_obs, p_mask, p_act = pend["obs"].numpy().copy(), pend["mask"].numpy().copy(), pend["act"].numpy().copy()
-            p_ret, p_disc, p_has = pend["ret"].numpy().copy(), pend["disc"].numpy().copy(), pend["has"].numpy().copy()
-            ep_stats = resume["ep_stats"].numpy().copy()
-            curve = json.loads(resume["curve"])
-            evals = json.loads(resume["evals"])
+            try:
+                net.load_state_dict(resume["net"])
+                target.load_state_dict(resume["target"])
+                opt.load_state_dict(resume["optim"])
+                replay.load_state_dict(resume["replay"])
+                gen_sample.set_state(resume["rng"]["sample"])
+                gen_dropout.set_state(resume["rng"]["dropout"])
+                c = resume["counters"]
+                step, episode, ep_t = (int(c[k]) for k in ("step", "episode", "ep_t"))
+                wall_before = float(c["wall_s"])
+                # every array must have the shape and dtype of a fresh run's: the kernels trust them
+                fresh = {f"world.{f}": getattr(state, f) for f in _STATE_ARRAYS}
+                fresh.update({"pending.obs": p_obs, "pending.mask": p_mask, "pending.act": p_act,
+                              "pending.ret": p_ret, "pending.disc": p_disc, "pending.has": p_has,
+                              "ep_stats": ep_stats})
+                state = state_from_tensors(resume["world"])
+                cases = [int(x) for x in resume["cases"]]
+                pend = resume["pending"]
+                p_obs, p_mask, p_act = (pend[k].numpy().copy() for k in ("obs", "mask", "act"))
+                p_ret, p_disc, p_has = (pend[k].numpy().copy() for k in ("ret", "disc", "has"))
+                ep_stats = resume["ep_stats"].numpy().copy()
+                curve = json.loads(resume["curve"])
+                evals = json.loads(resume["evals"])
+                loaded = {f"world.{f}": getattr(state, f) for f in _STATE_ARRAYS}
+                loaded.update({"pending.obs": p_obs, "pending.mask": p_mask, "pending.act": p_act,
+                               "pending.ret": p_ret, "pending.disc": p_disc, "pending.has": p_has,
+                               "ep_stats": ep_stats})
+                for name, want in fresh.items():
+                    if loaded[name].shape != want.shape or loaded[name].dtype != want.dtype:
+                        raise ValueError(f"{name} is {loaded[name].dtype}{list(loaded[name].shape)}, "
+                                         f"the config needs {want.dtype}{list(want.shape)}")
+                if len(cases) != b or not (0 <= ep_t < rl.episode_steps) or not (0 <= step <= rl.total_steps):
+                    raise ValueError("its counters do not match the config")
+                if not isinstance(curve, list) or not isinstance(evals, list):
+                    raise ValueError("its learning curve is not a list")
+            except (KeyError, TypeError, ValueError, RuntimeError, AttributeError, IndexError) as err:
+                raise CheckpointError(f"damaged or foreign checkpoint ({type(err).__name__}: "
+                                      f"{str(err).splitlines()[0][:120] if str(err) else ''})") from None
         sm_eval = evaluate_controller(cfg, "sm", None) if rl.eval_every <= rl.total_steps else {}
 
         def checkpoint(wall: float) -> None:
+            if not all(bool(torch.isfinite(t).all()) for t in net.state_dict().values()):
+                raise TrainingDiverged(f"training diverged by step {step}: the network's weights are not "
+                                       "finite; nothing after the last checkpoint was written")
             save_file(out / CHECKPOINT_NAME, {
                 "format": CHECKPOINT_FORMAT, "version": VERSION, "config": cfg.digest(),
                 "net": net.state_dict(), "target": target.state_dict(), "optim": opt.state_dict(),
@@ -398,9 +431,14 @@ def train(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | 
                     loss = td_loss(net, target, batch)
                     opt.zero_grad(set_to_none=True)
                     loss.backward()
-                    torch.nn.utils.clip_grad_norm_(net.parameters(), rl.grad_clip)
+                    norm = torch.nn.utils.clip_grad_norm_(net.parameters(), rl.grad_clip)
+                    loss_value = float(loss.detach())
+                    if not (math.isfinite(loss_value) and math.isfinite(float(norm))):
+                        raise TrainingDiverged(
+                            f"training diverged at step {step}: the TD loss or its gradient is not finite "
+                            f"(rl.lr = {rl.lr:g}); nothing after the last checkpoint was written")
                     opt.step()
-                    ep_stats[1] += float(loss.detach())
+                    ep_stats[1] += loss_value
                     ep_stats[2] += 1
                 if target_copy_at(rl, step):
                     target.load_state_dict(net.state_dict())
@@ -462,6 +500,10 @@ def train(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | 
     finally:
         torch.set_num_threads(threads)
         numba.set_num_threads(nb_threads)
+
+
+class TrainingDiverged(UserError):
+    """Training produced a non-finite loss, gradient or weight; nothing more is written."""
 
 
 def _install_stop_handlers(stop: dict) -> dict:
