@@ -4,7 +4,7 @@ import pytest
 
 from swarmwall import budget
 from swarmwall.config import ConfigError, load_config
-from swarmwall.experiments.grid import build_plan
+from swarmwall.experiments.plan import build_plan
 
 
 def test_small_runs_pass_and_huge_ones_are_refused(monkeypatch):
@@ -39,7 +39,7 @@ def test_training_buffer_counts(monkeypatch):
 def test_a_plan_is_checked_before_anything_runs(monkeypatch):
     base = load_config(None, [])
     with pytest.raises(ConfigError, match="this plan"):
-        build_plan(base, reps=1_000_000, steps=5000)
+        build_plan(base, n_reps=1_000_000, steps=5000)
     monkeypatch.setenv(budget.WORK_ENV, "1e15")
     with pytest.raises(Exception, match="chunks"):
-        build_plan(base, controllers=("sm",), cases=(1,), reps=200_000, steps=1, chunk_reps=1, sweep=None)
+        build_plan(base, controllers=("sm",), cases=(1,), n_reps=200_000, steps=1, chunk_reps=1, sweep=None)

@@ -56,6 +56,33 @@ def test_missing_and_broken_files(tmp_path):
         load_config(bad)
 
 
+def test_replace_derives_a_validated_config():
+    base = Config()
+    cfg = base.replace(**{"run.case": 3, "controller.name": "crw", "rl.reward.w_mixing": 2})
+    assert (cfg.run.case, cfg.controller.name, cfg.rl.reward.w_mixing) == (3, "crw", 2.0)
+    assert base.run.case == 1 and base.controller.name == "sm"  # the original is unchanged
+    assert cfg.replace() == cfg and base.replace(**{"run.case": 1}) == base
+
+
+@pytest.mark.parametrize("changes, key", [({"run.cse": 3}, "run.cse"), ({"run.case": 0}, "run.case"),
+                                          ({"nosection.x": 1}, "nosection"), ({"run": 1}, "run"),
+                                          ({"run.case.x": 1}, "run.case"), ({"world.radius": "big"}, "world.radius")])
+def test_replace_names_the_bad_key(changes, key):
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        Config().replace(**changes)
+
+
+def test_every_controller_section_is_a_config_section():
+    from swarmwall.controllers import CONTROLLERS
+
+    sections = {s.section for s in CONTROLLERS.values() if s.section}
+    shared = {"world", "sensing", "controller", "run", "rl", "metrics"}
+    # every section that is not shared belongs to exactly the controller that names it
+    assert sections == set(Config.model_fields) - shared
+    for spec in CONTROLLERS.values():
+        assert len(spec.marks) == len(spec.states) and spec.description
+
+
 @pytest.mark.parametrize("override, message", [
     ("world.arena=inf", "finite"),
     ("world.arena=1e300", "0 < arena <= 10000"),

@@ -17,31 +17,21 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
+from helpers import standin_policy, tiny_config
 from swarmwall.cli import build_app
 from swarmwall.config import load_config
 from swarmwall.experiments import runner as runner_mod
+from swarmwall.experiments.chunks import simulate_chunk
 from swarmwall.experiments.executors import LocalExecutor
-from swarmwall.experiments.grid import Chunk, ExperimentError, Plan, build_plan, sweep_sizes
-from swarmwall.experiments.runner import Runner, read_cell, simulate_chunk
-
-# A tiny evaluation: small swarms so a chunk takes a fraction of a second.
-TINY = ["world.robots_a=6", "world.robots_b=6"]
-
-
-def standin_policy(tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """A deterministic stand-in for the trained network: wall next to a close non-nestmate, avoid a
-    farther one, otherwise spread out from nestmates, random-walk when alone."""
-    other = mask & (tokens[..., 2] < 0.5)
-    near = (other & (tokens[..., 0] < 0.3)).any(axis=-1)
-    act = np.where(mask.any(axis=-1), 0, 3)
-    act = np.where(other.any(axis=-1), 1, act)
-    return np.where(near, 2, act).astype(np.int8)
+from swarmwall.experiments.plan import Chunk, ExperimentError, Plan, build_plan, sweep_sizes
+from swarmwall.experiments.results import read_cell
+from swarmwall.experiments.runner import Runner
 
 
 def tiny_plan(controllers=("sm", "crw"), cases=(1, 3), reps=4, steps=30, sweep=None, chunk_reps=2,
               extra=()) -> Plan:
-    base = load_config(None, TINY + list(extra))
-    return build_plan(base, controllers=controllers, cases=cases, reps=reps, steps=steps, sweep=sweep,
+    base = tiny_config(*extra)
+    return build_plan(base, controllers=controllers, cases=cases, n_reps=reps, steps=steps, sweep=sweep,
                       chunk_reps=chunk_reps)
 
 
@@ -75,14 +65,14 @@ def test_paper_plan_has_the_papers_cells():
     assert len({c.id for c in plan.cells}) == len(plan.cells)
     # chunks tile every cell's replications exactly once
     for c in plan.cells[:3] + plan.cells[-2:]:
-        reps = np.concatenate([ch.reps for ch in plan.chunks(c)])
+        reps = np.concatenate([ch.rep_ids for ch in plan.chunks(c)])
         assert np.array_equal(reps, np.arange(c.reps))
     assert sweep_sizes(30) == (10, 40, 70, 100)
 
 
 def test_cell_config_overrides_only_its_fields():
     base = load_config(None, ["sensing.r_enc=0.8"])
-    plan = build_plan(base, controllers=("sm",), cases=(4,), timers=(0.0,), reps=7, steps=11)
+    plan = build_plan(base, controllers=("sm",), cases=(4,), timers=(0.0,), n_reps=7, steps=11)
     cfg = plan.cells[0].config(base)
     assert (cfg.controller.name, cfg.controller.timer_s, cfg.run.case, cfg.run.reps, cfg.run.steps) == (
         "sm", 0.0, 4, 7, 11)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from swarmwall.metrics.hull import convex_hull
-from swarmwall.world import grid
+from swarmwall.spatial import cell_list as grid
 from swarmwall.world.sensing import wrap_angle
 
 
@@ -44,5 +44,5 @@ def test_hull_chain_never_writes_past_its_output():
     pts = np.full((n, 2), np.nan)  # every orientation test is false: nothing is ever popped
     big = np.zeros((3 * n, 2))
     out = big[: n + 1]
-    convex_hull(pts, np.arange(n, dtype=np.int64), n, out)
+    convex_hull(pts, n, out)
     assert (big[n + 1:] == 0).all()

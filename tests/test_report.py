@@ -13,10 +13,10 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
+from helpers import standin_policy, tiny_config
 from swarmwall.cli import build_app
-from swarmwall.config import load_config
 from swarmwall.experiments.executors import LocalExecutor
-from swarmwall.experiments.grid import build_plan
+from swarmwall.experiments.plan import build_plan
 from swarmwall.experiments.report import fmt_ci, verdict, write_report
 from swarmwall.experiments.runner import Runner
 from swarmwall.metrics.settling import bootstrap_mean_ci, settling_time
@@ -26,18 +26,12 @@ STEPS = 40
 REPS = 5
 
 
-def standin_policy(tokens, mask):
-    """Deterministic stand-in for the trained network (see tests/test_experiments.py)."""
-    other = mask & (tokens[..., 2] < 0.5)
-    act = np.where(other.any(axis=-1), 1, np.where(mask.any(axis=-1), 0, 3))
-    return np.where((other & (tokens[..., 0] < 0.3)).any(axis=-1), 2, act).astype(np.int8)
-
 
 @pytest.fixture(scope="module")
 def out(tmp_path_factory):
     d = tmp_path_factory.mktemp("repro")
-    base = load_config(None, ["world.robots_a=8", "world.robots_b=8"])
-    plan = build_plan(base, controllers=("sm", "rl", "crw"), cases=(1, 2, 3), reps=REPS, steps=STEPS,
+    base = tiny_config(robots=8)
+    plan = build_plan(base, controllers=("sm", "rl", "crw"), cases=(1, 2, 3), n_reps=REPS, steps=STEPS,
                       sweep=(5, 20), chunk_reps=3)
     Runner(d, plan, policy=standin_policy).run(LocalExecutor())
     make_figures(d)
@@ -149,17 +143,34 @@ def test_verdict_rule():
     assert verdict([None]) == "not measured"
 
 
-def test_figures_never_simulate(out, monkeypatch):
-    import swarmwall.simulation as sim
+def test_no_simulation_guard_catches_every_stepper(no_simulation):
+    from swarmwall.experiments.chunks import simulate_chunk
+    from swarmwall.experiments.plan import Chunk, build_plan
+    from swarmwall.simulation import run
 
-    def boom(*a, **k):
-        raise AssertionError("figures must read stored results only")
+    cfg = tiny_config("run.steps=3")
+    with pytest.raises(AssertionError, match="never simulate"):
+        run(cfg, reps=1)
+    plan = build_plan(cfg, controllers=("sm",), cases=(1,), n_reps=1, steps=3, sweep=None)
+    with pytest.raises(AssertionError, match="never simulate"):
+        simulate_chunk(plan, Chunk(plan.cells[0], 0, 1), None)
 
-    monkeypatch.setattr(sim, "run", boom)
+
+def test_figures_never_simulate(out, no_simulation):
     res = CliRunner().invoke(build_app(), ["figures", str(out), "--band", "p5-95", "--format", "png",
                                            "--no-report"])
     assert res.exit_code == 0, res.output
     assert "6 figure files" in res.output
+
+
+def test_report_never_simulates(out, no_simulation, tmp_path):
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    (copy / "report.json").unlink()
+    write_report(copy, n_boot=50)
+    assert (copy / "report.json").exists()
 
 
 def test_figures_of_a_non_result_dir_is_one_line_error(tmp_path):

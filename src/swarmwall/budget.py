@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import os
 
-from swarmwall.config import Config, ConfigError
+from swarmwall.config import Config
+from swarmwall.errors import ConfigError
 
 MEMORY_ENV = "SWARMWALL_MAX_MEMORY_GB"
 WORK_ENV = "SWARMWALL_MAX_AGENT_STEPS"

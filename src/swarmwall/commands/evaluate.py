@@ -31,8 +31,7 @@ def compare(cfg: Config, rolls: dict, n_boot: int = N_BOOT) -> list[dict]:
     for name, roll in rolls.items():
         t_last = roll.metrics.shape[1] - 1
         for col, label in METRICS:
-            j = roll.names.index(col)
-            curves = roll.metrics[:, :, j]
+            curves = roll.metric(col)
             for t in [s for s in REPORT_STEPS if s <= t_last]:
                 m, lo, hi = bootstrap_mean_ci(curves[:, t], n_boot=n_boot, seed=cfg.run.seed)
                 rows.append(_row(name, label, f"at step {t}", t, 100 * m, 100 * lo, 100 * hi))
@@ -72,7 +71,7 @@ def register(app: typer.Typer) -> None:
         from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
         from rich.table import Table
 
-        from swarmwall.experiments.store import atomic_write_bytes, git_commit, versions, write_json
+        from swarmwall.io import git_commit, versions, write_csv, write_json
         from swarmwall.rl.policy import PRECISIONS, load_policy
         from swarmwall.simulation import run
 
@@ -93,7 +92,7 @@ def register(app: typer.Typer) -> None:
         with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       TimeRemainingColumn(), console=console, transient=True) as bar:
             for name in ("rl", "sm"):
-                c = cfg.model_copy(update={"controller": cfg.controller.model_copy(update={"name": name})})
+                c = cfg.replace(**{"controller.name": name})
                 task = bar.add_task(f"{name} case {cfg.run.case}", total=cfg.run.steps)
                 t0 = time.perf_counter()
                 rolls[name] = run(c, policy=pol if name == "rl" else None, progress=lambda k, t=task: bar.advance(t, k))
@@ -120,8 +119,7 @@ def register(app: typer.Typer) -> None:
                       f"network), SM {walls['sm']:.1f} s")
         if out is not None:
             cols = ["controller", "metric", "statistic", "step", "value", "lo", "hi"]
-            lines = [",".join(cols)] + [",".join("" if r[c] is None else str(r[c]) for c in cols) for r in rows]
-            atomic_write_bytes(out / "evaluate.csv", ("\n".join(lines) + "\n").encode())
+            write_csv(out / "evaluate.csv", rows, cols)
             write_json(out / "evaluate.json", {
                 "command": "evaluate", "policy": cfg.controller.policy or "shipped", "precision": precision,
                 "config": cfg.to_dict(), "reps": np.arange(cfg.run.reps), "rows": rows,

@@ -31,12 +31,9 @@ def register(app: typer.Typer) -> None:
         set_: SetOpt = None,
     ) -> None:
         """Render a video: frames = steps // every + 1 (steps 0, K, 2K, ...), the panel as in the viewer."""
-        from swarmwall.viz.video import VideoError, check_request, frame_count
+        from swarmwall.viz.video import check_request, frame_count
 
-        try:
-            check_request(out, steps, every, fps, size)
-        except VideoError as err:
-            raise UserError(str(err)) from None
+        check_request(out, steps, every, fps, size)
         cfg = build_config(config, set_, controller__name=controller, run__case=case,
                            controller__timer_s=timer, run__seed=seed, controller__policy=policy)
         from swarmwall.controllers import get_controller
@@ -51,9 +48,10 @@ def register(app: typer.Typer) -> None:
         from swarmwall.viz.video import render as render_video
         from swarmwall.viz.viewer import PolicyUnavailable, load_world
 
+        policy = None
         if get_controller(cfg.controller.name).needs_policy:
             try:
-                load_world(cfg)  # fail before the progress bar, with a one-line message
+                policy = load_world(cfg).policy  # fail before the progress bar, with a one-line message
             except PolicyUnavailable as err:
                 raise UserError(str(err)) from None
         console = Console(stderr=True)
@@ -62,7 +60,8 @@ def register(app: typer.Typer) -> None:
                    TextColumn("{task.completed}/{task.total} frames"), TimeRemainingColumn())
         with Progress(*columns, console=console, transient=True) as bar:
             task = bar.add_task(f"render {out.name}", total=n)
-            res = render_video(cfg, out, steps, every, fps, size, progress=lambda k: bar.advance(task, k))
+            res = render_video(cfg, out, steps, every, fps, size, progress=lambda k: bar.advance(task, k),
+                               policy=policy)
         kb = res.path.stat().st_size / 1024
         console.print(f"wrote {res.path}: {res.frames} frames (steps 0..{res.steps} every {every}), "
                       f"{res.size[0]}x{res.size[1]}, {kb:.0f} KiB")

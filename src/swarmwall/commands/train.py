@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 
 from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, ensure_writable_dir, guarded
-from swarmwall.config import ConfigError, apply_overrides, validate
+from swarmwall.config import ConfigError, validate
 
 MANIFEST_NAME = "manifest.json"
 
@@ -24,7 +24,7 @@ def curve_figure(curve: list[dict], evals: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from swarmwall.experiments.store import atomic_write_bytes
+    from swarmwall.io import atomic_write_bytes
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
     steps = np.array([r["step"] for r in curve])
@@ -81,7 +81,7 @@ def register(app: typer.Typer) -> None:
         from rich.console import Console
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-        from swarmwall.experiments.store import git_commit, versions, write_json
+        from swarmwall.io import git_commit, versions, write_json
         from swarmwall.rl.checkpoint import (
             CHECKPOINT_FORMAT,
             CHECKPOINT_NAME,
@@ -104,7 +104,9 @@ def register(app: typer.Typer) -> None:
             ckpt = load(path, CHECKPOINT_FORMAT)
             data = stored_config(ckpt, path)
             try:
-                cfg = validate(apply_overrides(data, [f"rl.total_steps={steps}"] if steps is not None else []))
+                cfg = validate(data)
+                if steps is not None:
+                    cfg = cfg.replace(**{"rl.total_steps": steps})
             except ConfigError as err:
                 raise CheckpointError(f"{path}: its stored config is not valid: {err}") from None
             at = stored_count(ckpt, "step", path, section="counters")

@@ -10,9 +10,9 @@ from hypothesis import strategies as st
 
 from helpers import noiseless_params
 from swarmwall.config import load_config
-from swarmwall.controllers import get_controller
+from swarmwall.controllers import CONTROLLERS, get_controller
 from swarmwall.simulation import make_state
-from swarmwall.world import grid
+from swarmwall.spatial import cell_list
 from swarmwall.world import step as step_module
 from swarmwall.world.params import kernel_params
 from swarmwall.world.physics import resolve_overlaps, resolve_overlaps_row
@@ -43,12 +43,12 @@ def test_knn_matches_brute_force(pts, cell, k, rmax, other):
     pos = np.asarray(pts, float)[None]
     n = pos.shape[1]
     swarm = (np.arange(n) % 3 == 0).astype(np.int8)
-    g = grid.make(pos, 0, cell)
+    g = cell_list.make(pos, 0, cell)
     assert sorted(g[1].tolist()) == list(range(n))
     best_d2 = np.empty(k)
     best_j = np.empty(k, np.int64)
     for i in range(n):
-        cnt = grid.knn(pos, 0, i, g, rmax * rmax, swarm, 0 if other else -1, best_d2, best_j)
+        cnt = cell_list.knn(pos, 0, i, g, rmax * rmax, swarm, 0 if other else -1, best_d2, best_j)
         want = brute_knn(pos[0], i, k, rmax * rmax, swarm if other else None)
         assert best_j[:cnt].tolist() == want
 
@@ -107,7 +107,7 @@ def test_dense_random_overlaps_identical():
     assert not np.array_equal(a, pos)  # there was work to do
 
 
-@pytest.mark.parametrize("controller", ["sm", "potential", "minimal"])
+@pytest.mark.parametrize("controller", sorted(n for n, spec in CONTROLLERS.items() if not spec.needs_policy))
 def test_robot_parallel_kernels_match_the_row_kernels(controller, monkeypatch):
     # one replication of many robots runs the robot-parallel (wide) kernels when there are spare
     # threads; the same replication inside a larger batch runs one thread per row
