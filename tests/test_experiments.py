@@ -191,16 +191,16 @@ def test_full_disk_keeps_completed_chunks(tmp_path, monkeypatch):
     args = ["reproduce", "--out", str(out), "--reps", "4", "--steps", "20", "--cases", "1", "--controllers", "sm",
             "--timers", "3", "--chunk-reps", "1", "--sweep-step", "0", "--no-figures",
             "--set", "world.robots_a=5", "--set", "world.robots_b=5"]
-    real = runner_mod.write_table
+    real = runner_mod.atomic_write_bytes
     calls = {"n": 0}
 
-    def flaky(path, table):
-        calls["n"] += 1
+    def flaky(path, data):
+        calls["n"] += Path(path).suffix == ".parquet"
         if calls["n"] == 3:
             raise OSError(errno.ENOSPC, "No space left on device", str(path))
-        real(path, table)
+        real(path, data)
 
-    monkeypatch.setattr(runner_mod, "write_table", flaky)
+    monkeypatch.setattr(runner_mod, "atomic_write_bytes", flaky)
     res = cli(args)
     assert res.exit_code == 2
     msg = res.output.strip()
@@ -209,7 +209,7 @@ def test_full_disk_keeps_completed_chunks(tmp_path, monkeypatch):
     kept = tables(out)
     assert len(kept) == 2
     assert not [p for p in (out / "cells").rglob(".*")]
-    monkeypatch.setattr(runner_mod, "write_table", real)
+    monkeypatch.setattr(runner_mod, "atomic_write_bytes", real)
     assert cli(args).exit_code == 0
     assert cli([a if a != str(out) else str(ref) for a in args]).exit_code == 0
     assert_same_results(out, ref)

@@ -18,6 +18,7 @@ COMMAND_MODULES = [
     "swarmwall.commands.train",
     "swarmwall.commands.evaluate",
     "swarmwall.commands.sweep",
+    "swarmwall.commands.verify",
 ]
 
 

@@ -71,6 +71,12 @@ class RichProgress(_runner.ChunkProgress):
         done = sum(1 for v in self.cells_left.values() if v == 0)
         return f"cells {done}/{len(self.cells_left)}"
 
+    def rejected(self, items: list[str]) -> None:
+        self.bar.console.print(f"redoing {len(items)} stored chunk{'s' if len(items) > 1 else ''} that failed "
+                               "verification:", highlight=False)
+        for item in items:
+            self.bar.console.print(f"  {item}", highlight=False)
+
     def start(self, plan: Plan, done: list[Chunk], pending: list[Chunk]) -> None:
         self.cells_left = {c.id: 0 for c in plan.cells}
         for ch in pending:

@@ -14,7 +14,7 @@ import numpy as np
 from swarmwall.errors import ExperimentError
 from swarmwall.experiments.plan import SWEEP, Cell
 from swarmwall.experiments.results import cell_array
-from swarmwall.io import read_manifest
+from swarmwall.io import MANIFEST, read_manifest
 from swarmwall.metrics.settling import settled_level
 
 # The paper's three metrics, in this order wherever they are stacked.
@@ -24,10 +24,13 @@ LABELS = {"coverage_a": "coverage A", "coverage_b": "coverage B", "mixing": "mix
 
 def load_manifest(out: Path) -> tuple[dict, list[Cell]]:
     """The manifest of a ``reproduce`` directory and the cells of its plan."""
+    from swarmwall.experiments.integrity import check_readable, manifest_cells
+
+    if not (Path(out) / MANIFEST).exists():
+        raise ExperimentError(f"{out} holds no {MANIFEST} (not a reproduce output directory)")
+    check_readable(out)
     manifest = read_manifest(out)
-    if manifest is None:
-        raise ExperimentError(f"{out} holds no manifest.json (not a reproduce output directory)")
-    return manifest, [Cell(**c) for c in manifest["plan"]["cells"]]
+    return manifest, manifest_cells(manifest)
 
 
 def complete_cells(manifest: dict, cells: list[Cell]) -> list[Cell]:

@@ -11,6 +11,7 @@ Layout of ``DIR``::
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +27,18 @@ FORMAT = 1
 CELLS = "cells"
 SNAPSHOT = "snapshot.npz"
 LOCK = ".lock"
+
+
+_CHUNK_FILE = re.compile(r"r\d{5,}-\d{5,}\.(parquet|json)")
+
+
+def runner_file(name: str) -> bool:
+    """Whether a file name under ``cells/<cell>/`` is one the runner writes: a chunk's Parquet or
+    meta, the snapshot, or an atomic writer's temporary of one of them."""
+    if name.startswith("."):
+        inner = name[1:].rsplit(".", 2)[0]  # ".NAME.<random>.tmp" / ".NAME.<random>.npz"
+        return runner_file(inner) and name.endswith((".tmp", ".npz"))
+    return name == SNAPSHOT or _CHUNK_FILE.fullmatch(name) is not None
 
 
 class OutputDir:
@@ -53,7 +66,7 @@ class OutputDir:
 
     def chunk_meta(self, chunk: Chunk) -> dict[str, Any] | None:
         parquet, meta = self.chunk_paths(chunk)
-        if not parquet.exists():
+        if not parquet.exists() or meta.is_symlink():
             return None
         try:
             return json.loads(meta.read_text())

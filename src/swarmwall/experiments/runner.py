@@ -16,6 +16,7 @@ kernel calls (never at the same time), so the two thread pools take turns instea
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
 from collections.abc import Iterable
@@ -24,6 +25,7 @@ from typing import Any, Protocol
 
 from swarmwall.controllers import get_controller
 from swarmwall.experiments.chunks import ChunkResult
+from swarmwall.experiments.integrity import chunk_problem, manifest_problem, npz_bytes, record, table_bytes
 from swarmwall.experiments.plan import (
     Chunk,
     ExperimentError,
@@ -35,8 +37,8 @@ from swarmwall.experiments.plan import (
     plan_digest,
 )
 from swarmwall.experiments.policy_id import PolicyLoader, default_policy_loader, policy_fingerprint, policy_info
-from swarmwall.experiments.results import CELLS, FORMAT, LOCK, MANIFEST, SNAPSHOT, OutputDir
-from swarmwall.io import git_commit, versions, write_json, write_npz, write_table
+from swarmwall.experiments.results import CELLS, FORMAT, LOCK, MANIFEST, SNAPSHOT, OutputDir, runner_file
+from swarmwall.io import atomic_write_bytes, git_commit, versions, write_json
 from swarmwall.simulation import Policy
 
 
@@ -53,6 +55,9 @@ class ChunkProgress:
     """Callbacks of a run; the default does nothing (the CLI draws rich bars)."""
 
     def start(self, plan: Plan, done: list[Chunk], pending: list[Chunk]) -> None: ...
+
+    def rejected(self, items: list[str]) -> None:
+        """Stored chunks that failed verification and are redone ("cells/<cell>/<chunk>: why")."""
 
     def chunk_started(self, chunk: Chunk) -> None: ...
 
@@ -95,6 +100,8 @@ class Runner:
         self.identities = {(ch.cell.id, ch.id): chunk_identity(plan, ch, self.fingerprint)
                            for ch in plan.all_chunks()}
         self._compatible = False
+        self.redone: list[str] = []
+        """Stored chunks that failed verification and are simulated again ("cells/<cell>/<chunk>: why")."""
 
     # -- preparation ------------------------------------------------------------------------
     def prepare(self) -> tuple[list[Chunk], list[Chunk]]:
@@ -104,23 +111,28 @@ class Runner:
         ``force``, stored chunks that still match are kept and everything else is removed.
         """
         root = self.dir.root
-        old = self.dir.read_manifest()
-        if old is None and (root / CELLS).exists() and not self.force:
-            raise ExperimentError(f"{root} holds cell results but no {MANIFEST}; use --force to overwrite")
+        old = self._stored_manifest()
+        ours = old is not None or not (root / CELLS).exists()
+        if not ours and not self.force:
+            # the manifest is derived data: a lost or damaged one is rebuilt when the chunks
+            # themselves prove they are this plan's
+            ours = any(self._usable(ch) for ch in self.plan.all_chunks())
+            if not ours:
+                raise ExperimentError(f"{root} holds cell results but no valid {MANIFEST}, and none of them "
+                                      "belongs to this plan; use --force to overwrite")
         why = None if old is None else self.incompatibility(old)
-        self._compatible = old is not None and why is None
+        self._compatible = ours and why is None
         if why is not None and not self.force:
             raise ExperimentError(f"{root} holds results of a different configuration ({why}); rerun with "
                                   "--force to replace them, or choose another --out")
         try:
             root.mkdir(parents=True, exist_ok=True)
-            self._clean(force=self.force or old is None)
+            self._clean(force=self.force or not (root / CELLS).exists())
             done, pending = [], []
+            self.redone = []
             for ch in self.plan.all_chunks():
                 meta = self.dir.chunk_meta(ch)
-                ok = self._reusable(ch, meta)
-                if ok and ch.has_snapshot and not self.dir.snapshot_path(ch.cell.id).exists():
-                    ok = False
+                ok = self._usable(ch, meta, note=True)
                 (done if ok else pending).append(ch)
                 if ok:
                     self._walls[(ch.cell.id, ch.id)] = meta.get("wall_time_s")
@@ -142,43 +154,83 @@ class Runner:
             return "different RL policy"
         return None
 
-    def _reusable(self, ch: Chunk, meta: dict[str, Any] | None) -> bool:
-        if meta is None:
+    def _stored_manifest(self) -> dict[str, Any] | None:
+        """The stored manifest, or None when there is none or it is damaged (a damaged one is
+        rebuilt from the chunk metas, which are the record)."""
+        try:
+            old = self.dir.read_manifest()
+        except ExperimentError:
+            return None
+        return None if old is None or manifest_problem(old) else old
+
+    def _reusable(self, ch: Chunk, meta: Any) -> bool:
+        """Whether a stored meta is of this plan's chunk ``ch`` (digest, or an identity that
+        still matches after the config schema grew)."""
+        if not isinstance(meta, dict):
             return False
         key = (ch.cell.id, ch.id)
         if meta.get("digest") == self.chunk_digests[key]:
             return True
         return identity_matches(meta.get("identity"), self.identities[key])
 
+    def _usable(self, ch: Chunk, meta: Any = False, note: bool = False) -> bool:
+        """Whether the stored chunk ``ch`` may be skipped: its meta is this plan's and its files
+        verify (``integrity.chunk_problem``). With ``note``, a stored chunk that fails is recorded
+        in ``redone`` (it will be simulated again), and a verified chunk of a directory written
+        before checksums gets them added to its meta."""
+        if meta is False:
+            meta = self.dir.chunk_meta(ch)
+        parquet, meta_path = self.dir.chunk_paths(ch)
+        if meta is None and not parquet.exists() and not parquet.is_symlink():
+            return False  # never written: simply pending
+        why = chunk_problem(self.dir, ch, meta)
+        if why is None and not self._reusable(ch, meta):
+            why = "its meta is of another configuration"
+        if why is not None:
+            if note:
+                self.redone.append(f"{CELLS}/{ch.cell.id}/{ch.id}: {why}")
+            return False
+        if note and "files" not in meta:
+            meta = dict(meta, files=self._records(ch))
+            write_json(meta_path, meta)
+        return True
+
+    def _records(self, ch: Chunk) -> dict[str, Any]:
+        files = {"parquet": record(self.dir.chunk_paths(ch)[0].read_bytes())}
+        if ch.has_snapshot:
+            files["snapshot"] = record(self.dir.snapshot_path(ch.cell.id).read_bytes())
+        return files
+
     def _clean(self, force: bool) -> None:
-        """Remove temporaries a kill left behind; with ``force``, also cells not in the plan and
-        chunks whose digest no longer matches."""
+        """Remove temporaries a kill left behind, and chunk files of a plan cell that are no chunk
+        of the plan; with ``force``, also the runner's files of cells not in the plan and chunks
+        whose digest no longer matches. Only names the runner writes are touched, symbolic links
+        are never followed (a link is removed as a link, never descended into), and nothing
+        outside ``DIR/cells`` is reached."""
         cells_root = self.dir.root / CELLS
-        if not cells_root.exists():
+        if cells_root.is_symlink() or not cells_root.is_dir():
             return
         wanted = {c.id: {ch.id: ch for ch in self.plan.chunks(c)} for c in self.plan.cells}
         for d in cells_root.iterdir():
-            if not d.is_dir():
+            if d.is_symlink() or not d.is_dir():
                 continue
-            for f in d.iterdir():
+            ours = [f for f in d.iterdir() if runner_file(f.name)]
+            for f in ours:
                 if f.name.startswith("."):  # an atomic writer's temporary
                     f.unlink(missing_ok=True)
-            if not force:
-                continue
+            ours = [f for f in ours if not f.name.startswith(".")]
             if d.name not in wanted:
-                for f in d.iterdir():
-                    f.unlink()
-                d.rmdir()
+                if force:
+                    for f in ours:
+                        f.unlink(missing_ok=True)
+                    with contextlib.suppress(OSError):  # kept when it holds files of others
+                        d.rmdir()
                 continue
-            for f in d.iterdir():
-                stem = f.name.split(".")[0]
+            for f in ours:
                 if f.name == SNAPSHOT:
                     continue
-                ch = wanted[d.name].get(stem)
-                if ch is None:
-                    f.unlink()
-                    continue
-                if not self._reusable(ch, self.dir.chunk_meta(ch)):
+                ch = wanted[d.name].get(f.name.split(".")[0])
+                if ch is None or (force and not f.is_symlink() and not self._reusable(ch, self.dir.chunk_meta(ch))):
                     f.unlink(missing_ok=True)
 
     # -- running ----------------------------------------------------------------------------
@@ -214,6 +266,8 @@ class Runner:
 
     def _run(self, executor: Executor, progress: ChunkProgress) -> dict[str, Any]:
         done, pending = self.prepare()
+        if self.redone:
+            progress.rejected(list(self.redone))
         # Cheap cells first: SM / CRW finish (and can be looked at) long before the RL cells, whose
         # network inference dominates the run time.
         pending.sort(key=lambda ch: (get_controller(ch.cell.controller).needs_policy, ch.cell.kind != "grid"))
@@ -234,17 +288,21 @@ class Runner:
         ch = res.chunk
         parquet, meta = self.dir.chunk_paths(ch)
         parquet.parent.mkdir(parents=True, exist_ok=True)
+        data = table_bytes(res.table)
+        files = {"parquet": record(data)}
         if res.snapshot is not None:
-            write_npz(self.dir.snapshot_path(ch.cell.id), **res.snapshot)
+            snap = npz_bytes(res.snapshot)
+            files["snapshot"] = record(snap)
+            atomic_write_bytes(self.dir.snapshot_path(ch.cell.id), snap)
         write_json(meta, {"cell": ch.cell.id, "chunk": ch.id, "reps": [ch.start, ch.stop],
                           "digest": self.chunk_digests[(ch.cell.id, ch.id)], "rows": res.table.num_rows,
-                          "identity": self.identities[(ch.cell.id, ch.id)],
+                          "identity": self.identities[(ch.cell.id, ch.id)], "files": files,
                           "wall_time_s": round(res.wall_s, 3), "executor": executor})
-        write_table(parquet, res.table)
+        atomic_write_bytes(parquet, data)
         self._walls[(ch.cell.id, ch.id)] = round(res.wall_s, 3)
 
     def write_manifest(self, done: list[Chunk], executor: str | None) -> dict[str, Any]:
-        old = self.dir.read_manifest() or {}
+        old = self._stored_manifest() or {}
         now = _now()
         same = old.get("digest") == self.digest or self._compatible
         runs = old.get("runs", []) if same else []
