@@ -51,7 +51,7 @@ def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
 def file_problem(path: Path, rec: Any) -> str | None:
     """Why ``path`` does not hold the bytes ``rec`` describes (None: it does)."""
     if not isinstance(rec, dict) or not isinstance(rec.get("bytes"), int) or not isinstance(rec.get("sha256"), str):
-        return "its meta has no valid checksum record"
+        return "its meta holds no valid checksum of it"
     try:
         if path.is_symlink() or not path.is_file():
             return "missing" if not path.is_symlink() else "a symbolic link, not a file the runner wrote"
@@ -100,24 +100,28 @@ def legacy_problem(d: OutputDir, ch: Chunk) -> str | None:
 
 def chunk_problem(d: OutputDir, ch: Chunk, meta: Any) -> str | None:
     """Why the stored chunk ``ch`` (its Parquet file, and the cell's snapshot when the chunk writes
-    it) cannot be used (None: it can). ``meta`` is its parsed JSON meta."""
-    if meta is None:
-        return "its meta is missing or not JSON"
-    if not isinstance(meta, dict):
-        return "its meta is not a JSON object"
+    it) cannot be used, as ``"cells/<cell>/<file>: why"`` (None: it can). ``meta`` is its parsed
+    JSON meta (None when missing or not JSON)."""
+    where = f"{CELLS}/{ch.cell.id}"
+    parquet, meta_path = d.chunk_paths(ch)
+    if meta is None or not isinstance(meta, dict):
+        return f"{where}/{meta_path.name}: {'missing or not JSON' if meta is None else 'not a JSON object'}"
     if meta.get("cell") != ch.cell.id or meta.get("chunk") != ch.id or meta.get("reps") != [ch.start, ch.stop]:
-        return "its meta names another cell or chunk"
+        return f"{where}/{meta_path.name}: names another cell or chunk"
     files = meta.get("files")
     if files is None:
-        return legacy_problem(d, ch)
+        why = legacy_problem(d, ch)
+        return None if why is None else f"{where}/{parquet.name}: {why}"
     if not isinstance(files, dict):
-        return "its meta has no valid checksum record"
-    why = file_problem(d.chunk_paths(ch)[0], files.get("parquet"))
-    if why is None and ch.has_snapshot:
+        return f"{where}/{meta_path.name}: no valid checksum record"
+    why = file_problem(parquet, files.get("parquet"))
+    if why is not None:
+        return f"{where}/{parquet.name}: {why}"
+    if ch.has_snapshot:
         why = file_problem(d.snapshot_path(ch.cell.id), files.get("snapshot"))
         if why is not None:
-            why = f"{SNAPSHOT}: {why}"
-    return why
+            return f"{where}/{SNAPSHOT}: {why}"
+    return None
 
 
 def read_meta(path: Path) -> Any:
@@ -178,12 +182,10 @@ def damaged_files(root: Path) -> list[str]:
             out.append(f"{MANIFEST}: cell {cell.id} has no chunk list")
             continue
         for ch in plan.chunks(cell):
-            if ch.id not in done:
-                continue
-            rel = f"{CELLS}/{cell.id}/{ch.id}"
-            why = chunk_problem(d, ch, read_meta(d.chunk_paths(ch)[1]))
-            if why is not None:
-                out.append(f"{rel}: {why}")
+            if ch.id in done:
+                why = chunk_problem(d, ch, read_meta(d.chunk_paths(ch)[1]))
+                if why is not None:
+                    out.append(why)
     return out
 
 

@@ -57,7 +57,7 @@ class ChunkProgress:
     def start(self, plan: Plan, done: list[Chunk], pending: list[Chunk]) -> None: ...
 
     def rejected(self, items: list[str]) -> None:
-        """Stored chunks that failed verification and are redone ("cells/<cell>/<chunk>: why")."""
+        """Stored chunks that failed verification and are redone ("<chunk> of <cell> (why)")."""
 
     def chunk_started(self, chunk: Chunk) -> None: ...
 
@@ -101,7 +101,7 @@ class Runner:
                            for ch in plan.all_chunks()}
         self._compatible = False
         self.redone: list[str] = []
-        """Stored chunks that failed verification and are simulated again ("cells/<cell>/<chunk>: why")."""
+        """Stored chunks that failed verification and are simulated again ("<chunk> of <cell> (why)")."""
 
     # -- preparation ------------------------------------------------------------------------
     def prepare(self) -> tuple[list[Chunk], list[Chunk]]:
@@ -185,10 +185,10 @@ class Runner:
             return False  # never written: simply pending
         why = chunk_problem(self.dir, ch, meta)
         if why is None and not self._reusable(ch, meta):
-            why = "its meta is of another configuration"
+            why = f"{CELLS}/{ch.cell.id}/{meta_path.name}: of another configuration"
         if why is not None:
             if note:
-                self.redone.append(f"{CELLS}/{ch.cell.id}/{ch.id}: {why}")
+                self.redone.append(f"{ch.id} of {ch.cell.id} ({why})")
             return False
         if note and "files" not in meta:
             meta = dict(meta, files=self._records(ch))
