@@ -63,3 +63,51 @@ def ensure_writable_dir(path: Path) -> Path:
     except OSError as err:
         raise UserError(f"cannot write to output directory {path}: {err.strerror or err}") from None
     return path
+
+
+# The file in which each command records that it wrote a directory ("command" key).
+OWNER_FILES = ("manifest.json", "evaluate.json")
+# Directories of these commands hold results that only the same command may change.
+PROTECTED = ("reproduce", "sweep")
+
+
+def output_owner(path: Path) -> str | None:
+    """The command that wrote directory ``path`` (the ``command`` of its manifest.json or
+    evaluate.json); ``"damaged"`` for a results directory whose manifest is missing or cannot be
+    read (its cells are still there); None when nothing says."""
+    import json
+
+    for name in OWNER_FILES:
+        f = path / name
+        if not f.is_file():
+            continue
+        try:
+            data = json.loads(f.read_text())
+        except (OSError, ValueError):
+            data = None
+        if isinstance(data, dict) and isinstance(data.get("command"), str):
+            return data["command"]
+    return "damaged" if (path / "cells").is_dir() else None
+
+
+def claim_output_dir(path: Path, command: str, force: bool) -> Path:
+    """``ensure_writable_dir`` for an output of ``command``: a directory that is missing, empty,
+    or written by the same command is used; one written by another command, or holding anything
+    else, is refused unless ``force``; a ``reproduce`` or ``sweep`` directory is never written by
+    another command, even with ``force``."""
+    if path.is_dir() and any(path.iterdir()):
+        owner = output_owner(path)
+        if owner == "damaged" and command in PROTECTED:
+            owner = command  # its own runner verifies and repairs it
+        if owner != command:
+            if owner in PROTECTED or owner == "damaged":
+                writer = "reproduce" if owner == "damaged" else owner
+                raise UserError(f"{path} holds the results of `swarmwall {writer}`; `swarmwall {command}` never "
+                                "writes there (choose another --out)")
+            if not force:
+                what = f"the output of `swarmwall {owner}`" if owner else "files that are not its output"
+                raise UserError(f"{path} is not empty and holds {what}; use --force to write into it anyway, "
+                                "or choose another --out")
+    elif path.exists() and not path.is_dir():
+        raise UserError(f"{path} exists and is not a directory")
+    return ensure_writable_dir(path)

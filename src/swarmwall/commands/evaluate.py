@@ -9,7 +9,7 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, ensure_writable_dir, guarded
+from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, claim_output_dir, guarded
 from swarmwall.config import Config
 
 REPORT_STEPS = (100, 300, 1000, 5000)
@@ -60,6 +60,8 @@ def register(app: typer.Typer) -> None:
         seed: Annotated[int | None, typer.Option(help="master seed")] = None,
         precision: Annotated[str, typer.Option(help="policy arithmetic: fp32 or bf16")] = "fp32",
         out: Annotated[Path | None, typer.Option("--out", "-o", help="also write evaluate.json / .csv here")] = None,
+        force: Annotated[bool, typer.Option("--force", help="write into a non-empty directory that holds "
+                                            "something else")] = False,
         config: ConfigOpt = None,
         set_: SetOpt = None,
     ) -> None:
@@ -84,7 +86,7 @@ def register(app: typer.Typer) -> None:
         budget.check("this evaluation (RL and SM)", 2 * budget.run_bytes(cfg, cfg.run.reps),
                      2.0 * cfg.run.reps * cfg.run.steps * cfg.n_robots)
         if out is not None:
-            ensure_writable_dir(out)
+            claim_output_dir(out, "evaluate", force)
         pol = load_policy(cfg.controller.policy, precision=precision)
         console = Console(stderr=True)
         rolls = {}

@@ -17,7 +17,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, ensure_writable_dir, guarded
+from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, claim_output_dir, guarded
 from swarmwall.experiments import runner as _runner
 from swarmwall.experiments.plan import (
     DEFAULT_CONTROLLERS,
@@ -170,7 +170,7 @@ def register(app: typer.Typer) -> None:
             n_reps=reps, steps=steps, sweep=sweep_sizes(sweep_step) if sweep_step else None,
             chunk_reps=chunk_reps)
         ex = make_executor(executor, address, threads, cpus_per_task)
-        ensure_writable_dir(out)
+        claim_output_dir(out, "reproduce", force)
         console = Console(stderr=True)
         runner = _runner.Runner(out, plan, force=force)
         t0 = time.perf_counter()

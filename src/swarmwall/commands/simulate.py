@@ -12,7 +12,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from swarmwall import budget
-from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, ensure_writable_dir, guarded
+from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, claim_output_dir, guarded
 from swarmwall.config import MAX_STEPS, Config
 from swarmwall.controllers import get_controller
 from swarmwall.experiments.store import metrics_table
@@ -61,6 +61,8 @@ def register(app: typer.Typer) -> None:
         policy: Annotated[str | None, typer.Option(help="RL policy checkpoint (default: shipped)")] = None,
         save_positions: Annotated[bool, typer.Option("--save-positions", help="write positions.npz")] = False,
         save_every: Annotated[int, typer.Option(help="keep positions every K steps")] = 10,
+        force: Annotated[bool, typer.Option("--force", help="write into a non-empty directory that holds "
+                                            "something else")] = False,
         config: ConfigOpt = None,
         set_: SetOpt = None,
     ) -> None:
@@ -73,7 +75,7 @@ def register(app: typer.Typer) -> None:
             raise UserError(f"--save-every must be in 1..{MAX_STEPS}")
         # positions are always kept for the snapshot (every save_every steps, plus the last)
         budget.check_run(cfg, frames=cfg.run.steps // save_every + 2)
-        ensure_writable_dir(out)
+        claim_output_dir(out, "simulate", force)
         console = Console(stderr=True)
         t0 = time.perf_counter()
         columns = (TextColumn("[bold]{task.description}"), BarColumn(),

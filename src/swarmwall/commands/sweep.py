@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from swarmwall.commands.common import ConfigOpt, SetOpt, build_config, ensure_writable_dir, guarded
+from swarmwall.commands.common import ConfigOpt, SetOpt, build_config, claim_output_dir, guarded
 from swarmwall.commands.reproduce import RichProgress, _csv, make_executor
 from swarmwall.experiments import runner as _runner
 from swarmwall.experiments.param_sweep import (
@@ -54,7 +54,7 @@ def register(app: typer.Typer) -> None:
                                       cases=_csv(cases, int, "cases"), n_reps=reps, steps=steps,
                                       chunk_reps=chunk_reps)
         ex = make_executor(executor, address, threads, cpus_per_task)
-        ensure_writable_dir(out)
+        claim_output_dir(out, "sweep", force)
         console = Console(stderr=True)
         runner = _runner.Runner(out, plan, force=force, command="sweep")
         t0 = time.perf_counter()

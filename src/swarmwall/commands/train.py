@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, ensure_writable_dir, guarded
+from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, claim_output_dir, guarded
 from swarmwall.config import ConfigError, validate
 
 MANIFEST_NAME = "manifest.json"
@@ -71,6 +71,8 @@ def register(app: typer.Typer) -> None:
         seed: Annotated[int | None, typer.Option(help="master seed")] = None,
         timer: Annotated[float | None, typer.Option(help="walling timer, seconds")] = None,
         quiet: Annotated[bool, typer.Option("--quiet", help="log lines instead of a progress bar")] = False,
+        force: Annotated[bool, typer.Option("--force", help="write into a non-empty directory that holds "
+                                            "something else")] = False,
         config: ConfigOpt = None,
         set_: SetOpt = None,
     ) -> None:
@@ -120,7 +122,7 @@ def register(app: typer.Typer) -> None:
         from swarmwall import budget
 
         budget.check_training(cfg)
-        ensure_writable_dir(out)
+        claim_output_dir(out, "train", force or resume is not None)
         console = Console(stderr=True)
         start = at if ckpt is not None else 0
         t0 = time.perf_counter()
