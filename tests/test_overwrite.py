@@ -59,7 +59,7 @@ def test_a_directory_holding_something_else_needs_force(tmp_path):
     assert "--force" in one_error_line(simulate(other))
     assert "--force" in one_error_line(reproduce(other))
     assert "--force" in one_error_line(cli(["train", "--out", str(other), "--steps", "1"]))
-    assert (other / "thesis.tex").read_text() == "precious" and sorted(p.name for p in other.iterdir()) == ["thesis.tex"]
+    assert sorted(p.name for p in other.iterdir()) == ["thesis.tex"]
     assert simulate(other, "--force").exit_code == 0
     assert (other / "thesis.tex").read_text() == "precious"
 
