@@ -30,6 +30,9 @@ def check_publishable(src: Path) -> None:
     manifest = read_manifest(src)
     if manifest is None:
         raise ExperimentError(f"{src} holds no {MANIFEST} (not a reproduce output directory)")
+    from swarmwall.experiments.integrity import check_readable
+
+    check_readable(src)  # never publish damaged results
     if not manifest.get("complete"):
         cells = manifest.get("cells", {})
         done = sum(1 for c in cells.values() if c.get("complete"))
