@@ -152,3 +152,15 @@ def test_cleaning_never_reaches_what_the_runner_did_not_write(reference, copy, t
     assert not chunk.is_symlink() and target.read_text() == "keep me"
     ta, tb = tables(reference), tables(copy)
     assert all(ta[k].equals(tb[k]) for k in ta)
+
+
+@pytest.mark.parametrize("kind", ["parquet one flipped byte", "meta of the wrong type", "manifest []",
+                                  "snapshot garbage"])
+def test_force_also_repairs(reference, copy, kind):
+    rel, damage = DAMAGE[kind]
+    damage(copy / rel)
+    res = cli(args(copy, "--force"))
+    assert res.exit_code == 0, res.output
+    ta, tb = tables(reference), tables(copy)
+    assert ta.keys() == tb.keys() and all(ta[k].equals(tb[k]) for k in ta)
+    assert cli(["verify", str(copy)]).exit_code == 0

@@ -130,7 +130,7 @@ class Runner:
                                   "--force to replace them, or choose another --out")
         try:
             root.mkdir(parents=True, exist_ok=True)
-            self._clean(force=self.force or not (root / CELLS).exists())
+            self._clean(force=self.force)
             done, pending = [], []
             self.redone = []
             for ch in self.plan.all_chunks():
