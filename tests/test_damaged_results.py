@@ -80,6 +80,8 @@ DAMAGE = {
     "snapshot truncated": (f"cells/{CELL_SM}/snapshot.npz", _truncate),
     "snapshot garbage": (f"cells/{CELL_SM}/snapshot.npz", lambda p: p.write_bytes(b"PK\x03\x04 not a zip")),
     "snapshot one flipped byte": (f"cells/{CELL_SM}/snapshot.npz", _flip),
+    "a chunk file that is no chunk of the plan": (f"cells/{CELL_SM}/r00004-00006.parquet",
+                                                   lambda p: shutil.copy(p.with_name("r00000-00002.parquet"), p)),
 }
 
 
@@ -98,7 +100,7 @@ def test_one_damaged_file_is_refused_then_repaired_by_the_same_command(reference
     # the same command repairs it, saying what it redid (a damaged manifest is only rebuilt)
     res = cli(args(copy))
     assert res.exit_code == 0, res.output
-    if rel != "manifest.json":
+    if rel != "manifest.json" and "r00004" not in rel:
         redone = "r00000-00002 of" if "snapshot" in rel else "r00002-00004 of"
         assert "failed verification" in res.output and redone in res.output and Path(rel).stem in res.output
     ta, tb = tables(reference), tables(copy)

@@ -186,6 +186,12 @@ def damaged_files(root: Path) -> list[str]:
                 why = chunk_problem(d, ch, read_meta(d.chunk_paths(ch)[1]))
                 if why is not None:
                     out.append(why)
+        # the readers take every chunk file of a cell: one that is no chunk of the plan would add rows
+        known = {ch.id for ch in plan.chunks(cell)}
+        cell_dir = d.cell_dir(cell.id)
+        if cell_dir.is_dir() and not cell_dir.is_symlink():
+            out += [f"{CELLS}/{cell.id}/{f.name}: not a chunk of the plan"
+                    for f in sorted(cell_dir.glob("r*.parquet")) if f.stem not in known]
     return out
 
 
