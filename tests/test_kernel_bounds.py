@@ -46,3 +46,36 @@ def test_hull_chain_never_writes_past_its_output():
     out = big[: n + 1]
     convex_hull(pts, n, out)
     assert (big[n + 1:] == 0).all()
+
+
+# Values the config refuses, fed to the step kernels directly: before the fixes these aborted,
+# segfaulted or spun forever, so the run is contained in a subprocess with a timeout.
+_RAW_KERNELS = """
+import math, sys
+import numpy as np
+from swarmwall.config import load_config
+from swarmwall.controllers import get_controller
+from swarmwall.simulation import make_state
+from swarmwall.world.params import kernel_params
+from swarmwall.world.step import advance, sense
+cfg = load_config(None, ["world.robots_a=70", "world.robots_b=70", "world.grid_min=1"])
+p = kernel_params(cfg)._replace(**{sys.argv[1]: float(sys.argv[2])})
+state = make_state(cfg, 2)
+cid = get_controller("sm").id
+for _ in range(60):
+    state, metrics = advance(state, sense(state, p), p, cid)
+print("done")
+"""
+
+
+@pytest.mark.parametrize("field, value", [("arena", "inf"), ("arena", "1e300"), ("dt", "inf"),
+                                          ("crw_sigma", "1e30"), ("sigma_aoa", "inf"), ("speed", "inf")])
+def test_step_kernels_survive_values_the_config_refuses(field, value):
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    res = subprocess.run([sys.executable, "-c", _RAW_KERNELS, field, value], capture_output=True, text=True,
+                         timeout=300, env=env)
+    assert res.returncode == 0 and "done" in res.stdout, (field, value, res.returncode, res.stderr[-500:])
