@@ -106,7 +106,7 @@ def test_resume_on_a_bad_checkpoint_gives_one_line(tmp_path, good_checkpoint, ho
 
 
 def test_diverging_training_stops_without_writing_a_nan_policy(tmp_path, monkeypatch):
-    def nan_loss(net, target, batch):
+    def nan_loss(net, target, batch, target_folded=None):
         return train_mod.F.smooth_l1_loss(net(batch["obs"], batch["mask"])[:, 0] * float("nan"),
                                           batch["reward"])
 

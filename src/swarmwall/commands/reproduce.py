@@ -18,6 +18,8 @@ from rich.progress import (
 
 from swarmwall.commands.common import (
     ConfigOpt,
+    PolicyOpt,
+    PrecisionOpt,
     SetOpt,
     UserError,
     build_config,
@@ -179,7 +181,8 @@ def register(app: typer.Typer) -> None:
                                                        "(default 10)")] = None,
         chunk_reps: Annotated[int, typer.Option(help="replications per chunk (the unit of resume / Ray "
                                                 "tasks)")] = 25,
-        policy: Annotated[str | None, typer.Option(help="RL policy checkpoint (default: shipped)")] = None,
+        policy: PolicyOpt = None,
+        precision: PrecisionOpt = None,
         seed: Annotated[int | None, typer.Option(help="master seed")] = None,
         threads: Annotated[int | None, typer.Option(help="numba + torch threads, local executor "
                                                            "(default: all cores)")] = None,
@@ -195,7 +198,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Run the paper's grid (cases 1-5 x sm/rl x timer 0/3 s + crw) and swarm-size sweep into OUT,
         resumably; then draw the figures and write report.md / report.html."""
-        base = build_config(config, set_, run__seed=seed, controller__policy=policy)
+        base = build_config(config, set_, run__seed=seed, controller__policy=policy, controller__precision=precision)
         if quick:
             reps = QUICK_REPS if reps is None else reps
             steps = QUICK_STEPS if steps is None else steps

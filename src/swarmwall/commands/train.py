@@ -9,7 +9,15 @@ from typing import Annotated
 
 import typer
 
-from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, claim_output_dir, guarded
+from swarmwall.commands.common import (
+    ConfigOpt,
+    SetOpt,
+    UserError,
+    build_config,
+    claim_output_dir,
+    ensure_writable_dir,
+    guarded,
+)
 from swarmwall.config import ConfigError, validate
 
 MANIFEST_NAME = "manifest.json"
@@ -73,6 +81,11 @@ def register(app: typer.Typer) -> None:
         quiet: Annotated[bool, typer.Option("--quiet", help="log lines instead of a progress bar")] = False,
         force: Annotated[bool, typer.Option("--force", help="write into a non-empty directory that holds "
                                             "something else")] = False,
+        seeds: Annotated[str | None, typer.Option(help="train one run per seed in OUT/seed-N, e.g. 0-4 "
+                                                  "(rerun to continue interrupted seeds)")] = None,
+        executor: Annotated[str, typer.Option(help="with --seeds: local (one process per core) or ray")] = "local",
+        jobs: Annotated[int | None, typer.Option(help="with --seeds, local: seeds at a time (default: cores)")] = None,
+        address: Annotated[str | None, typer.Option(help="with --seeds, ray: cluster address")] = None,
         config: ConfigOpt = None,
         set_: SetOpt = None,
     ) -> None:
@@ -80,6 +93,9 @@ def register(app: typer.Typer) -> None:
         from swarmwall.rl import require_torch
 
         require_torch()
+        if seeds is not None:
+            _train_seeds(out, resume, seed, seeds, executor, jobs, address, steps, stop_after, timer, config, set_)
+            return
         from rich.console import Console
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -155,7 +171,7 @@ def register(app: typer.Typer) -> None:
             "learning_curve": res["curve"], "eval_curve": res["evals"],
             "eval_protocol": {"cases": cfg.rl.cases, "reps": list(range(cfg.rl.eval_reps)), "seed": cfg.run.seed,
                               "steps": cfg.rl.eval_steps, "timer_s": cfg.controller.timer_s,
-                              "policy": "load_policy default: greedy, folded, fp32",
+                              "policy": "greedy, the folded fp32 torch network (load_policy precision=\"fp32\")",
                               "metric": "mean over steps 1..T and reps"},
             "final_eval": {"rl": res.get("final_eval"), "sm": res["sm_eval"]},
             "check": res.get("check"),
@@ -167,6 +183,29 @@ def register(app: typer.Typer) -> None:
                       f"total, {rate:.1f} steps/s this session); run in {out}")
         if res["interrupted"]:
             raise typer.Exit(130)
+
+
+def _train_seeds(out, resume, seed, seeds, executor, jobs, address, steps, stop_after, timer, config, set_) -> None:
+    from swarmwall.rl.seeds import parse_seeds, seed_dir, train_seeds
+
+    if out is None or resume is not None or seed is not None:
+        raise UserError("--seeds trains OUT/seed-N for each seed: give --out DIR, not --resume or --seed")
+    if jobs is not None and jobs < 1:
+        raise UserError("--jobs must be >= 1")
+    args = [*(["--config", str(config)] if config is not None else []),
+            *(x for s in (set_ or []) for x in ("--set", s)),
+            *(["--timer", str(timer)] if timer is not None else [])]
+    chosen = parse_seeds(seeds)
+    build_config(config, set_, controller__timer_s=timer)  # bad config: one line now, not once per seed
+    ensure_writable_dir(out)
+    codes = train_seeds(out, chosen, args, steps=steps, stop_after=stop_after, executor=executor, jobs=jobs,
+                        address=address, log=typer.echo)
+    failed = [s for s, c in codes.items() if c not in (0, 130)]
+    for s, c in codes.items():
+        typer.echo(f"seed {s}: {'ok' if c == 0 else ('interrupted' if c == 130 else f'failed (exit {c})')}"
+                   f" -> {seed_dir(out, s)}")
+    if failed:
+        raise UserError(f"seed(s) {', '.join(map(str, failed))} failed; see their directories, rerun to continue")
 
 
 def _f(v: float, nd: int) -> str:
