@@ -17,7 +17,7 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 LAYERS: dict[str, int] = {
     # 0: the foundations, importing nothing of swarmwall above them
     "swarmwall": 0, "swarmwall.errors": 0, "swarmwall.io": 0, "swarmwall.runtime": 0, "swarmwall.rng": 0,
-    "swarmwall.config": 0, "swarmwall.spatial": 0,
+    "swarmwall.config": 0, "swarmwall.budget": 0, "swarmwall.spatial": 0,
     # 1: the parts of a world and what is measured on it
     "swarmwall.world": 1, "swarmwall.controllers": 1, "swarmwall.metrics": 1,
     # 2: the step composition (sense, decide, physics, metrics), the kernels' root

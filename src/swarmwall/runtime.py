@@ -49,6 +49,12 @@ def _clamp_numba(n: int) -> int:
     return max(1, min(int(n), _numba().config.NUMBA_NUM_THREADS))
 
 
+def _clamp_torch(n: int) -> int:
+    # torch starts every thread asked for (100,000 of them crash the process); more than the
+    # cores numba may use only oversubscribes them
+    return _clamp_numba(n)
+
+
 def set_threads(numba: int | None = None, torch: int | None = None) -> None:
     """Set the numba (clamped to ``NUMBA_NUM_THREADS``) and torch thread counts for good;
     None leaves a setting as it is."""
@@ -56,7 +62,7 @@ def set_threads(numba: int | None = None, torch: int | None = None) -> None:
         _numba().set_num_threads(_clamp_numba(numba))
     t = _torch()
     if torch is not None and t is not None:
-        t.set_num_threads(max(1, int(torch)))
+        t.set_num_threads(_clamp_torch(torch))
 
 
 @contextlib.contextmanager
@@ -67,7 +73,7 @@ def threads(numba: int | None = None, torch: int | None = None) -> Iterator[None
     nb_before = nb.get_num_threads()
     t_before = t.get_num_threads() if t is not None else None
     nb_want = nb_before if numba is None else _clamp_numba(numba)
-    t_want = t_before if torch is None or t is None else max(1, int(torch))
+    t_want = t_before if torch is None or t is None else _clamp_torch(torch)
     if nb_want != nb_before:
         nb.set_num_threads(nb_want)
     if t_want != t_before:

@@ -23,7 +23,7 @@ from swarmwall.commands.common import (
     SetOpt,
     UserError,
     build_config,
-    ensure_writable_dir,
+    claim_output_dir,
     guarded,
     option_list,
 )
@@ -42,6 +42,7 @@ from swarmwall.experiments.plan import (
 QUICK_REPS = 10
 QUICK_STEPS = 1000
 QUICK_SWEEP_STEP = 30
+MAX_THREADS = 4096
 
 
 class RichProgress(_runner.ChunkProgress):
@@ -87,6 +88,12 @@ class RichProgress(_runner.ChunkProgress):
         concurrency = max(1.0, self._busy / elapsed) if elapsed > 0 else 1.0
         eta_text = "ETA -:--:--" if eta is None else f"ETA {_hms(eta / concurrency)}"
         return {"extra": f"cells {done}/{len(self.cells_left)}  {part}", "eta": eta_text}
+
+    def rejected(self, items: list[str]) -> None:
+        self.bar.console.print(f"redoing {len(items)} stored chunk{'s' if len(items) > 1 else ''} that failed "
+                               "verification:", highlight=False)
+        for item in items:
+            self.bar.console.print(f"  {item}", highlight=False)
 
     def start(self, plan: Plan, done: list[Chunk], pending: list[Chunk]) -> None:
         self.cells_left = {c.id: 0 for c in plan.cells}
@@ -142,8 +149,10 @@ def _hms(seconds: float) -> str:
 def make_executor(executor: str, address: str | None, threads: int | None, cpus_per_task: int):
     from swarmwall.experiments.executors import LocalExecutor, RayExecutor, import_ray
 
-    if threads is not None and threads < 1:
-        raise UserError("--threads must be >= 1")
+    if threads is not None and not 1 <= threads <= MAX_THREADS:
+        raise UserError(f"--threads must be in 1..{MAX_THREADS}")
+    if not 1 <= cpus_per_task <= MAX_THREADS:
+        raise UserError(f"--cpus-per-task must be in 1..{MAX_THREADS}")
     if executor == "local":
         if address is not None:
             raise UserError("--address is for --executor ray")
@@ -210,7 +219,7 @@ def register(app: typer.Typer) -> None:
             n_reps=reps, steps=steps, sweep=sweep_sizes(sweep_step) if sweep_step else None,
             chunk_reps=chunk_reps)
         ex = make_executor(executor, address, threads, cpus_per_task)
-        ensure_writable_dir(out)
+        claim_output_dir(out, "reproduce", force)
         console = Console(stderr=True)
         runner = _runner.Runner(out, plan, force=force)
         t0 = time.perf_counter()
