@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from swarmwall.commands.common import guarded
+from swarmwall.commands.common import UserError, guarded
 
 
 def register(app: typer.Typer) -> None:
@@ -23,6 +23,11 @@ def register(app: typer.Typer) -> None:
         """Agent-steps per second of the SM controller (case 3, 100 x 60 robots) and per-step scaling;
         with --rl (default, when torch is installed) the RL rates under ``rl``."""
         from swarmwall.benchmark import run_benchmarks
+
+        if not 1 <= repeats <= 1000:
+            raise UserError("--repeats must be in 1..1000 (the median of that many timed runs)")
+        if not 0 <= train_steps <= 1_000_000:
+            raise UserError("--train-steps must be in 0..1000000")
 
         echo = None if json_out else typer.echo
         res = run_benchmarks(repeats=repeats, echo=echo)

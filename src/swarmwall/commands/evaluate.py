@@ -16,7 +16,7 @@ from swarmwall.commands.common import (
     SetOpt,
     UserError,
     build_config,
-    ensure_writable_dir,
+    claim_output_dir,
     guarded,
     option_list,
 )
@@ -73,6 +73,8 @@ def register(app: typer.Typer) -> None:
             help="multi-seed --policy DIR: layout cases (default 1,2,3,4,5)")] = None,
         rep_start: Annotated[int, typer.Option(help="first replication id (ids rep_start .. rep_start+reps-1)")] = 0,
         out: Annotated[Path | None, typer.Option("--out", "-o", help="also write evaluate.json / .csv here")] = None,
+        force: Annotated[bool, typer.Option("--force", help="write into a non-empty directory that holds "
+                                            "something else")] = False,
         config: ConfigOpt = None,
         set_: SetOpt = None,
     ) -> None:
@@ -96,8 +98,7 @@ def register(app: typer.Typer) -> None:
                            controller__precision=precision)
         if rep_start < 0:
             raise UserError("--rep-start must be >= 0")
-        if out is not None:
-            ensure_writable_dir(out)
+        from swarmwall import budget
         from swarmwall.experiments.seed_runs import seed_dirs
 
         runs = seed_dirs(Path(policy)) if policy is not None else {}
@@ -105,10 +106,18 @@ def register(app: typer.Typer) -> None:
             if case is not None:
                 raise UserError("a multi-seed --policy DIR is evaluated on --cases (default 1,2,3,4,5), not --case")
             chosen = option_list(cases, int, "cases") or (1, 2, 3, 4, 5)
+            budget.check("this evaluation (every seed and the SM)", budget.run_bytes(cfg, cfg.run.reps),
+                         (len(runs) + 1.0) * len(chosen) * cfg.run.reps * cfg.run.steps * cfg.n_robots)
+            if out is not None:
+                claim_output_dir(out, "evaluate", force)
             _evaluate_seeds(cfg, runs, chosen, np.arange(rep_start, rep_start + cfg.run.reps), out)
             return
         if cases is not None:
             raise UserError("--cases needs a multi-seed --policy DIR (seed-N subdirectories); use --case")
+        budget.check("this evaluation (RL and SM)", 2 * budget.run_bytes(cfg, cfg.run.reps),
+                     2.0 * cfg.run.reps * cfg.run.steps * cfg.n_robots)
+        if out is not None:
+            claim_output_dir(out, "evaluate", force)
         pol = load_policy(cfg.controller.policy, precision=cfg.controller.precision)
         console = Console(stderr=True)
         rolls = {}

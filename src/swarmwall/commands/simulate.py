@@ -11,6 +11,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from swarmwall import budget
 from swarmwall.commands.common import (
     ConfigOpt,
     PolicyOpt,
@@ -18,10 +19,10 @@ from swarmwall.commands.common import (
     SetOpt,
     UserError,
     build_config,
-    ensure_writable_dir,
+    claim_output_dir,
     guarded,
 )
-from swarmwall.config import Config
+from swarmwall.config import MAX_STEPS, Config
 from swarmwall.controllers import get_controller
 from swarmwall.experiments.store import metrics_table
 from swarmwall.io import git_commit, versions, write_json, write_npz, write_table
@@ -70,6 +71,8 @@ def register(app: typer.Typer) -> None:
         policy: PolicyOpt = None,
         save_positions: Annotated[bool, typer.Option("--save-positions", help="write positions.npz")] = False,
         save_every: Annotated[int, typer.Option(help="keep positions every K steps")] = 10,
+        force: Annotated[bool, typer.Option("--force", help="write into a non-empty directory that holds "
+                                            "something else")] = False,
         precision: PrecisionOpt = None,
         config: ConfigOpt = None,
         set_: SetOpt = None,
@@ -79,9 +82,11 @@ def register(app: typer.Typer) -> None:
                            controller__timer_s=timer, run__reps=reps, run__steps=steps, run__seed=seed,
                            controller__policy=policy, controller__precision=precision)
         get_controller(cfg.controller.name)
-        if save_every < 1:
-            raise UserError("--save-every must be >= 1")
-        ensure_writable_dir(out)
+        if not 1 <= save_every <= MAX_STEPS:
+            raise UserError(f"--save-every must be in 1..{MAX_STEPS}")
+        # positions are always kept for the snapshot (every save_every steps, plus the last)
+        budget.check_run(cfg, frames=cfg.run.steps // save_every + 2)
+        claim_output_dir(out, "simulate", force)
         console = Console(stderr=True)
         t0 = time.perf_counter()
         columns = (TextColumn("[bold]{task.description}"), BarColumn(),

@@ -14,7 +14,7 @@ from swarmwall.commands.common import (
     PolicyOpt,
     SetOpt,
     build_config,
-    ensure_writable_dir,
+    claim_output_dir,
     guarded,
     option_list,
 )
@@ -62,7 +62,7 @@ def register(app: typer.Typer) -> None:
                                       cases=option_list(cases, int, "cases"), n_reps=reps, steps=steps,
                                       chunk_reps=chunk_reps)
         ex = make_executor(executor, address, threads, cpus_per_task)
-        ensure_writable_dir(out)
+        claim_output_dir(out, "sweep", force)
         console = Console(stderr=True)
         runner = _runner.Runner(out, plan, force=force, command="sweep")
         t0 = time.perf_counter()

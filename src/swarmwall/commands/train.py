@@ -9,7 +9,15 @@ from typing import Annotated
 
 import typer
 
-from swarmwall.commands.common import ConfigOpt, SetOpt, UserError, build_config, ensure_writable_dir, guarded
+from swarmwall.commands.common import (
+    ConfigOpt,
+    SetOpt,
+    UserError,
+    build_config,
+    claim_output_dir,
+    ensure_writable_dir,
+    guarded,
+)
 
 
 def register(app: typer.Typer) -> None:
@@ -28,6 +36,8 @@ def register(app: typer.Typer) -> None:
         address: Annotated[str | None, typer.Option(help="--seeds, ray: cluster address (default: local)")] = None,
         timer: Annotated[float | None, typer.Option(help="walling timer, seconds")] = None,
         quiet: Annotated[bool, typer.Option("--quiet", help="log lines instead of a progress bar")] = False,
+        force: Annotated[bool, typer.Option("--force", help="write into a non-empty directory that holds "
+                                            "something else")] = False,
         config: ConfigOpt = None,
         set_: SetOpt = None,
     ) -> None:
@@ -45,16 +55,22 @@ def register(app: typer.Typer) -> None:
             if jobs is not None and jobs < 1:
                 raise UserError("--jobs must be >= 1")
             cfg = build_config(config, set_, rl__total_steps=steps, controller__timer_s=timer)
-            _train_seeds(cfg, seeds, out, executor, jobs, stop_after, address)
+            _train_seeds(cfg, seeds, out, executor, jobs, stop_after, address, force)
             return
-        _train_one(out, resume, steps, stop_after, seed, timer, quiet, config, set_)
+        _train_one(out, resume, steps, stop_after, seed, timer, quiet, force, config, set_)
 
 
-def _train_seeds(cfg, seeds: str, out: Path, executor: str, jobs, stop_after, address) -> None:
-    from swarmwall.experiments.seed_runs import LOG_NAME, parse_seeds, train_seeds
+def _train_seeds(cfg, seeds: str, out: Path, executor: str, jobs, stop_after, address, force: bool) -> None:
+    from swarmwall import budget
+    from swarmwall.experiments.seed_runs import LOG_NAME, parse_seeds, seed_dir, train_seeds
+    from swarmwall.rl.checkpoint import CHECKPOINT_NAME
 
     chosen = parse_seeds(seeds)
+    budget.check_training(cfg)
     ensure_writable_dir(out)
+    for s in chosen:  # a seed directory with a checkpoint is a run of its own, checked against the config
+        if not (seed_dir(out, s) / CHECKPOINT_NAME).is_file():
+            claim_output_dir(seed_dir(out, s), "train", force)
     typer.echo(f"training seeds {', '.join(map(str, chosen))} into {out}/seed-N ({executor}); progress in "
                f"{out}/seed-N/{LOG_NAME}", err=True)
 
@@ -69,11 +85,12 @@ def _train_seeds(cfg, seeds: str, out: Path, executor: str, jobs, stop_after, ad
         raise typer.Exit(130)
 
 
-def _train_one(out, resume, steps, stop_after, seed, timer, quiet, config, set_) -> None:
+def _train_one(out, resume, steps, stop_after, seed, timer, quiet, force, config, set_) -> None:
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-    from swarmwall.rl.checkpoint import CHECKPOINT_NAME
+    from swarmwall import budget
+    from swarmwall.rl.checkpoint import CHECKPOINT_NAME, CheckpointError
     from swarmwall.rl.run_dir import load_resume, train_run
 
     if resume is None and out is None:
@@ -88,7 +105,8 @@ def _train_one(out, resume, steps, stop_after, seed, timer, quiet, config, set_)
         cfg = build_config(config, set_, rl__total_steps=steps, run__seed=seed, controller__timer_s=timer)
         if (out / CHECKPOINT_NAME).exists():
             raise UserError(f"{out} already holds a training run; continue it with --resume {out}")
-    ensure_writable_dir(out)
+    budget.check_training(cfg)
+    claim_output_dir(out, "train", force or resume is not None)
     console = Console(stderr=True)
     start = int(ckpt["counters"]["step"]) if ckpt is not None else 0
     with Progress(TextColumn("[bold]train"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
@@ -103,8 +121,13 @@ def _train_one(out, resume, steps, stop_after, seed, timer, quiet, config, set_)
             if quiet and pr.step % 5000 == 0:  # a plain log line for runs under nohup
                 console.print(f"step {pr.step}/{cfg.rl.total_steps} {desc}", highlight=False)
 
-        m = train_run(cfg, out, resume=ckpt, stop_after=stop_after, on_progress=show,
-                      log=lambda s: console.print(s, highlight=False))
+        try:
+            m = train_run(cfg, out, resume=ckpt, stop_after=stop_after, on_progress=show,
+                          log=lambda s: console.print(s, highlight=False))
+        except CheckpointError as err:
+            if resume is None:
+                raise
+            raise CheckpointError(f"{resume / CHECKPOINT_NAME if resume.is_dir() else resume}: {err}") from None
     state = "finished" if m["finished"] else ("interrupted" if m["interrupted"] else "stopped")
     console.print(f"{state} at step {m['steps']}/{cfg.rl.total_steps} ({m['wall_time_s']:.0f} s of training in "
                   f"total, {m['session_steps_per_s']:.1f} steps/s this session); run in {out}")

@@ -27,7 +27,7 @@ import numpy as np
 import pyarrow as pa
 
 from swarmwall.config import Config, ConfigError
-from swarmwall.experiments.plan import Cell, ExperimentError, Plan
+from swarmwall.experiments.plan import Cell, ExperimentError, Plan, check_budget
 from swarmwall.experiments.results import cell_array
 from swarmwall.io import write_table
 from swarmwall.metrics.settling import settled_level
@@ -137,7 +137,7 @@ def build_param_sweep_plan(base: Config, param: str, values: tuple[Any, ...], *,
                 # the label fields follow the swept config (timer or swarm sizes may be the param)
                 cells.append(ParamCell("param", ctrl, case, float(cfg.controller.timer_s), cfg.world.robots_a,
                                        cfg.world.robots_b, n_reps, steps, base.run.seed, param, json.dumps(v)))
-    return Plan(base, tuple(cells), chunk_reps, snapshot_steps=())
+    return check_budget(Plan(base, tuple(cells), chunk_reps, snapshot_steps=()))
 
 
 def summarize(out: Path, plan: Plan) -> pa.Table:

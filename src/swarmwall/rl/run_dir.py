@@ -8,14 +8,13 @@ run writes: checkpoint.pt, policy.pt, learning_curve.csv/.png, eval.csv and mani
 from __future__ import annotations
 
 import io
-import json
 from collections.abc import Callable
 from pathlib import Path
 
-from swarmwall.config import Config, validate
-from swarmwall.errors import UserError
+from swarmwall.config import Config, ConfigError, validate
+from swarmwall.errors import CheckpointError, UserError
 from swarmwall.io import atomic_write_bytes, git_commit, versions, write_json
-from swarmwall.rl.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, load
+from swarmwall.rl.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, load, stored_config, stored_count
 from swarmwall.rl.train import TrainingProgress, train
 
 MANIFEST_NAME = "manifest.json"
@@ -65,13 +64,17 @@ def curve_figure(curve: list[dict], evals: list[dict], path: Path) -> None:
 def load_resume(run: Path, steps: int | None = None) -> tuple[Config, dict]:
     """The config (``steps``, if given, extends rl.total_steps) and checkpoint of the run in ``run``
     (a directory or its checkpoint file)."""
-    ckpt = load(run / CHECKPOINT_NAME if run.is_dir() else run, CHECKPOINT_FORMAT)
-    cfg = validate(json.loads(ckpt["config"]))
-    if steps is not None:
-        cfg = cfg.replace(**{"rl.total_steps": steps})
-    at = int(ckpt["counters"]["step"])
+    path = run / CHECKPOINT_NAME if run.is_dir() else run
+    ckpt = load(path, CHECKPOINT_FORMAT)
+    try:
+        cfg = validate(stored_config(ckpt, path))
+        if steps is not None:
+            cfg = cfg.replace(**{"rl.total_steps": steps})
+    except ConfigError as err:
+        raise CheckpointError(f"{path}: its stored config is not valid: {err}") from None
+    at = stored_count(ckpt, "step", path, section="counters")
     if at > cfg.rl.total_steps:
-        raise UserError(f"the checkpoint is at step {at}, past --steps {steps}")
+        raise UserError(f"the checkpoint is at step {at}, past --steps {cfg.rl.total_steps}")
     return cfg, ckpt
 
 

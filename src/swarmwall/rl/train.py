@@ -42,6 +42,7 @@ from torch.nn import functional as F
 from swarmwall import rng, runtime
 from swarmwall.config import Config
 from swarmwall.controllers.rl import N_ACTIONS
+from swarmwall.errors import CheckpointError, UserError
 from swarmwall.io import write_csv
 from swarmwall.rl.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, POLICY_FORMAT, POLICY_NAME, VERSION
 from swarmwall.rl.checkpoint import save as save_file
@@ -367,7 +368,34 @@ class TrainState:
             "hidden": rl.hidden, "heads": rl.heads, "dropout": rl.dropout, "steps": self.step,
         }
 
-    def unpack(self, ckpt: dict) -> None:
+    def unpack(self, ckpt: dict, cfg: Config) -> None:
+        """Restore a loaded checkpoint made with ``cfg``; ``CheckpointError`` (one line) when
+        anything is missing or does not fit ``cfg``: every array must have a fresh run's shape and
+        dtype, since the kernels trust them."""
+        fresh = self._arrays()
+        try:
+            self._unpack(ckpt)
+            for name, arr in self._arrays().items():
+                want = fresh[name]
+                if arr.shape != want.shape or arr.dtype != want.dtype:
+                    raise ValueError(f"{name} is {arr.dtype}{list(arr.shape)}, the config needs "
+                                     f"{want.dtype}{list(want.shape)}")
+            if (len(self.cases) != self.session.state.batch or not 0 <= self.ep_t < cfg.rl.episode_steps
+                    or not 0 <= self.step <= cfg.rl.total_steps):
+                raise ValueError("its counters do not match its config")
+            if not isinstance(self.curve, list) or not isinstance(self.evals, list):
+                raise ValueError("its learning curve is not a list")
+        except (KeyError, TypeError, ValueError, RuntimeError, AttributeError, IndexError) as err:
+            text = str(err).splitlines()[0][:120] if str(err) else ""
+            raise CheckpointError(f"damaged or foreign checkpoint ({type(err).__name__}: {text})") from None
+
+    def _arrays(self) -> dict[str, np.ndarray]:
+        out = {f"world.{f}": getattr(self.session.state, f) for f in _STATE_ARRAYS}
+        out.update({f"pending.{f}": getattr(self.open, f) for f in OpenTransitions.FIELDS})
+        out["ep_stats"] = self.stats.sums
+        return out
+
+    def _unpack(self, ckpt: dict) -> None:
         self.net.load_state_dict(ckpt["net"])
         self.target.load_state_dict(ckpt["target"])
         self.target_folded = None
@@ -402,9 +430,17 @@ def gradient_update(ts: TrainState, rl_cfg) -> float:
     loss = td_loss(ts.net, ts.target, batch, ts.target_folded)
     ts.opt.zero_grad(set_to_none=True)
     loss.backward()
-    torch.nn.utils.clip_grad_norm_(ts.net.parameters(), rl_cfg.grad_clip)
+    norm = torch.nn.utils.clip_grad_norm_(ts.net.parameters(), rl_cfg.grad_clip)
+    value = float(loss.detach())
+    if not (math.isfinite(value) and math.isfinite(float(norm))):
+        raise TrainingDiverged(f"training diverged at step {ts.step}: the TD loss or its gradient is not finite "
+                               f"(rl.lr = {rl_cfg.lr:g}); nothing after the last checkpoint was written")
     ts.opt.step()
-    return float(loss.detach())
+    return value
+
+
+class TrainingDiverged(UserError):
+    """Training produced a non-finite loss, gradient or weight; nothing more is written."""
 
 
 # --- the run ---------------------------------------------------------------------------------------
@@ -437,7 +473,11 @@ def policy_payload(cfg: Config, net: QNetwork, step: int) -> dict:
 
 
 def save_checkpoint(out: Path, cfg: Config, ts: TrainState, wall_s: float) -> None:
-    """The checkpoint, the current policy and both curves, each written atomically."""
+    """The checkpoint, the current policy and both curves, each written atomically; never of a
+    network whose weights are not finite."""
+    if not all(bool(torch.isfinite(t).all()) for t in ts.net.state_dict().values()):
+        raise TrainingDiverged(f"training diverged by step {ts.step}: the network's weights are not finite; "
+                               "nothing after the last checkpoint was written")
     save_file(out / CHECKPOINT_NAME, ts.pack(cfg, wall_s))
     save_file(out / POLICY_NAME, policy_payload(cfg, ts.net, ts.step))
     write_csv(out / CURVE_NAME, ts.curve)
@@ -455,7 +495,7 @@ def train(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | 
     with runtime.threads(torch=rl.torch_threads):
         ts = TrainState.fresh(cfg)
         if resume is not None:
-            ts.unpack(resume)
+            ts.unpack(resume, cfg)
         session = ts.session
         sm_eval = evaluate_controller(cfg, "sm", None) if rl.eval_every <= rl.total_steps else {}
         end = rl.total_steps if stop_after is None else min(rl.total_steps, ts.step + stop_after)
