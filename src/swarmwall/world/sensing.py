@@ -67,28 +67,38 @@ def sense_grid(pos, b, p):
 
 
 @njit(cache=True, error_model="numpy")
-def sense_robot(b, i, rep, seed, step, pos, heading, swarm, moving, p, g, best_d2, best_j,
-                nbr, dist, aoa, same, mov, valid):
-    """Readings of robot ``i`` of row ``b`` (writes ``[b, i]`` of the (B, N, K) outputs). ``g`` is
-    ``sense_grid``'s tuple; ``best_d2``/``best_j`` (K,) are scratch."""
+def select_robot(pos, b, i, swarm, p, g, best_d2, best_j):
+    """The K = len(best_d2) nearest robots j != i of row ``b`` within the UWB range, sorted by
+    (squared distance, index), into ``best_d2``/``best_j``; returns how many. ``g`` is
+    ``sense_grid``'s tuple."""
     n = pos.shape[1]
-    k = nbr.shape[2]
+    k = best_d2.shape[0]
     r2 = p.uwb_range * p.uwb_range
+    if g[7] > 0:
+        return grid.knn(pos, b, i, g, r2, swarm, -1, best_d2, best_j)
     xi = pos[b, i, 0]
     yi = pos[b, i, 1]
-    if g[7] > 0:
-        cnt = grid.knn(pos, b, i, g, r2, swarm, -1, best_d2, best_j)
-    else:
-        cnt = 0
-        for j in range(n):
-            if j == i:
-                continue
-            dx = pos[b, j, 0] - xi
-            dy = pos[b, j, 1] - yi
-            d2 = dx * dx + dy * dy
-            # in index order a tie never displaces a kept robot, so a strict test suffices here
-            if d2 < r2 and (cnt < k or d2 < best_d2[k - 1]):
-                cnt = grid.insert_topk(best_d2, best_j, cnt, k, d2, j)
+    cnt = 0
+    for j in range(n):
+        if j == i:
+            continue
+        dx = pos[b, j, 0] - xi
+        dy = pos[b, j, 1] - yi
+        d2 = dx * dx + dy * dy
+        # in index order a tie never displaces a kept robot, so a strict test suffices here
+        if d2 < r2 and (cnt < k or d2 < best_d2[k - 1]):
+            cnt = grid.insert_topk(best_d2, best_j, cnt, k, d2, j)
+    return cnt
+
+
+@njit(cache=True, error_model="numpy")
+def emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, best_d2, best_j, cnt,
+                  nbr, dist, aoa, same, mov, valid):
+    """Noisy readings of robot ``i`` of row ``b`` of its ``cnt`` chosen neighbours (``best_d2``/
+    ``best_j``, nearest first), after packet loss; writes ``[b, i]`` of the (B, N, K) outputs."""
+    k = nbr.shape[2]
+    xi = pos[b, i, 0]
+    yi = pos[b, i, 1]
     out = 0
     base = rng.key(seed, rep, step, i, rng.NOISE, 0)
     lbase = rng.key(seed, rep, step, i, rng.LOSS, 0)
@@ -119,6 +129,16 @@ def sense_robot(b, i, rep, seed, step, pos, heading, swarm, moving, p, g, best_d
         same[b, i, s] = 0
         mov[b, i, s] = 0
         valid[b, i, s] = 0
+
+
+@njit(cache=True, error_model="numpy")
+def sense_robot(b, i, rep, seed, step, pos, heading, swarm, moving, p, g, best_d2, best_j,
+                nbr, dist, aoa, same, mov, valid):
+    """Readings of robot ``i`` of row ``b`` (writes ``[b, i]`` of the (B, N, K) outputs). ``g`` is
+    ``sense_grid``'s tuple; ``best_d2``/``best_j`` (K,) are scratch."""
+    cnt = select_robot(pos, b, i, swarm, p, g, best_d2, best_j)
+    emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, best_d2, best_j, cnt,
+                  nbr, dist, aoa, same, mov, valid)
 
 
 @njit(cache=True, error_model="numpy")

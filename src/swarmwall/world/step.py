@@ -177,65 +177,80 @@ def _extras_serial(b, pos, swarm, p, extra):
     return knn_frac, clusters, contacts, swarm_gap(pos, b, swarm, g)
 
 
+@njit(cache=True, error_model="numpy")
+def advance_row(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm,
+                nbr, dist, aoa, same, mov, valid, actions, p, extra, metrics):
+    """Advance row ``b`` (replication ``rep``) one step in place from its readings; writes
+    ``metrics[b]`` (the extra metrics only when ``extra``)."""
+    n = heading.shape[1]
+    vel0 = vel[b].copy()
+    prev = pos[b].copy()
+    for i in range(n):
+        _decide_robot(cid, b, i, rep, seed, step, heading, vel, vel0, ctrl, timer, moving, still, actions,
+                      nbr, dist, aoa, same, mov, valid, p)
+    _physics_row(b, pos, heading, vel, p)
+    knn_frac, clusters, contacts, gap = _extras_serial(b, pos, swarm, p, extra)
+    _metrics_row(b, pos, prev, True, ctrl, swarm, p, extra, knn_frac, clusters, contacts, gap, metrics)
+
+
 @njit(parallel=True, cache=True, error_model="numpy")
 def advance_kernel(cid, reps, seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm,
                    nbr, dist, aoa, same, mov, valid, actions, p, extra, metrics):
     """Advance every row one step in place, one thread per row. ``actions`` (B, N) int8 is read by
     RL only; ``metrics`` (B, N_METRICS) receives the step's metrics (the extra ones only when
     ``extra``)."""
-    nb, n = heading.shape
-    for b in prange(nb):
-        rep = reps[b]
-        vel0 = vel[b].copy()
-        prev = pos[b].copy()
-        for i in range(n):
-            _decide_robot(cid, b, i, rep, seed, step, heading, vel, vel0, ctrl, timer, moving, still, actions,
-                          nbr, dist, aoa, same, mov, valid, p)
-        _physics_row(b, pos, heading, vel, p)
-        knn_frac, clusters, contacts, gap = _extras_serial(b, pos, swarm, p, extra)
-        _metrics_row(b, pos, prev, True, ctrl, swarm, p, extra, knn_frac, clusters, contacts, gap, metrics)
+    for b in prange(heading.shape[0]):
+        advance_row(cid, b, reps[b], seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm,
+                    nbr, dist, aoa, same, mov, valid, actions, p, extra, metrics)
+
+
+@njit(cache=True, error_model="numpy")
+def advance_kernel_wide(cid, reps, seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm,
+                        nbr, dist, aoa, same, mov, valid, actions, p, extra, metrics):
+    """``advance_kernel`` for few replications of many robots: rows in turn, each by
+    ``advance_row_wide``."""
+    for b in range(heading.shape[0]):
+        advance_row_wide(cid, b, reps[b], seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm,
+                         nbr, dist, aoa, same, mov, valid, actions, p, extra, metrics)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def advance_kernel_wide(cid, reps, seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm,
-                        nbr, dist, aoa, same, mov, valid, actions, p, extra, metrics):
-    """``advance_kernel`` for few replications of many robots: rows in turn, the per-robot parts
-    (decisions, neighbour scans of the metrics) in parallel, the rest serial. Every robot's decision
-    reads only the step's snapshot, every per-robot result has its own slot, and reductions are
-    taken in index order, so the result is bit-identical to ``advance_kernel``'s whatever the
-    thread count."""
-    nb, n = heading.shape
-    for b in range(nb):
-        rep = reps[b]
-        vel0 = vel[b].copy()
-        prev = pos[b].copy()
-        for i in prange(n):
-            _decide_robot(cid, b, i, rep, seed, step, heading, vel, vel0, ctrl, timer, moving, still, actions,
-                          nbr, dist, aoa, same, mov, valid, p)
-        _physics_row(b, pos, heading, vel, p)
-        knn_frac = np.zeros(n)
-        clusters = 0
-        contacts = 0
-        gap = 0.0
-        if extra:
-            g = metric_grid(pos, b, p)
-            links, nlinks, over, cont = pair_buffers(n)
-            c2 = p.cluster_dist * p.cluster_dist
-            k2 = (2.0 * p.radius + p.contact_tol) ** 2
-            dtf, dmin = gap_setup(pos, b, swarm, g)
-            bests = np.full(GAP_CHUNKS, np.inf)
-            # one parallel region for all scans (each robot, then the gap chunks): fewer barriers
-            for t in prange(n + GAP_CHUNKS):
-                if t < n:
-                    best_d2 = np.empty(p.knn)
-                    best_j = np.empty(p.knn, np.int64)
-                    knn_frac[t] = knn_same_robot(pos, b, t, swarm, g, best_d2, best_j)
-                    pair_scan_robot(pos, b, t, swarm, g, c2, k2, links, nlinks, over, cont)
-                elif dmin >= 0:
-                    bests[t - n] = gap_chunk(pos, b, swarm, g, dtf, dmin, t - n)
-            clusters, contacts = pair_finish(pos, b, swarm, g, c2, links, nlinks, over, cont)
-            gap = np.sqrt(bests.min())
-        _metrics_row(b, pos, prev, True, ctrl, swarm, p, extra, knn_frac, clusters, contacts, gap, metrics)
+def advance_row_wide(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm,
+                     nbr, dist, aoa, same, mov, valid, actions, p, extra, metrics):
+    """``advance_row`` with the per-robot parts (decisions, neighbour scans of the metrics) in
+    parallel, the rest serial. Every robot's decision reads only the step's snapshot, every
+    per-robot result has its own slot, and reductions are taken in index order, so the result is
+    bit-identical to ``advance_row``'s whatever the thread count."""
+    n = heading.shape[1]
+    vel0 = vel[b].copy()
+    prev = pos[b].copy()
+    for i in prange(n):
+        _decide_robot(cid, b, i, rep, seed, step, heading, vel, vel0, ctrl, timer, moving, still, actions,
+                      nbr, dist, aoa, same, mov, valid, p)
+    _physics_row(b, pos, heading, vel, p)
+    knn_frac = np.zeros(n)
+    clusters = 0
+    contacts = 0
+    gap = 0.0
+    if extra:
+        g = metric_grid(pos, b, p)
+        links, nlinks, over, cont = pair_buffers(n)
+        c2 = p.cluster_dist * p.cluster_dist
+        k2 = (2.0 * p.radius + p.contact_tol) ** 2
+        dtf, dmin = gap_setup(pos, b, swarm, g)
+        bests = np.full(GAP_CHUNKS, np.inf)
+        # one parallel region for all scans (each robot, then the gap chunks): fewer barriers
+        for t in prange(n + GAP_CHUNKS):
+            if t < n:
+                best_d2 = np.empty(p.knn)
+                best_j = np.empty(p.knn, np.int64)
+                knn_frac[t] = knn_same_robot(pos, b, t, swarm, g, best_d2, best_j)
+                pair_scan_robot(pos, b, t, swarm, g, c2, k2, links, nlinks, over, cont)
+            elif dmin >= 0:
+                bests[t - n] = gap_chunk(pos, b, swarm, g, dtf, dmin, t - n)
+        clusters, contacts = pair_finish(pos, b, swarm, g, c2, links, nlinks, over, cont)
+        gap = np.sqrt(bests.min())
+    _metrics_row(b, pos, prev, True, ctrl, swarm, p, extra, knn_frac, clusters, contacts, gap, metrics)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")

@@ -1,0 +1,175 @@
+"""Many steps in one kernel call, for controllers that need no policy.
+
+``rollout_kernel`` runs each replication row from its start step to the end of the block on one
+thread, with no barrier between steps and no Python in the loop; the metrics of every step go into a
+preallocated (B, T, M) array. Sensing picks the K nearest robots from Verlet candidate lists
+(``world.neighbours``), which give exactly the robots the per-step search gives, so a block equals
+``steps`` calls of ``step.sense`` + ``step.advance`` bit for bit (tests/test_rollout.py).
+``rollout_kernel_wide`` is the same for few rows of many robots, parallel over robots within a step.
+``run_block`` is the Python entry point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+from numba import njit, prange
+
+from swarmwall.controllers import RL_ID
+from swarmwall.world import neighbours
+from swarmwall.world.params import KernelParams
+from swarmwall.world.sensing import emit_readings, select_robot, sense_grid, sense_row
+from swarmwall.world.state import WorldState
+from swarmwall.world.step import N_METRICS, _launch, _wide, advance_row, advance_row_wide
+
+# Robots per parallel task in the wide kernels' sensing (amortises the scratch allocation).
+_CHUNK = 64
+
+
+@njit(cache=True, error_model="numpy")
+def _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, lists, best_d2, best_j,
+                  nbr, dist, aoa, same, mov, valid):
+    start, items, d2 = lists
+    cnt = neighbours.sort_robot(pos, b, i, start, items, d2, p.uwb_range * p.uwb_range, best_d2, best_j)
+    emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, best_d2, best_j, cnt,
+                  nbr, dist, aoa, same, mov, valid)
+
+
+@njit(cache=True)
+def _buffers(nb, n, k):
+    """The readings (as ``Readings``), zero RL actions (B, N) and the step's metrics (B, N_METRICS)."""
+    return (np.empty((nb, n, k), np.int32), np.empty((nb, n, k)), np.empty((nb, n, k)),
+            np.empty((nb, n, k), np.uint8), np.empty((nb, n, k), np.uint8), np.empty((nb, n, k), np.uint8),
+            np.zeros((nb, n), np.int8), np.zeros((nb, N_METRICS)))
+
+
+@njit(cache=True)
+def _record(b, s, pos, m, cols, metrics_out, save_every, pos_out):
+    """Step ``s`` (0-based in the block) of row ``b``: its metric columns ``cols`` into
+    ``metrics_out[b, s]``, and its positions into ``pos_out`` after every ``save_every`` steps."""
+    for c in range(cols.shape[0]):
+        metrics_out[b, s, c] = m[b, cols[c]]
+    if save_every > 0 and (s + 1) % save_every == 0:
+        f = (s + 1) // save_every - 1
+        for i in range(pos.shape[1]):
+            pos_out[b, f, i, 0] = pos[b, i, 0]
+            pos_out[b, f, i, 1] = pos[b, i, 1]
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer, moving, still, swarm, p,
+                   extra, lists, cols, metrics_out, save_every, pos_out):
+    """Advance every row ``steps`` steps in place (steps ``step0`` .. ``step0 + steps - 1``), one
+    thread per row to the end of the block.
+
+    Arrays as in ``WorldState``; ``cols`` (M,) int64 kernel metric columns to keep (see
+    ``step.metric_columns``); ``metrics_out`` (B, steps, M) float64 receives step s's metrics at
+    ``[:, s]``; ``pos_out`` (B, steps // save_every, N, 2) float32 the positions after every
+    ``save_every`` steps (``save_every`` 0: none, ``pos_out`` may then be empty). ``lists`` False
+    senses with the per-step search instead of candidate lists (same results; for benchmarks)."""
+    nb, n = heading.shape
+    k = p.k
+    nbr, dist, aoa, same, mov, valid, actions, m = _buffers(nb, n, k)
+    for b in prange(nb):
+        rep = reps[b]
+        best_d2 = np.empty(k)
+        best_j = np.empty(k, np.int64)
+        ref = np.empty((n, 2))
+        nl = neighbours.build(pos, b, p, neighbours.SKIN, ref)
+        for s in range(steps):
+            t = step0 + s
+            if lists:
+                if neighbours.needs_rebuild(pos, b, ref, neighbours.SKIN):
+                    nl = neighbours.build(pos, b, p, neighbours.SKIN, ref)
+                for i in range(n):
+                    _sense_listed(b, i, rep, seed, t, pos, heading, swarm, moving, p, nl, best_d2, best_j,
+                                  nbr, dist, aoa, same, mov, valid)
+            else:
+                sense_row(b, rep, seed, t, pos, heading, swarm, moving, p, nbr, dist, aoa, same, mov, valid)
+            advance_row(cid, b, rep, seed, t, pos, heading, vel, ctrl, timer, moving, still, swarm,
+                        nbr, dist, aoa, same, mov, valid, actions, p, extra, m)
+            _record(b, s, pos, m, cols, metrics_out, save_every, pos_out)
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def _sense_row_wide(b, rep, seed, step, pos, heading, swarm, moving, p, lists, nl,
+                    nbr, dist, aoa, same, mov, valid):
+    """Readings of every robot of row ``b``, robots in parallel (chunks of ``_CHUNK``)."""
+    n = pos.shape[1]
+    k = p.k
+    g = sense_grid(pos, b, p)
+    for c in prange((n + _CHUNK - 1) // _CHUNK):
+        best_d2 = np.empty(k)
+        best_j = np.empty(k, np.int64)
+        for i in range(c * _CHUNK, min(n, (c + 1) * _CHUNK)):
+            if lists:
+                _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, nl, best_d2, best_j,
+                              nbr, dist, aoa, same, mov, valid)
+            else:
+                cnt = select_robot(pos, b, i, swarm, p, g, best_d2, best_j)
+                emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, best_d2, best_j, cnt,
+                              nbr, dist, aoa, same, mov, valid)
+
+
+@njit(cache=True, error_model="numpy")
+def rollout_kernel_wide(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer, moving, still, swarm,
+                        p, extra, lists, cols, metrics_out, save_every, pos_out):
+    """``rollout_kernel`` for few rows of many robots: rows in turn, each step's per-robot parts in
+    parallel (``step.advance_row_wide``), with the same results."""
+    nb, n = heading.shape
+    k = p.k
+    nbr, dist, aoa, same, mov, valid, actions, m = _buffers(nb, n, k)
+    ref = np.empty((n, 2))
+    for b in range(nb):
+        rep = reps[b]
+        nl = neighbours.build_wide(pos, b, p, neighbours.SKIN, ref)
+        for s in range(steps):
+            t = step0 + s
+            if lists and neighbours.needs_rebuild(pos, b, ref, neighbours.SKIN):
+                nl = neighbours.build_wide(pos, b, p, neighbours.SKIN, ref)
+            _sense_row_wide(b, rep, seed, t, pos, heading, swarm, moving, p, lists, nl,
+                            nbr, dist, aoa, same, mov, valid)
+            advance_row_wide(cid, b, rep, seed, t, pos, heading, vel, ctrl, timer, moving, still, swarm,
+                             nbr, dist, aoa, same, mov, valid, actions, p, extra, m)
+            _record(b, s, pos, m, cols, metrics_out, save_every, pos_out)
+
+
+def run_block(state: WorldState, p: KernelParams, controller_id: int, steps: int,
+              metrics_out: np.ndarray | None = None, cols: np.ndarray | None = None, extra: bool = True,
+              save_every: int = 0, positions_out: np.ndarray | None = None,
+              lists: bool = True) -> WorldState:
+    """The state ``steps`` steps after ``state`` (left unchanged), for a controller without a policy.
+
+    ``cols`` (M,) int: the kernel metric columns to keep (``[j for _, j in step.metric_columns(name)]``;
+    default all ``N_METRICS``); ``metrics_out`` (B, steps, M) float64, if given, receives at ``[:, s]``
+    the metrics of the block's step s (what ``step.advance`` returns for it); ``positions_out``
+    (B, steps // save_every, N, 2) float32, if given with ``save_every`` > 0, the positions after
+    every ``save_every`` steps of the block. ``extra=False`` leaves the extra metrics 0.
+    Equal bit for bit to ``steps`` calls of ``advance(s, sense(s, p), p, controller_id, extra=extra)``.
+    """
+    if controller_id == RL_ID:
+        raise ValueError("run_block runs controllers without a policy; step RL with sense/advance")
+    if steps < 0:
+        raise ValueError(f"steps must be >= 0, got {steps}")
+    nb, n = state.batch, state.n_robots
+    cols = np.arange(N_METRICS, dtype=np.int64) if cols is None else np.ascontiguousarray(cols, np.int64)
+    want = (nb, steps, cols.shape[0])
+    out = metrics_out if metrics_out is not None and metrics_out.flags.c_contiguous else np.empty(want)
+    if out.shape != want or out.dtype != np.float64:
+        raise ValueError(f"metrics_out must be float64 of shape {want}, got {out.dtype} {out.shape}")
+    frames = steps // save_every if save_every > 0 else 0
+    pos_out = positions_out if positions_out is not None else np.empty((nb, frames, n, 2), np.float32)
+    if save_every > 0 and (pos_out.shape != (nb, frames, n, 2) or pos_out.dtype != np.float32
+                           or not pos_out.flags.c_contiguous):
+        raise ValueError(f"positions_out must be C-contiguous float32 of shape {(nb, frames, n, 2)}")
+    nxt = state.copy()
+    if steps > 0:
+        wide = _wide(state, p)
+        _launch(rollout_kernel_wide if wide else rollout_kernel, wide, nb,
+                np.int64(controller_id), nxt.reps, np.int64(state.seed), np.int64(state.step), np.int64(steps),
+                nxt.pos, nxt.heading, nxt.vel, nxt.ctrl, nxt.timer, nxt.moving, nxt.still, nxt.swarm, p,
+                bool(extra), bool(lists), cols, out, np.int64(save_every), pos_out)
+    if metrics_out is not None and out is not metrics_out:
+        metrics_out[...] = out
+    return replace(nxt, step=state.step + steps)
