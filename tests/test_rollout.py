@@ -13,7 +13,7 @@ from helpers import noiseless_params
 from swarmwall.config import load_config
 from swarmwall.controllers import get_controller
 from swarmwall.simulation import make_state
-from swarmwall.world import neighbours
+from swarmwall.spatial import neighbours
 from swarmwall.world import step as step_module
 from swarmwall.world.params import kernel_params
 from swarmwall.world.rollout import run_block

@@ -3,7 +3,7 @@
 ``rollout_kernel`` runs each replication row from its start step to the end of the block on one
 thread, with no barrier between steps and no Python in the loop; the metrics of every step go into a
 preallocated (B, T, M) array. Sensing picks the K nearest robots from Verlet candidate lists
-(``world.neighbours``), which give exactly the robots the per-step search gives, so a block equals
+(``spatial.neighbours``), which give exactly the robots the per-step search gives, so a block equals
 ``steps`` calls of ``step.sense`` + ``step.advance`` bit for bit (tests/test_rollout.py).
 ``rollout_kernel_wide`` is the same for few rows of many robots, parallel over robots within a step.
 ``run_block`` is the Python entry point.
@@ -17,7 +17,7 @@ import numpy as np
 from numba import njit, prange
 
 from swarmwall.controllers import RL_ID
-from swarmwall.world import neighbours
+from swarmwall.spatial import neighbours
 from swarmwall.world.params import KernelParams
 from swarmwall.world.sensing import emit_readings, select_robot, sense_grid, sense_row
 from swarmwall.world.state import WorldState

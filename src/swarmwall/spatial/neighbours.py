@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from swarmwall.world import grid
+from swarmwall.spatial import cell_list
 
 # Extra reach of a list beyond the UWB range, m. Numerical only (the choice of neighbours is exact
 # whatever it is): wider lists are rebuilt less often but hold more candidates to re-sort.
@@ -105,7 +105,7 @@ def _scan_block(pos, b, i, g, rc2, items, out):
 @njit(cache=True)
 def _list_grid(pos, b, rc2):
     # cells at least as wide as the list's reach, so the 3 x 3 block around a robot holds its list
-    return grid.make(pos, b, np.sqrt(rc2) * (1.0 + _SLACK))
+    return cell_list.make(pos, b, np.sqrt(rc2) * (1.0 + _SLACK))
 
 
 @njit(cache=True)
@@ -166,7 +166,7 @@ def build_wide(pos, b, p, skin, ref):
 def sort_robot(pos, b, i, start, items, d2, r2, best_d2, best_j):
     """Re-sort robot ``i``'s candidates by (squared distance, index) at the current positions and
     copy the first K = len(best_d2) of them closer than sqrt(r2) into ``best_d2``/``best_j``;
-    returns how many (what ``grid.knn`` returns for the same positions)."""
+    returns how many (what ``cell_list.knn`` returns for the same positions)."""
     xi = pos[b, i, 0]
     yi = pos[b, i, 1]
     lo = start[i]
