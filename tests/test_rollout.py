@@ -17,6 +17,7 @@ from swarmwall.spatial import neighbours
 from swarmwall.world import step as step_module
 from swarmwall.world.params import kernel_params
 from swarmwall.world.rollout import run_block
+from swarmwall.world.state import Readings
 from swarmwall.world.step import N_METRICS, advance, metric_columns, sense
 
 FIELDS = ("pos", "heading", "vel", "ctrl", "timer", "moving", "still")
@@ -58,8 +59,13 @@ def test_block_equals_step_by_step(controller, case, sets, extra):
     cols = np.array([j for _, j in metric_columns(controller)])
     out = np.full((3, 36, len(cols)), np.nan)
     saved = np.zeros((3, 36 // 5, start.n_robots, 2), np.float32)
-    got = run_block(start, p, cid, 36, out, cols, extra=extra, save_every=5, positions_out=saved)
+    readings = Readings.empty(3, start.n_robots, p.k)
+    got = run_block(start, p, cid, 36, out, cols, extra=extra, save_every=5, positions_out=saved,
+                    readings_out=readings)
     _assert_same_state(got, want)
+    final = sense(want, p)
+    for f in ("nbr", "dist", "aoa", "same", "moving", "valid"):
+        np.testing.assert_array_equal(getattr(readings, f), getattr(final, f), err_msg=f)
     np.testing.assert_array_equal(out, metrics[:, :, cols])
     np.testing.assert_array_equal(saved, frames[:, 4::5])
     assert start.step == 0 and not np.array_equal(start.pos, got.pos)  # the input is left unchanged

@@ -23,6 +23,7 @@ from swarmwall.controllers import get_controller
 from swarmwall.errors import SwarmwallError
 from swarmwall.world.layouts import initial_state
 from swarmwall.world.params import kernel_params
+from swarmwall.world.rollout import run_block
 from swarmwall.world.state import Readings, WorldState
 from swarmwall.world.step import advance, metric_columns, sense, state_metrics
 
@@ -188,11 +189,21 @@ class Session:
     def _advance_many(self, n: int, out: np.ndarray) -> None:
         """Take ``n`` steps without actions, their metrics into ``out`` (B, n, M).
 
-        The one place a whole-rollout kernel plugs in (for controllers without a policy): it must
-        leave ``state``, ``readings`` and the last metric row as ``n`` calls of :meth:`step` would.
+        The one place a whole-rollout kernel plugs in: for controllers without a policy, one call of
+        ``world.rollout.run_block`` (all ``n`` steps in one kernel call, bit-identical to stepping);
+        it leaves ``state``, ``readings`` and the last metric row as ``n`` calls of :meth:`step` would.
         """
-        for j in range(n):
-            out[:, j] = self._advance(None)
+        if self.spec.needs_policy:
+            for j in range(n):
+                out[:, j] = self._advance(None)
+            return
+        t0 = time.perf_counter()
+        readings = Readings.empty(self.batch, self.state.n_robots, self.params.k)
+        self.state = run_block(self.state, self.params, self.spec.id, n, out, self._cols, extra=self.extra,
+                               readings_out=readings)
+        self.readings = readings
+        self.seconds["advance"] += time.perf_counter() - t0
+        self._row = out[:, -1].copy()
 
     def run(self, steps: int | None = None, save_every: int = 0,
             progress: Callable[[int], None] | None = None) -> Rollout:
@@ -209,7 +220,8 @@ class Session:
         frames: list[int] = []
         saved: list[np.ndarray] = []
         tick = max(1, steps // 200)
-        marks = {steps} | set(range(tick, steps + 1, tick))
+        # without a progress callback nothing needs the steps in between: one block when possible
+        marks = {steps} | (set(range(tick, steps + 1, tick)) if progress is not None else set())
         if save_every > 0:
             marks |= set(range(save_every, steps + 1, save_every))
             frames.append(0)

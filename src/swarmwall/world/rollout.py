@@ -20,7 +20,7 @@ from swarmwall.controllers import RL_ID
 from swarmwall.spatial import neighbours
 from swarmwall.world.params import KernelParams
 from swarmwall.world.sensing import emit_readings, select_robot, sense_grid, sense_row
-from swarmwall.world.state import WorldState
+from swarmwall.world.state import Readings, WorldState
 from swarmwall.world.step import N_METRICS, _launch, _wide, advance_row, advance_row_wide
 
 # Robots per parallel task in the wide kernels' sensing (amortises the scratch allocation).
@@ -37,11 +37,9 @@ def _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, lists, 
 
 
 @njit(cache=True)
-def _buffers(nb, n, k):
-    """The readings (as ``Readings``), zero RL actions (B, N) and the step's metrics (B, N_METRICS)."""
-    return (np.empty((nb, n, k), np.int32), np.empty((nb, n, k)), np.empty((nb, n, k)),
-            np.empty((nb, n, k), np.uint8), np.empty((nb, n, k), np.uint8), np.empty((nb, n, k), np.uint8),
-            np.zeros((nb, n), np.int8), np.zeros((nb, N_METRICS)))
+def _buffers(nb, n):
+    """Zero RL actions (B, N) and the step's metrics (B, N_METRICS)."""
+    return np.zeros((nb, n), np.int8), np.zeros((nb, N_METRICS))
 
 
 @njit(cache=True)
@@ -59,25 +57,27 @@ def _record(b, s, pos, m, cols, metrics_out, save_every, pos_out):
 
 @njit(parallel=True, cache=True, error_model="numpy")
 def rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer, moving, still, swarm, p,
-                   extra, lists, cols, metrics_out, save_every, pos_out):
+                   extra, lists, cols, metrics_out, save_every, pos_out, nbr, dist, aoa, same, mov, valid):
     """Advance every row ``steps`` steps in place (steps ``step0`` .. ``step0 + steps - 1``), one
     thread per row to the end of the block.
 
     Arrays as in ``WorldState``; ``cols`` (M,) int64 kernel metric columns to keep (see
     ``step.metric_columns``); ``metrics_out`` (B, steps, M) float64 receives step s's metrics at
     ``[:, s]``; ``pos_out`` (B, steps // save_every, N, 2) float32 the positions after every
-    ``save_every`` steps (``save_every`` 0: none, ``pos_out`` may then be empty). ``lists`` False
-    senses with the per-step search instead of candidate lists (same results; for benchmarks)."""
+    ``save_every`` steps (``save_every`` 0: none, ``pos_out`` may then be empty). The readings
+    (B, N, K) arrays (as ``Readings``) are scratch, and hold the readings of the final state on
+    return (what ``step.sense`` gives for it). ``lists`` False senses with the per-step search
+    instead of candidate lists (same results; for benchmarks)."""
     nb, n = heading.shape
     k = p.k
-    nbr, dist, aoa, same, mov, valid, actions, m = _buffers(nb, n, k)
+    actions, m = _buffers(nb, n)
     for b in prange(nb):
         rep = reps[b]
         best_d2 = np.empty(k)
         best_j = np.empty(k, np.int64)
         ref = np.empty((n, 2))
         nl = neighbours.build(pos, b, p, neighbours.SKIN, ref)
-        for s in range(steps):
+        for s in range(steps + 1):
             t = step0 + s
             if lists:
                 if neighbours.needs_rebuild(pos, b, ref, neighbours.SKIN):
@@ -87,6 +87,8 @@ def rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer
                                   nbr, dist, aoa, same, mov, valid)
             else:
                 sense_row(b, rep, seed, t, pos, heading, swarm, moving, p, nbr, dist, aoa, same, mov, valid)
+            if s == steps:
+                break  # the final state's readings stay in the buffers
             advance_row(cid, b, rep, seed, t, pos, heading, vel, ctrl, timer, moving, still, swarm,
                         nbr, dist, aoa, same, mov, valid, actions, p, extra, m)
             _record(b, s, pos, m, cols, metrics_out, save_every, pos_out)
@@ -114,22 +116,24 @@ def _sense_row_wide(b, rep, seed, step, pos, heading, swarm, moving, p, lists, n
 
 @njit(cache=True, error_model="numpy")
 def rollout_kernel_wide(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer, moving, still, swarm,
-                        p, extra, lists, cols, metrics_out, save_every, pos_out):
+                        p, extra, lists, cols, metrics_out, save_every, pos_out, nbr, dist, aoa, same, mov, valid):
     """``rollout_kernel`` for few rows of many robots: rows in turn, each step's per-robot parts in
     parallel (``step.advance_row_wide``), with the same results."""
     nb, n = heading.shape
     k = p.k
-    nbr, dist, aoa, same, mov, valid, actions, m = _buffers(nb, n, k)
+    actions, m = _buffers(nb, n)
     ref = np.empty((n, 2))
     for b in range(nb):
         rep = reps[b]
         nl = neighbours.build_wide(pos, b, p, neighbours.SKIN, ref)
-        for s in range(steps):
+        for s in range(steps + 1):
             t = step0 + s
             if lists and neighbours.needs_rebuild(pos, b, ref, neighbours.SKIN):
                 nl = neighbours.build_wide(pos, b, p, neighbours.SKIN, ref)
             _sense_row_wide(b, rep, seed, t, pos, heading, swarm, moving, p, lists, nl,
                             nbr, dist, aoa, same, mov, valid)
+            if s == steps:
+                break
             advance_row_wide(cid, b, rep, seed, t, pos, heading, vel, ctrl, timer, moving, still, swarm,
                              nbr, dist, aoa, same, mov, valid, actions, p, extra, m)
             _record(b, s, pos, m, cols, metrics_out, save_every, pos_out)
@@ -137,7 +141,7 @@ def rollout_kernel_wide(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, 
 
 def run_block(state: WorldState, p: KernelParams, controller_id: int, steps: int,
               metrics_out: np.ndarray | None = None, cols: np.ndarray | None = None, extra: bool = True,
-              save_every: int = 0, positions_out: np.ndarray | None = None,
+              save_every: int = 0, positions_out: np.ndarray | None = None, readings_out: Readings | None = None,
               lists: bool = True) -> WorldState:
     """The state ``steps`` steps after ``state`` (left unchanged), for a controller without a policy.
 
@@ -145,7 +149,9 @@ def run_block(state: WorldState, p: KernelParams, controller_id: int, steps: int
     default all ``N_METRICS``); ``metrics_out`` (B, steps, M) float64, if given, receives at ``[:, s]``
     the metrics of the block's step s (what ``step.advance`` returns for it); ``positions_out``
     (B, steps // save_every, N, 2) float32, if given with ``save_every`` > 0, the positions after
-    every ``save_every`` steps of the block. ``extra=False`` leaves the extra metrics 0.
+    every ``save_every`` steps of the block; ``readings_out`` (``Readings`` of the batch's shape), if
+    given, the readings of the returned state (``sense`` of it). ``extra=False`` leaves the extra
+    metrics 0.
     Equal bit for bit to ``steps`` calls of ``advance(s, sense(s, p), p, controller_id, extra=extra)``.
     """
     if controller_id == RL_ID:
@@ -163,13 +169,16 @@ def run_block(state: WorldState, p: KernelParams, controller_id: int, steps: int
     if save_every > 0 and (pos_out.shape != (nb, frames, n, 2) or pos_out.dtype != np.float32
                            or not pos_out.flags.c_contiguous):
         raise ValueError(f"positions_out must be C-contiguous float32 of shape {(nb, frames, n, 2)}")
+    r = Readings.empty(nb, n, p.k) if readings_out is None else readings_out
+    if r.nbr.shape != (nb, n, p.k):
+        raise ValueError(f"readings_out must have shape {(nb, n, p.k)}, got {r.nbr.shape}")
     nxt = state.copy()
-    if steps > 0:
-        wide = _wide(state, p)
-        _launch(rollout_kernel_wide if wide else rollout_kernel, wide, nb,
-                np.int64(controller_id), nxt.reps, np.int64(state.seed), np.int64(state.step), np.int64(steps),
-                nxt.pos, nxt.heading, nxt.vel, nxt.ctrl, nxt.timer, nxt.moving, nxt.still, nxt.swarm, p,
-                bool(extra), bool(lists), cols, out, np.int64(save_every), pos_out)
+    wide = _wide(state, p)
+    _launch(rollout_kernel_wide if wide else rollout_kernel, wide, nb,
+            np.int64(controller_id), nxt.reps, np.int64(state.seed), np.int64(state.step), np.int64(steps),
+            nxt.pos, nxt.heading, nxt.vel, nxt.ctrl, nxt.timer, nxt.moving, nxt.still, nxt.swarm, p,
+            bool(extra), bool(lists), cols, out, np.int64(save_every), pos_out,
+            r.nbr, r.dist, r.aoa, r.same, r.moving, r.valid)
     if metrics_out is not None and out is not metrics_out:
         metrics_out[...] = out
     return replace(nxt, step=state.step + steps)
