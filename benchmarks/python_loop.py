@@ -8,7 +8,7 @@ metrics (``metrics.hull``) so that its trajectories are the kernels' bit for bit
 (tests/test_python_loop.py); everything else is Python floats and lists.
 
 ``python benchmarks/python_loop.py`` times it against ``world.rollout.run_block`` on the same
-replications (``swarmwall bench`` reports the same ratio).
+replications (``benchmarks/bench_core.py`` reports the same ratio after the other figures).
 """
 
 from __future__ import annotations

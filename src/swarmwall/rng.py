@@ -46,7 +46,7 @@ def _absorb(h, x):
     return _mix(h + _GOLDEN + np.uint64(x))
 
 
-@njit(cache=True)
+@njit(inline="always", cache=True)
 def key(seed, rep, step, robot, purpose, sub):
     """The 64-bit hash of a full key. Fields are non-negative integers (< 2**63)."""
     h = _mix(np.uint64(seed) + _GOLDEN)
@@ -80,7 +80,7 @@ _C = (-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e00,
 _D = (7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e00, 3.754408661907416e00)
 
 
-@njit(cache=True)
+@njit(inline="always", cache=True)
 def to_normal(h):
     """Standard normal from one hash, by inverting the normal CDF."""
     p = to_unit(h)
@@ -103,6 +103,6 @@ def uniform(seed, rep, step, robot, purpose, sub):
     return to_unit(key(seed, rep, step, robot, purpose, sub))
 
 
-@njit(cache=True)
+@njit(inline="always", cache=True)
 def normal(seed, rep, step, robot, purpose, sub):
     return to_normal(key(seed, rep, step, robot, purpose, sub))

@@ -21,7 +21,7 @@ def crw_heading(seed, rep, step, i, heading, sigma):
     return heading + sigma * rng.normal(seed, rep, step, i, rng.CRW, 0)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def collision_heading(b, i, heading, dist, aoa, valid, r_avoid):
     """Collision avoidance: if the nearest sensed robot is closer than ``r_avoid`` and in front
     (|bearing| < 90 degrees), the heading facing directly away from it; otherwise NaN."""
@@ -39,7 +39,7 @@ def collision_heading(b, i, heading, dist, aoa, valid, r_avoid):
     return np.nan
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def away_heading(b, i, heading, dist, aoa, same, valid, which, within):
     """Heading directly away from the sum of unit vectors towards the sensed robots of kind
     ``which`` (SAME / OTHER) closer than ``within``; NaN when there are none (or they cancel)."""
@@ -60,7 +60,7 @@ def away_heading(b, i, heading, dist, aoa, same, valid, which, within):
     return np.arctan2(-sy, -sx)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def any_within(b, i, dist, same, valid, which, within, need_moving, mov):
     """True if a sensed robot of kind ``which`` is closer than ``within`` (and, when
     ``need_moving``, broadcasts the moving bit)."""

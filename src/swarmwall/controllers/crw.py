@@ -11,7 +11,7 @@ MOVING = 0
 STATES = ("moving",)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def decide(b, i, rep, seed, step, heading, dist, aoa, valid, p):
     """Returns (state, heading, speed) of robot ``i`` of row ``b``."""
     h = collision_heading(b, i, heading, dist, aoa, valid, p.r_avoid)

@@ -26,7 +26,7 @@ AVOIDING = 2
 STATES = ("moving", "walling", "avoiding")
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def decide(b, i, rep, seed, step, heading, state, timer, dist, aoa, same, mov, valid, p):
     """Returns (state, timer, heading, speed) of robot ``i`` of row ``b`` after this step's
     transitions."""

@@ -162,7 +162,7 @@ def build_wide(pos, b, p, skin, ref):
     return start, items, np.empty(start[n])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def sort_robot(pos, b, i, start, items, d2, r2, best_d2, best_j):
     """Re-sort robot ``i``'s candidates by (squared distance, index) at the current positions and
     copy the first K = len(best_d2) of them closer than sqrt(r2) into ``best_d2``/``best_j``;

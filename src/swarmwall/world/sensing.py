@@ -91,7 +91,7 @@ def select_robot(pos, b, i, swarm, p, g, best_d2, best_j):
     return cnt
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, best_d2, best_j, cnt,
                   nbr, dist, aoa, same, mov, valid):
     """Noisy readings of robot ``i`` of row ``b`` of its ``cnt`` chosen neighbours (``best_d2``/

@@ -86,7 +86,7 @@ def _hull_row(b, pos, swarm, arena_area, metrics, scratch):
     metrics[b, 2] = mx
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def _decide_robot(cid, b, i, rep, seed, step, heading, vel, vel0, ctrl, timer, moving, still, actions,
                   nbr, dist, aoa, same, mov, valid, p):
     """Robot ``i`` of row ``b`` decides from its readings and sets its state, heading and velocity.
