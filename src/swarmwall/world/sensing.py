@@ -101,7 +101,7 @@ def emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, best_d2
     yi = pos[b, i, 1]
     out = 0
     base = rng.key(seed, rep, step, i, rng.NOISE, 0)
-    lbase = rng.key(seed, rep, step, i, rng.LOSS, 0)
+    lbase = rng.key(seed, rep, step, i, rng.LOSS, 0) if p.p_loss > 0.0 else np.uint64(0)
     for s in range(cnt):
         j = best_j[s]
         if p.p_loss > 0.0 and rng.to_unit(rng.derive(lbase, j)) < p.p_loss:
