@@ -9,6 +9,7 @@ stated in docs/robustness.md.
 
 from __future__ import annotations
 
+import argparse
 import subprocess
 import sys
 from pathlib import Path
@@ -16,7 +17,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from swarmwall.experiments.sweep import sweep_figure
+from swarmwall.experiments.param_sweep import param_sweep_figure
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEPS = {
@@ -41,7 +42,9 @@ def sweep(out: Path, param: str, values: str, opts: dict) -> pa.Table:
 
 
 def main() -> None:
-    out = Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT / "results" / "robustness"
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("out", nargs="?", type=Path, default=ROOT / "results" / "robustness", help="output directory")
+    out = ap.parse_args().out
     figs = ROOT / "docs" / "figures"
     for param, values in SWEEPS.items():
         name = param.split(".")[-1]
@@ -52,7 +55,7 @@ def main() -> None:
             print(f"rl sweep of {param} failed (no policy?); the figure leaves rl out", file=sys.stderr)
         table = pa.concat_tables(tables)
         pq.write_table(table, out / f"{name}_all.parquet")
-        sweep_figure(table, figs / f"robustness_{name}.png", METRICS)
+        param_sweep_figure(table, figs / f"robustness_{name}.png", METRICS)
         print(f"{param}: figure {figs / f'robustness_{name}.png'}")
 
 

@@ -48,16 +48,22 @@ def guarded(fn: Callable[..., Any]) -> Callable[..., Any]:
 def build_config(config: Path | None, overrides: list[str] | None, **fields: Any) -> Config:
     """Load ``config`` with ``--set`` overrides, then the command's own options
     (``section__key=value``; None means "not given")."""
-    extra = [f"{k.replace('__', '.')}={_toml(v)}" for k, v in fields.items() if v is not None]
-    return load_config(config, list(overrides or []) + extra)
+    cfg = load_config(config, list(overrides or []))
+    given = {k.replace("__", "."): v for k, v in fields.items() if v is not None}
+    return cfg.replace(**given) if given else cfg
 
 
-def _toml(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    return str(v)
+def option_list(text: str | None, cast, what: str) -> tuple | None:
+    """The items of a comma-separated option ``--what`` cast by ``cast``; None when not given."""
+    if text is None:
+        return None
+    try:
+        items = tuple(cast(x.strip()) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise UserError(f"--{what} expects a comma-separated list, got {text!r}") from None
+    if not items:
+        raise UserError(f"--{what} is empty")
+    return items
 
 
 def ensure_writable_dir(path: Path) -> Path:
