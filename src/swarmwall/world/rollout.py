@@ -120,7 +120,6 @@ def rollout_kernel_wide(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, 
     """``rollout_kernel`` for few rows of many robots: rows in turn, each step's per-robot parts in
     parallel (``step.advance_row_wide``), with the same results."""
     nb, n = heading.shape
-    k = p.k
     actions, m = _buffers(nb, n)
     ref = np.empty((n, 2))
     for b in range(nb):
