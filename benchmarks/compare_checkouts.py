@@ -1,0 +1,75 @@
+"""Throughput of this checkout against an older one, alternating runs in separate processes.
+
+    git archive f781dad src | tar -x -C /tmp/old
+    python benchmarks/compare_checkouts.py /tmp/old/src --threads 1 --pairs 3 --seconds 8
+
+SM, case 3, 100 replications x 60 robots, the paper's metrics, 100 steps per timed run, median over
+``--seconds`` of runs; each pair runs the old checkout then this one, so both see the same load. The
+old checkout is stepped the way its own benchmark stepped it (``advance(sense(...))`` per step), this
+one with ``Session.run``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+CHILD = r"""
+import sys, time, numpy as np, numba
+numba.set_num_threads(int(sys.argv[1]))
+from swarmwall.config import load_config
+cfg = load_config(None, ['controller.name="sm"', "run.case=3"])
+try:
+    from swarmwall.simulation import Session
+except ImportError:
+    Session = None
+if Session is None:
+    from swarmwall.simulation import make_state
+    from swarmwall.world.params import kernel_params
+    from swarmwall.world.step import advance, sense
+    p = kernel_params(cfg)
+    st0 = make_state(cfg, 100, 3)
+    def run():
+        s = st0
+        for _ in range(100):
+            s, _ = advance(s, sense(s, p), p, 1, extra=False)
+else:
+    ses = Session(cfg, 100, extra=False)
+    st0 = ses.state
+    def run():
+        ses.reset(st0)
+        ses.run(100)
+run()
+ts = []
+end = time.time() + float(sys.argv[2])
+while time.time() < end or len(ts) < 3:
+    t0 = time.perf_counter()
+    run()
+    ts.append(time.perf_counter() - t0)
+print(6000 * 100 / np.median(ts))
+"""
+
+
+def measure(src: str, threads: int, seconds: float) -> float:
+    env = dict(os.environ, PYTHONPATH=src, OMP_WAIT_POLICY="PASSIVE")
+    out = subprocess.run([sys.executable, "-c", CHILD, str(threads), str(seconds)], env=env, check=True,
+                         capture_output=True, text=True).stdout
+    return float(out.strip().splitlines()[-1])
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("old_src", help="the src/ directory of the older checkout")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--pairs", type=int, default=3)
+    ap.add_argument("--seconds", type=float, default=8.0)
+    args = ap.parse_args()
+    here = str(Path(__file__).resolve().parents[1] / "src")
+    for _ in range(args.pairs):
+        old = measure(args.old_src, args.threads, args.seconds)
+        new = measure(here, args.threads, args.seconds)
+        print(f"threads {args.threads}: old {old / 1e6:.3f} M, this {new / 1e6:.3f} M agent-steps/s "
+              f"({new / old:.2f}x), load average {os.getloadavg()[0]:.1f}", flush=True)
