@@ -18,6 +18,8 @@ from rich.progress import (
 
 from swarmwall.commands.common import (
     ConfigOpt,
+    PolicyOpt,
+    PrecisionOpt,
     SetOpt,
     UserError,
     build_config,
@@ -170,7 +172,8 @@ def register(app: typer.Typer) -> None:
                                                        "(default 10)")] = None,
         chunk_reps: Annotated[int, typer.Option(help="replications per chunk (the unit of resume / Ray "
                                                 "tasks)")] = 25,
-        policy: Annotated[str | None, typer.Option(help="RL policy checkpoint (default: shipped)")] = None,
+        policy: PolicyOpt = None,
+        precision: PrecisionOpt = None,
         seed: Annotated[int | None, typer.Option(help="master seed")] = None,
         threads: Annotated[int | None, typer.Option(help="numba + torch threads, local executor "
                                                            "(default: all cores)")] = None,
@@ -186,7 +189,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Run the paper's grid (cases 1-5 x sm/rl x timer 0/3 s + crw) and swarm-size sweep into OUT,
         resumably; then draw the figures and write report.md / report.html."""
-        base = build_config(config, set_, run__seed=seed, controller__policy=policy)
+        base = build_config(config, set_, run__seed=seed, controller__policy=policy, controller__precision=precision)
         if quick:
             reps = QUICK_REPS if reps is None else reps
             steps = QUICK_STEPS if steps is None else steps
@@ -219,11 +222,14 @@ def register(app: typer.Typer) -> None:
             console.print(f"  {key:<12} {secs:8.1f} s")
         if figures:
             from swarmwall.experiments.report import write_report
-            from swarmwall.viz.figures import make_figures
+            from swarmwall.viz.figures import FORMATS, make_figures
 
-            paths = make_figures(out, band=band)
+            t1 = time.perf_counter()
+            # --quick is a first look: PNG only (the report embeds PNGs); PDFs are for print.
+            paths = make_figures(out, band=band, formats=("png",) if quick else FORMATS)
             rep = write_report(out)
-            console.print(f"{len(paths)} figure files in {out / 'figures'}; report: {rep}")
+            console.print(f"{len(paths)} figure files in {out / 'figures'}; report: {rep} "
+                          f"({time.perf_counter() - t1:.1f} s)")
         if publish is not None:
             from swarmwall.experiments.publish import publish as publish_run
 

@@ -1,7 +1,11 @@
 """Greedy policies from trained Q-networks, for ``simulate --controller rl`` and evaluation.
 
 ``load_policy(None)`` loads the policy shipped in ``swarmwall/policies/``; a path may name a policy
-file, a training checkpoint, or a run directory holding either.
+file, a training checkpoint, or a run directory holding either. Its ``precision`` picks the
+arithmetic: "fp32" is this module's ``GreedyPolicy``, the exact fp32 torch network (folded) that the
+recorded results were made with; "bf16" and "auto" (the default: bf16 where the CPU has AMX, fp32
+elsewhere) are ``rl.fused.FusedPolicy``. Both kinds carry ``precision`` and ``backend`` ("torch" or
+"fused") for the manifests.
 """
 
 from __future__ import annotations
@@ -30,7 +34,8 @@ from swarmwall.rl.network import QNetwork  # noqa: E402
 # Observations per forward pass: bounds the (rows, heads, K, K) attention intermediates at a few
 # tens of MB while keeping each matmul large enough to run at full speed.
 CHUNK = 8192
-PRECISIONS = ("fp32", "bf16")
+PRECISIONS = ("fp32", "bf16")  # of GreedyPolicy
+LOAD_PRECISIONS = ("auto", "fp32", "bf16")  # of load_policy / controller.precision
 # Torch intra-op threads of a policy call: see swarmwall.runtime.
 POLICY_THREADS = runtime.POLICY_THREADS
 
@@ -49,6 +54,8 @@ class GreedyPolicy:
     ``precision="bf16"`` also runs the Q/K projection in bfloat16; docs/benchmarks.md reports how
     often its actions agree with fp32.
     """
+
+    backend = "torch"
 
     def __init__(self, net: QNetwork, precision: str = "fp32", fold: bool = True,
                  threads: int | None = POLICY_THREADS):
@@ -148,17 +155,43 @@ def network_from_payload(data: dict, source: str) -> QNetwork:
     return net.eval()
 
 
-def shipped_policy_path() -> Path:
-    return Path(str(resources.files("swarmwall") / "policies" / POLICY_NAME))
+# The shipped policy that ``path=None`` means: the paper config, seed 0 (the files at the top of
+# swarmwall/policies/). Other shipped policies live in swarmwall/policies/NAME/ (policy.pt and its
+# manifest.json) and are selected by NAME.
+DEFAULT_SHIPPED = "paper"
+
+
+def _policies_dir() -> Path:
+    return Path(str(resources.files("swarmwall") / "policies"))
+
+
+def shipped_policies() -> dict[str, Path]:
+    """The shipped policies by name: their policy files (``DEFAULT_SHIPPED`` plus every
+    subdirectory of swarmwall/policies/ holding a policy file)."""
+    root = _policies_dir()
+    out = {DEFAULT_SHIPPED: root / POLICY_NAME}
+    if root.is_dir():
+        out.update({d.name: d / POLICY_NAME for d in sorted(root.iterdir()) if (d / POLICY_NAME).is_file()})
+    return out
+
+
+def shipped_policy_path(name: str = DEFAULT_SHIPPED) -> Path:
+    return shipped_policies()[name]
 
 
 def resolve_path(path: str | Path | None) -> Path:
-    if path is None:
-        p = shipped_policy_path()
+    """The policy or checkpoint file of ``path``: None (the default shipped policy), the NAME of a
+    shipped policy, a file, or a run directory holding policy.pt or checkpoint.pt."""
+    shipped = shipped_policies()
+    if path is None or (isinstance(path, str) and path in shipped and not Path(path).exists()):
+        p = shipped[DEFAULT_SHIPPED if path is None else path]
         if not p.is_file():
-            raise CheckpointError(f"no shipped policy in this installation ({p}); pass --policy PATH")
+            raise CheckpointError(f"no shipped policy {path or DEFAULT_SHIPPED!r} in this installation ({p}); "
+                                  "pass --policy PATH")
         return p
     p = Path(path)
+    if not p.exists() and isinstance(path, str) and "/" not in path and not path.endswith(".pt"):
+        raise CheckpointError(f"no shipped policy or file {path!r} (shipped: {', '.join(shipped)})")
     if p.is_dir():
         for name in (POLICY_NAME, CHECKPOINT_NAME):
             if (p / name).is_file():
@@ -178,18 +211,35 @@ def load_network(path: str | Path | None) -> tuple[QNetwork, dict]:
     return network_from_payload(data, str(p)), meta
 
 
-def load_policy(path: str | Path | None = None, precision: str = "fp32",
-                threads: int | None = POLICY_THREADS) -> GreedyPolicy:
-    """The greedy policy of ``path`` (None: the shipped one)."""
+def make_policy(net: QNetwork, precision: str = "auto"):
+    """The greedy policy of ``net`` in one of LOAD_PRECISIONS (see the module docstring)."""
+    if precision not in LOAD_PRECISIONS:
+        raise ValueError(f"precision must be one of {', '.join(LOAD_PRECISIONS)}, got {precision!r}")
+    if precision == "fp32":
+        return GreedyPolicy(net)
+    from swarmwall.rl.fused import FusedPolicy, default_precision
+
+    return FusedPolicy(net, default_precision() if precision == "auto" else precision)
+
+
+def is_loaded_policy(policy) -> bool:
+    """Whether ``policy`` is one that ``load_policy`` makes (not an injected callable)."""
+    from swarmwall.rl.fused import FusedPolicy
+
+    return isinstance(policy, GreedyPolicy | FusedPolicy)
+
+
+def load_policy(path: str | Path | None = None, precision: str = "auto"):
+    """The greedy policy of ``path`` (None: the shipped one) in ``precision`` (LOAD_PRECISIONS)."""
     net, _ = load_network(path)
-    return GreedyPolicy(net, precision, threads=threads)
+    return make_policy(net, precision)
 
 
 def policy_for(cfg, policy=None):
     """The policy ``cfg``'s controller needs: ``policy`` if given, else ``cfg.controller.policy``
-    (None: the shipped one); None for controllers that take no policy."""
+    (None: the shipped one) in ``cfg.controller.precision``; None for controllers that take no policy."""
     from swarmwall.controllers import get_controller
 
     if not get_controller(cfg.controller.name).needs_policy:
         return None
-    return policy if policy is not None else load_policy(cfg.controller.policy)
+    return policy if policy is not None else load_policy(cfg.controller.policy, cfg.controller.precision)
