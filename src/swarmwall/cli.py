@@ -19,6 +19,7 @@ COMMAND_MODULES = [
     "swarmwall.commands.evaluate",
     "swarmwall.commands.sweep",
     "swarmwall.commands.export",
+    "swarmwall.commands.verify",
 ]
 
 

@@ -16,7 +16,7 @@ from swarmwall.commands.common import (
     SetOpt,
     UserError,
     build_config,
-    ensure_writable_dir,
+    claim_output_dir,
     guarded,
     option_list,
 )
@@ -53,7 +53,7 @@ def compare(cfg: Config, rolls: dict, n_boot: int = N_BOOT) -> list[dict]:
     return rows
 
 
-def _evaluate_seeds(cfg: Config, directory: Path, cases: tuple[int, ...], out: Path | None) -> None:
+def _evaluate_seeds(cfg: Config, directory: Path, cases: tuple[int, ...], out: Path | None, force: bool) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -61,7 +61,7 @@ def _evaluate_seeds(cfg: Config, directory: Path, cases: tuple[int, ...], out: P
     from swarmwall.io import git_commit, versions, write_json
 
     if out is not None:
-        ensure_writable_dir(out)
+        claim_output_dir(out, "evaluate", force)
     console = Console(stderr=True)
     res = evaluate_seeds(cfg, directory, list(cases), progress=lambda s: console.print(s, highlight=False))
     table = Table(title=f"{len(res['seeds'])} seeds of {directory}, timer {cfg.controller.timer_s:g} s, "
@@ -107,6 +107,8 @@ def register(app: typer.Typer) -> None:
         seed: Annotated[int | None, typer.Option(help="master seed")] = None,
         precision: PrecisionOpt = None,
         out: Annotated[Path | None, typer.Option("--out", "-o", help="also write evaluate.json / .csv here")] = None,
+        force: Annotated[bool, typer.Option("--force", help="write into a non-empty directory that holds "
+                                            "something else")] = False,
         cases: Annotated[str | None, typer.Option(help="with a multi-seed --policy DIR (DIR/seed-N): the layouts "
                                                   "(default 1,2,3,4,5)")] = None,
         config: ConfigOpt = None,
@@ -124,7 +126,8 @@ def register(app: typer.Typer) -> None:
         if policy is not None and Path(policy).is_dir() and seed_runs(Path(policy)):
             cfg = build_config(config, set_, controller__timer_s=timer, run__reps=reps, run__steps=steps,
                                run__seed=seed, controller__precision=precision)
-            _evaluate_seeds(cfg, Path(policy), option_list(cases, int, "cases") or (1, 2, 3, 4, 5), out)
+            _evaluate_seeds(cfg, Path(policy), option_list(cases, int, "cases") or (1, 2, 3, 4, 5), out,
+                            force)
             return
         if cases is not None:
             raise UserError("--cases is for a multi-seed --policy DIR (DIR/seed-N); use --case")
@@ -139,8 +142,12 @@ def register(app: typer.Typer) -> None:
         cfg = build_config(config, set_, run__case=case, controller__timer_s=timer, run__reps=reps,
                            run__steps=steps, run__seed=seed, controller__policy=policy,
                            controller__precision=precision)
+        from swarmwall import budget
+
+        budget.check("this evaluation (RL and SM)", 2 * budget.run_bytes(cfg, cfg.run.reps),
+                     2.0 * cfg.run.reps * cfg.run.steps * cfg.n_robots)
         if out is not None:
-            ensure_writable_dir(out)
+            claim_output_dir(out, "evaluate", force)
         pol = load_policy(cfg.controller.policy, precision=cfg.controller.precision)
         console = Console(stderr=True)
         rolls = {}
