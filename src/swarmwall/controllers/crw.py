@@ -14,7 +14,7 @@ SPEC = ControllerSpec("crw", 0, STATES, (None,), needs_policy=False,
                       description="correlated random walk, never walls (reference)")
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def decide(b, i, rep, seed, step, heading, dist, aoa, valid, p):
     """Returns (state, heading, speed) of robot ``i`` of row ``b``."""
     h = collision_heading(b, i, heading, dist, aoa, valid, p.r_avoid)

@@ -29,7 +29,7 @@ SPEC = ControllerSpec("sm", 1, STATES, (None, STILL, AWAY_OTHER), needs_policy=F
                       description="the paper's finite-state-machine walling controller")
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def decide(b, i, rep, seed, step, heading, state, timer, dist, aoa, same, mov, valid, p):
     """Returns (state, timer, heading, speed) of robot ``i`` of row ``b`` after this step's
     transitions."""

@@ -1,1 +1,2 @@
-"""Spatial indexing below the world and the metrics: cell lists for O(N) neighbour searches."""
+"""Spatial indexing below the world and the metrics: cell lists for O(N) neighbour searches, Verlet
+candidate lists for sensing."""
