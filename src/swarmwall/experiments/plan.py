@@ -26,11 +26,9 @@ from swarmwall.errors import ExperimentError
 
 GRID = "grid"
 SWEEP = "sweep"
-KINDS = (GRID, SWEEP)
 
 PAPER_CASES = (1, 2, 3, 4, 5)
 PAPER_TIMERS = (0.0, 3.0)
-WALLING_CONTROLLERS = ("sm", "rl")
 BASELINE = "crw"
 DEFAULT_CONTROLLERS = ("sm", "rl", "crw")
 SWEEP_CASE = 1
