@@ -109,6 +109,17 @@ def _list_grid(pos, b, rc2):
 
 
 @njit(cache=True)
+def _offsets(counts):
+    """(n + 1,) int64 start of each robot's candidates in the flat list: the running sum of ``counts``."""
+    n = counts.shape[0]
+    start = np.empty(n + 1, np.int64)
+    start[0] = 0
+    for i in range(n):
+        start[i + 1] = start[i] + counts[i]
+    return start
+
+
+@njit(cache=True)
 def build(pos, b, p, skin, ref):
     """The candidate lists of row ``b``: (start, items, d2), unsorted (``d2`` is scratch until the
     first ``sort_robot``). Copies the row's positions into ``ref``."""
@@ -122,10 +133,7 @@ def build(pos, b, p, skin, ref):
         g = _list_grid(pos, b, rc2)
         for i in range(n):
             counts[i] = _scan_block(pos, b, i, g, rc2, empty, -1)
-    start = np.empty(n + 1, np.int64)
-    start[0] = 0
-    for i in range(n):
-        start[i + 1] = start[i] + counts[i]
+    start = _offsets(counts)
     items = np.empty(start[n], np.int64)
     if n < p.grid_min:
         if start[n] > 0:
@@ -150,10 +158,7 @@ def build_wide(pos, b, p, skin, ref):
     empty = np.empty(0, np.int64)
     for i in prange(n):
         counts[i] = _scan_block(pos, b, i, g, rc2, empty, -1)
-    start = np.empty(n + 1, np.int64)
-    start[0] = 0
-    for i in range(n):
-        start[i + 1] = start[i] + counts[i]
+    start = _offsets(counts)
     items = np.empty(start[n], np.int64)
     for i in prange(n):
         _scan_block(pos, b, i, g, rc2, items, start[i])
