@@ -51,6 +51,10 @@ def _assert_same_state(a, b):
     ("minimal", 4, [], True),
     # cell lists (N >= grid_min): lists built from the grid, overlaps and metrics on grids
     ("sm", 3, ["world.robots_a=100", "world.robots_b=100", "world.arena=12.0"], True),
+    # obstacles with line of sight: the doorway's walls, plus one more on a grid
+    ("sm", 21, ["run.case=21", "sensing.line_of_sight=true"], True),
+    ("potential", 21, ["run.case=21", "world.robots_a=100", "world.robots_b=100", "world.arena=12.0",
+                       "sensing.line_of_sight=true", "world.obstacles=[[[2, 2], [3, 2], [2.5, 3]]]"], True),
 ])
 def test_block_equals_step_by_step(controller, case, sets, extra):
     cfg, p, cid = _setting(controller, sets)

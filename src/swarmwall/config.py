@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import annotated_types
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
 from swarmwall.errors import ConfigError
 
@@ -26,6 +26,10 @@ MAX_REPS = 10**6
 MAX_STEPS = 10**8
 MAX_WEIGHT = 1e6
 """Any reward weight, in absolute value."""
+MAX_OBSTACLES = 64
+"""Obstacles in the arena (``world.obstacles`` plus the layout's own)."""
+MAX_VERTICES = 16
+"""Vertices of one obstacle polygon."""
 
 
 class _Section(BaseModel):
@@ -44,12 +48,55 @@ class WorldConfig(_Section):
     overlap_iters: int = Field(8, ge=1, le=100, description="overlap-resolution sweeps per step")
     grid_min: int = Field(128, ge=1, le=10**9, description="use cell-list neighbour searches from this many robots "
                           "(numerical only: results are identical to the brute-force search)")
+    obstacles: list[list[list[float]]] = Field(
+        default_factory=list, max_length=MAX_OBSTACLES,
+        description="static convex polygons, each a list of [x, y] vertices in metres (3 to 16, either "
+        "orientation, stored counter-clockwise), inside [0, arena]^2; added to the layout's own (docs/model.md)")
 
     @model_validator(mode="after")
     def _fits(self) -> WorldConfig:
         if 2 * self.radius >= self.arena:
             raise ValueError(f"a robot of radius {self.radius} m does not fit in an arena of {self.arena} m")
         return self
+
+    @field_validator("obstacles")
+    @classmethod
+    def _convex(cls, value: list[list[list[float]]], info: ValidationInfo) -> list[list[list[float]]]:
+        arena = info.data.get("arena")
+        if arena is None:  # the arena itself was refused; that error is reported
+            return value
+        return [convex_polygon(v, arena, f"obstacle {m}") for m, v in enumerate(value)]
+
+
+def convex_polygon(vertices: list[list[float]], arena: float, what: str = "obstacle") -> list[list[float]]:
+    """``vertices`` ([x, y] pairs) as a strictly convex counter-clockwise polygon inside [0, arena]^2;
+    ValueError (one line, naming ``what``) for fewer than 3 or more than ``MAX_VERTICES`` vertices,
+    a vertex that is not two finite numbers or lies outside the arena, collinear or repeated
+    vertices, or a polygon that is not convex."""
+    n = len(vertices)
+    if not 3 <= n <= MAX_VERTICES:
+        raise ValueError(f"{what} has {n} vertices; allowed: 3 to {MAX_VERTICES}")
+    for v in vertices:
+        if len(v) != 2 or not all(math.isfinite(c) for c in v):
+            raise ValueError(f"{what}: vertex {v} is not an [x, y] pair of finite numbers")
+        if not (0.0 <= v[0] <= arena and 0.0 <= v[1] <= arena):
+            raise ValueError(f"{what}: vertex {v} lies outside the arena [0, {arena:g}]^2")
+    pts = [(float(x), float(y)) for x, y in vertices]
+    area2 = sum(pts[i][0] * pts[i - n + 1][1] - pts[i - n + 1][0] * pts[i][1] for i in range(n))
+    if area2 < 0:
+        pts.reverse()
+    scale = max(1.0, max(abs(c) for v in pts for c in v)) ** 2
+    for i in range(n):
+        (ax, ay), (bx, by), (cx, cy) = pts[i - 2], pts[i - 1], pts[i]
+        if (bx - ax) * (cy - by) - (by - ay) * (cx - bx) <= 1e-12 * scale:
+            raise ValueError(f"{what} is not strictly convex (or has repeated or collinear vertices) "
+                             f"at vertex {pts[i - 1]}")
+    # all turns left can still wind around more than once (a star): the angles must sum to one turn
+    turn = sum(math.atan2((bx - ax) * (cy - by) - (by - ay) * (cx - bx), (bx - ax) * (cx - bx) + (by - ay) * (cy - by))
+               for (ax, ay), (bx, by), (cx, cy) in ((pts[i - 2], pts[i - 1], pts[i]) for i in range(n)))
+    if abs(turn - 2.0 * math.pi) > 1e-6:
+        raise ValueError(f"{what} is not convex (its edges wind {turn / (2 * math.pi):.0f} times)")
+    return [list(v) for v in pts]
 
 
 class SensingConfig(_Section):
@@ -61,6 +108,8 @@ class SensingConfig(_Section):
     r_enc: float = Field(1.0, gt=0, le=MAX_LENGTH, description="encounter distance, m")
     safe_dist: float = Field(1.5, gt=0, le=MAX_LENGTH, description="SafeDist, m")
     r_avoid: float = Field(0.3, gt=0, le=MAX_LENGTH, description="collision-avoidance trigger distance, m")
+    line_of_sight: bool = Field(False, description="obstacles block UWB readings: a robot senses the K nearest "
+                                "robots in range whose centre-to-centre segment crosses no obstacle")
 
 
 class ControllerConfig(_Section):

@@ -86,10 +86,12 @@ class Rollout:
 
 def make_state(cfg: Config, reps: np.ndarray | int, case: int | str | None = None) -> WorldState:
     """The initial layout of ``case`` (default ``cfg.run.case``) for replications ``reps`` (ids, or
-    a count meaning 0..reps-1)."""
+    a count meaning 0..reps-1), clear of its obstacles and ``world.obstacles``. (The kernel
+    parameters take the obstacles of ``cfg.run.case``: a ``case`` with other obstacles than it
+    needs a config with ``run.case`` set to it.)"""
     w = cfg.world
     return initial_state(cfg.run.case if case is None else case, w.robots_a, w.robots_b, w.arena, w.radius,
-                         cfg.run.seed, reps)
+                         cfg.run.seed, reps, obstacles=w.obstacles)
 
 
 class Session:

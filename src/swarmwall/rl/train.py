@@ -157,7 +157,7 @@ def episode_worlds(cfg: Config, episode: int) -> tuple[WorldState, list[int]]:
     w = cfg.world
     cases = episode_cases(cfg, episode)
     rows = [initial_state(c, w.robots_a, w.robots_b, w.arena, w.radius, cfg.run.seed,
-                          np.array([TRAIN_REP_BASE + episode * cfg.rl.num_envs + j]))
+                          np.array([TRAIN_REP_BASE + episode * cfg.rl.num_envs + j]), obstacles=w.obstacles)
             for j, c in enumerate(cases)]
     return concat_states(rows), cases
 

@@ -3,8 +3,9 @@
 A layout names, for each swarm, a region its robots are placed in: a rectangle (uniform
 placement) or a circle (robots evenly spaced on it, each angle jittered by up to a quarter of the
 spacing). Coordinates are given for the paper's 10 m arena and scaled to the configured arena.
-Robots are placed one by one with bounded rejection sampling so that bodies never overlap; a
-layout that cannot fit its robots raises :class:`LayoutError`.
+Robots are placed one by one with bounded rejection sampling so that bodies never overlap and
+never touch an obstacle (the layout's own, in paper coordinates scaled like the regions, plus
+``world.obstacles`` in metres); a layout that cannot fit its robots raises :class:`LayoutError`.
 
 Add a layout with :func:`register_layout`; it is then usable everywhere by name or number.
 """
@@ -18,7 +19,9 @@ import numpy as np
 from numba import njit, prange
 
 from swarmwall import rng
-from swarmwall.errors import LayoutError
+from swarmwall.config import MAX_OBSTACLES
+from swarmwall.errors import ConfigError, LayoutError
+from swarmwall.world import obstacles as obst
 from swarmwall.world.state import WorldState, swarm_ids
 
 RECT = 0
@@ -52,16 +55,24 @@ class Layout:
     name: str
     description: str
     regions: Callable[[], tuple[Region, Region]]
+    obstacles: tuple[tuple[tuple[float, float], ...], ...] = ()
+    """Convex polygons, counter-clockwise [x, y] vertices in 10 m paper coordinates."""
 
 
 LAYOUTS: dict[str, Layout] = {}
 
 
-def register_layout(number: int, name: str, description: str, regions: Callable[[], tuple[Region, Region]]):
-    """Add a layout; ``regions()`` returns the (A, B) regions in 10 m paper coordinates."""
+def register_layout(number: int, name: str, description: str, regions: Callable[[], tuple[Region, Region]],
+                    obstacles: tuple[tuple[tuple[float, float], ...], ...] = ()):
+    """Add a layout; ``regions()`` returns the (A, B) regions in 10 m paper coordinates, ``obstacles``
+    its convex polygons (counter-clockwise vertices, paper coordinates)."""
     if name in LAYOUTS or any(lay.number == number for lay in LAYOUTS.values()):
         raise LayoutError(f"layout {number} / {name!r} is already registered")
-    LAYOUTS[name] = Layout(number, name, description, regions)
+    LAYOUTS[name] = Layout(number, name, description, regions, tuple(obstacles))
+
+
+def _box(x0: float, x1: float, y0: float, y1: float) -> tuple[tuple[float, float], ...]:
+    return ((x0, y0), (x1, y0), (x1, y1), (x0, y1))
 
 
 register_layout(1, "strips", "A in x 0.1-1.0, B in x 9.0-9.9 (separated at the walls)",
@@ -76,6 +87,29 @@ register_layout(5, "centre-square", "A and B uniform in the central square 3.5-6
                 lambda: (Region.rect(3.5, 6.5, 3.5, 6.5), Region.rect(3.5, 6.5, 3.5, 6.5)))
 
 
+# a wall across the arena at x = 5 m, 0.2 m thick, with a 1.5 m door in the middle
+register_layout(21, "doorway", "two rooms joined by a 1.5 m door in a wall at x = 5 m; A in the left room, "
+                "B in the right one",
+                lambda: (Region.rect(0.1, 4.8, 0.1, 9.9), Region.rect(5.2, 9.9, 0.1, 9.9)),
+                obstacles=(_box(4.9, 5.1, 0.0, 4.25), _box(4.9, 5.1, 5.75, 10.0)))
+
+
+def obstacle_polygons(case: int | str, arena: float, extra: list | None = None) -> list[list[list[float]]]:
+    """The obstacles of a world: layout ``case``'s own (scaled to ``arena``) then ``extra`` (metres,
+    counter-clockwise, e.g. ``world.obstacles``). An unknown layout has none here (making its state
+    reports it). ConfigError when there are more than ``MAX_OBSTACLES``."""
+    try:
+        own = get_layout(case).obstacles
+    except LayoutError:
+        own = ()
+    scale = arena / PAPER_ARENA
+    polys = [[[x * scale, y * scale] for x, y in poly] for poly in own] + [list(p) for p in extra or []]
+    if len(polys) > MAX_OBSTACLES:
+        raise ConfigError(f"invalid config: world.obstacles: layout {case} has {len(own)} obstacles of its own, "
+                          f"with world.obstacles {len(polys)}; allowed: at most {MAX_OBSTACLES}")
+    return polys
+
+
 def get_layout(case: int | str) -> Layout:
     """A layout by number (1..5) or name."""
     for lay in LAYOUTS.values():
@@ -86,7 +120,7 @@ def get_layout(case: int | str) -> Layout:
 
 
 @njit(cache=True)
-def _place_one(b, rep, seed, kinds, params, counts, swarm, pos, heading, arena, radius):
+def _place_one(b, rep, seed, kinds, params, counts, swarm, pos, heading, arena, radius, verts, sides):
     """Place all robots of replication row ``b``; returns -1 or the index of a robot that did not fit."""
     n = swarm.shape[0]
     d2min = (2.0 * radius) ** 2
@@ -113,8 +147,9 @@ def _place_one(b, rep, seed, kinds, params, counts, swarm, pos, heading, arena, 
                 y = params[s, 1] + params[s, 2] * np.sin(ang)
                 if x < lo or x > hi or y < lo or y > hi:
                     continue
-            ok = True
-            for j in range(i):
+            # clearance to the obstacles (none: inf) at least a body radius
+            ok = sides.shape[0] == 0 or obst.clearance(x, y, verts, sides) >= radius
+            for j in range(i if ok else 0):
                 dx = pos[b, j, 0] - x
                 dy = pos[b, j, 1] - y
                 if dx * dx + dy * dy < d2min:
@@ -132,15 +167,18 @@ def _place_one(b, rep, seed, kinds, params, counts, swarm, pos, heading, arena, 
 
 
 @njit(parallel=True, cache=True)
-def _place_all(reps, seed, kinds, params, counts, swarm, pos, heading, arena, radius, failed):
+def _place_all(reps, seed, kinds, params, counts, swarm, pos, heading, arena, radius, verts, sides, failed):
     for b in prange(reps.shape[0]):
-        failed[b] = _place_one(b, reps[b], seed, kinds, params, counts, swarm, pos, heading, arena, radius)
+        failed[b] = _place_one(b, reps[b], seed, kinds, params, counts, swarm, pos, heading, arena, radius,
+                               verts, sides)
 
 
 def generate(case: int | str, n_a: int, n_b: int, arena: float, radius: float, seed: int,
-             reps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Initial positions (B, N, 2) and headings (B, N) for the replications ``reps`` (B,)."""
+             reps: np.ndarray, obstacles: list | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Initial positions (B, N, 2) and headings (B, N) for the replications ``reps`` (B,), clear of
+    the layout's obstacles and of ``obstacles`` (polygons in metres, as ``world.obstacles``)."""
     lay = get_layout(case)
+    verts, sides = obst.pack(obstacle_polygons(case, arena, obstacles))
     ra, rb = lay.regions()
     scale = arena / PAPER_ARENA
     kinds = np.array([ra.kind, rb.kind], np.int64)
@@ -153,23 +191,25 @@ def generate(case: int | str, n_a: int, n_b: int, arena: float, radius: float, s
     heading = np.zeros((len(reps), n_a + n_b))
     failed = np.full(len(reps), -1, np.int64)
     _place_all(reps, np.int64(seed), kinds, params, counts, swarm, pos, heading, float(arena), float(radius),
-               failed)
+               verts, sides, failed)
     bad = failed[failed >= 0]
     if bad.size:
         i = int(bad[0])
         who = "A" if swarm[i] == 0 else "B"
         raise LayoutError(
             f"layout {lay.number} ({lay.name}) cannot fit {counts[swarm[i]]} robots of swarm {who} "
-            f"(radius {radius} m, arena {arena} m) without overlap: robot {i} found no free place "
+            f"(radius {radius} m, arena {arena} m{', obstacles' if len(sides) else ''}) without overlap: "
+            f"robot {i} found no free place "
             f"in {MAX_TRIES} tries")
     return pos, heading
 
 
 def initial_state(case: int | str, n_a: int, n_b: int, arena: float, radius: float, seed: int,
-                  reps: np.ndarray | int, initial_ctrl: int = 0) -> WorldState:
-    """A fresh :class:`WorldState` for ``reps`` (an int B means replications 0..B-1)."""
+                  reps: np.ndarray | int, initial_ctrl: int = 0, obstacles: list | None = None) -> WorldState:
+    """A fresh :class:`WorldState` for ``reps`` (an int B means replications 0..B-1); ``obstacles``
+    as in :func:`generate`."""
     reps = np.arange(reps, dtype=np.int64) if np.isscalar(reps) else np.asarray(reps, np.int64)
-    pos, heading = generate(case, n_a, n_b, arena, radius, seed, reps)
+    pos, heading = generate(case, n_a, n_b, arena, radius, seed, reps, obstacles)
     b, n = heading.shape
     return WorldState(
         pos=pos,

@@ -6,7 +6,11 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numpy as np
+
 from swarmwall.config import Config
+from swarmwall.world import obstacles
+from swarmwall.world.layouts import obstacle_polygons
 
 
 class KernelParams(NamedTuple):
@@ -47,11 +51,16 @@ class KernelParams(NamedTuple):
     min_kin_r: float
     min_other_l: float
     min_other_r: float
+    # obstacles (world/obstacles.py): the layout's own then world.obstacles, M = 0 when none
+    obstacles: np.ndarray  # (M, V, 2) float64 counter-clockwise vertices, m
+    obstacle_sides: np.ndarray  # (M,) int64 vertices used of each polygon
+    line_of_sight: bool
 
 
 def kernel_params(cfg: Config) -> KernelParams:
     w, s = cfg.world, cfg.sensing
     pot, mn = cfg.potential, cfg.minimal
+    verts, sides = obstacles.pack(obstacle_polygons(cfg.run.case, w.arena, w.obstacles))
     return KernelParams(
         arena=float(w.arena),
         dt=float(w.dt),
@@ -87,4 +96,7 @@ def kernel_params(cfg: Config) -> KernelParams:
         min_kin_r=float(mn.wheels_kin[1]),
         min_other_l=float(mn.wheels_other[0]),
         min_other_r=float(mn.wheels_other[1]),
+        obstacles=verts,
+        obstacle_sides=sides,
+        line_of_sight=bool(s.line_of_sight),
     )

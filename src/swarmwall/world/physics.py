@@ -1,8 +1,14 @@
-"""Unicycle motion, arena walls and body-overlap resolution, for one replication row.
+"""Unicycle motion, arena walls, obstacles and body-overlap resolution, for one replication row.
 
-Order within a step: move every robot along its heading, reflect at the walls, then push
-overlapping bodies apart (Gauss-Seidel sweeps over pairs, in index order so the result is
-deterministic), clamping to the arena after each sweep.
+Order within a step (``step._physics_row``): move every robot along its heading; reflect at the
+walls; push robots that moved into an obstacle out of it, reflecting their heading about the
+contact normal (``obstacles_row``); then push overlapping bodies apart (Gauss-Seidel sweeps over
+pairs, in index order so the result is deterministic), clamping to the arena after each sweep and,
+with obstacles, pushing robots out of the obstacles after each sweep too, so the last thing a step
+does to a position is an obstacle push-out. A robot whose centre still ends inside an obstacle
+(possible only in gaps narrower than a body) is put back where it started the step, turned around
+(``restore_inside``): no centre is ever inside an obstacle after a step. With no obstacles the
+obstacle parts do nothing and the arithmetic is the one before obstacles existed.
 """
 
 from __future__ import annotations
@@ -11,7 +17,12 @@ import numpy as np
 from numba import njit
 
 from swarmwall.spatial import cell_list
+from swarmwall.world import obstacles
 from swarmwall.world.sensing import wrap_angle
+
+# Push-out passes over all obstacles per robot and call: a robot pushed out of one polygon into
+# another (in a gap narrower than a body) is pushed again; after this many it is left as it is.
+OBSTACLE_PASSES = 4
 
 
 @njit(cache=True, error_model="numpy")
@@ -43,6 +54,59 @@ def walls_row(b, pos, heading, vel, radius, arena):
         pos[b, i, 0] = min(max(x, lo), hi)
         pos[b, i, 1] = min(max(y, lo), hi)
         heading[b, i] = wrap_angle(h)
+
+
+@njit(cache=True, error_model="numpy")
+def obstacles_row(b, pos, heading, vel, verts, sides, radius, arena, reflect):
+    """Push every robot of row ``b`` out of the obstacles (``OBSTACLE_PASSES`` passes over all of them at
+    most, clamped to the arena after each). With ``reflect``, a robot moving into an obstacle has
+    its heading and velocity ``vel[b, i]`` (2,) reflected about the contact normal, as ``walls_row``
+    does at the arena walls. Returns whether any robot moved."""
+    lo = radius
+    hi = arena - radius
+    moved_any = False
+    for i in range(pos.shape[1]):
+        x = pos[b, i, 0]
+        y = pos[b, i, 1]
+        for _ in range(OBSTACLE_PASSES):
+            moved = False
+            for m in range(sides.shape[0]):
+                x, y, ux, uy = obstacles.push_out(x, y, radius, verts, m, sides[m], lo, hi)
+                if ux == 0.0 and uy == 0.0:
+                    continue
+                moved = True
+                if reflect:
+                    vn = vel[b, i, 0] * ux + vel[b, i, 1] * uy
+                    if vn < 0.0:
+                        vel[b, i, 0] -= 2.0 * vn * ux
+                        vel[b, i, 1] -= 2.0 * vn * uy
+                        heading[b, i] = wrap_angle(2.0 * np.arctan2(uy, ux) + np.pi - heading[b, i])
+            if not moved:
+                break
+            moved_any = True
+            x = min(max(x, lo), hi)
+            y = min(max(y, lo), hi)
+        pos[b, i, 0] = x
+        pos[b, i, 1] = y
+    return moved_any
+
+
+@njit(cache=True, error_model="numpy")
+def restore_inside(b, pos, heading, vel, start, verts, sides):
+    """Put back at its position ``start[i]`` (N, 2) of the step's start, turned around (heading and
+    velocity reversed), every
+    robot of row ``b`` whose centre ended inside an obstacle (only possible where obstacles leave
+    gaps narrower than a body, after ``OBSTACLE_PASSES`` pushes); returns how many."""
+    count = 0
+    for i in range(pos.shape[1]):
+        if obstacles.clearance(pos[b, i, 0], pos[b, i, 1], verts, sides) <= 0.0:
+            pos[b, i, 0] = start[i, 0]
+            pos[b, i, 1] = start[i, 1]
+            heading[b, i] = wrap_angle(heading[b, i] + np.pi)
+            vel[b, i, 0] = -vel[b, i, 0]
+            vel[b, i, 1] = -vel[b, i, 1]
+            count += 1
+    return count
 
 
 @njit(cache=True, error_model="numpy")
@@ -190,6 +254,21 @@ def resolve_overlaps_grid(b, pos, radius, arena, iters, margin):
 def resolve_overlaps(b, pos, p):
     """``resolve_overlaps_row`` with the kernel parameters; from ``p.grid_min`` robots the cell-list
     version, which pushes the same pairs in the same order (bit-identical) at O(N) per sweep."""
-    if pos.shape[1] >= p.grid_min:
-        return resolve_overlaps_grid(b, pos, p.radius, p.arena, p.overlap_iters, 0.5 * p.radius)
-    return resolve_overlaps_row(b, pos, p.radius, p.arena, p.overlap_iters)
+    grid = pos.shape[1] >= p.grid_min
+    if p.obstacle_sides.shape[0] == 0:
+        if grid:
+            return resolve_overlaps_grid(b, pos, p.radius, p.arena, p.overlap_iters, 0.5 * p.radius)
+        return resolve_overlaps_row(b, pos, p.radius, p.arena, p.overlap_iters)
+    # with obstacles: one sweep at a time, each followed by the obstacle push-out (no reflection)
+    no_heading = np.empty((0, 0))
+    no_vel = np.empty((0, 0, 2))
+    worst = 0.0
+    for _ in range(p.overlap_iters):
+        if grid:
+            worst = resolve_overlaps_grid(b, pos, p.radius, p.arena, 1, 0.5 * p.radius)
+        else:
+            worst = resolve_overlaps_row(b, pos, p.radius, p.arena, 1)
+        pushed = obstacles_row(b, pos, no_heading, no_vel, p.obstacles, p.obstacle_sides, p.radius, p.arena, False)
+        if worst == 0.0 and not pushed:
+            break
+    return worst

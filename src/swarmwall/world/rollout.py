@@ -4,7 +4,8 @@
 thread, with no barrier between steps and no Python in the loop; the metrics of every step go into a
 preallocated (B, T, M) array. Sensing picks the K nearest robots from Verlet candidate lists
 (``spatial.neighbours``), which give exactly the robots the per-step search gives, so a block equals
-``steps`` calls of ``step.sense`` + ``step.advance`` bit for bit (tests/test_rollout.py).
+``steps`` calls of ``step.sense`` + ``step.advance`` bit for bit (tests/test_rollout.py), with line of
+sight too: the visible robots are picked from the sorted lists (``_visible_from_list``).
 ``rollout_kernel_wide`` is the same for few rows of many robots, parallel over robots within a step.
 ``run_block`` is the Python entry point.
 """
@@ -18,6 +19,7 @@ from numba import njit, prange
 
 from swarmwall.controllers import RL_ID
 from swarmwall.spatial import neighbours
+from swarmwall.world.obstacles import blocked
 from swarmwall.world.params import KernelParams
 from swarmwall.world.sensing import emit_readings, select_robot, sense_grid, sense_row
 from swarmwall.world.state import Readings, WorldState
@@ -31,9 +33,32 @@ _CHUNK = 64
 def _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, lists, best_d2, best_j,
                   nbr, dist, aoa, same, mov, valid):
     start, items, d2 = lists
-    cnt = neighbours.sort_robot(pos, b, i, start, items, d2, p.uwb_range * p.uwb_range, best_d2, best_j)
+    r2 = p.uwb_range * p.uwb_range
+    cnt = neighbours.sort_robot(pos, b, i, start, items, d2, r2, best_d2, best_j)
+    if p.line_of_sight and p.obstacle_sides.shape[0] > 0:
+        cnt = _visible_from_list(pos, b, i, start, items, d2, r2, p, best_d2, best_j)
     emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, best_d2, best_j, cnt,
                   nbr, dist, aoa, same, mov, valid)
+
+
+@njit(cache=True, error_model="numpy")
+def _visible_from_list(pos, b, i, start, items, d2, r2, p, best_d2, best_j):
+    """The first K = len(best_d2) candidates of robot ``i`` (sorted by ``neighbours.sort_robot``)
+    in range and in line of sight, into ``best_d2``/``best_j``; returns how many. The list holds
+    every robot in range, so these are the K nearest visible ones, as ``sensing.select_robot``
+    chooses."""
+    k = best_d2.shape[0]
+    cnt = 0
+    for t in range(start[i], start[i + 1]):
+        if cnt == k or d2[t] >= r2:
+            break
+        j = items[t]
+        if blocked(pos[b, i, 0], pos[b, i, 1], pos[b, j, 0], pos[b, j, 1], p.obstacles, p.obstacle_sides):
+            continue
+        best_d2[cnt] = d2[t]
+        best_j[cnt] = j
+        cnt += 1
+    return cnt
 
 
 @njit(cache=True)

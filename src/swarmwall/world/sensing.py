@@ -4,6 +4,10 @@ Which robots are in range, and which K are nearest, is decided by true distance;
 then added to distance and angle of arrival (a negative noisy distance becomes 0); packet loss then
 drops readings without refilling the slot from farther robots. Surviving readings are packed to the
 front, nearest first, so slot 0 is always the nearest sensed robot.
+
+With ``sensing.line_of_sight`` and obstacles, a robot whose centre-to-centre segment runs through an
+obstacle is not sensed at all: the K chosen are the K nearest *visible* robots in range (the radio
+does not reach an occluded robot, so it cannot take a slot; a farther visible one takes it).
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ from numba import njit, prange
 
 from swarmwall import rng
 from swarmwall.spatial import cell_list
+from swarmwall.world.obstacles import blocked
 
 TWO_PI = 2.0 * np.pi
 
@@ -82,7 +87,10 @@ def select_robot(pos, b, i, swarm, p, g, best_d2, best_j):
     n = pos.shape[1]
     k = best_d2.shape[0]
     r2 = p.uwb_range * p.uwb_range
+    los = p.line_of_sight and p.obstacle_sides.shape[0] > 0
     if g[7] > 0:
+        if los:
+            return _knn_visible_grid(pos, b, i, g, r2, p, best_d2, best_j)
         return cell_list.knn(pos, b, i, g, r2, swarm, -1, best_d2, best_j)
     xi = pos[b, i, 0]
     yi = pos[b, i, 1]
@@ -95,6 +103,37 @@ def select_robot(pos, b, i, swarm, p, g, best_d2, best_j):
         d2 = dx * dx + dy * dy
         # in index order a tie never displaces a kept robot, so a strict test suffices here
         if d2 < r2 and (cnt < k or d2 < best_d2[k - 1]):
+            if los and blocked(xi, yi, pos[b, j, 0], pos[b, j, 1], p.obstacles, p.obstacle_sides):
+                continue
+            cnt = cell_list.insert_topk(best_d2, best_j, cnt, k, d2, j)
+    return cnt
+
+
+@njit(cache=True, error_model="numpy")
+def _knn_visible_grid(pos, b, i, g, r2, p, best_d2, best_j):
+    """``select_robot`` with line of sight on a cell list: every cell that can hold a robot in
+    range is scanned (the ring search of ``cell_list.knn`` cannot stop early once occluded robots
+    are skipped); the same (squared distance, index) choice as the brute-force loop."""
+    start, items, cellx, celly, px, py, cell, nc = g
+    k = best_d2.shape[0]
+    xi = pos[b, i, 0]
+    yi = pos[b, i, 1]
+    reach = np.sqrt(r2)
+    # cell coordinates are monotone and clamped, so these spans hold every robot within reach
+    x0 = cell_list.cell_coord(xi - reach, cell, nc)
+    x1 = cell_list.cell_coord(xi + reach, cell, nc)
+    cnt = 0
+    for gy in range(cell_list.cell_coord(yi - reach, cell, nc), cell_list.cell_coord(yi + reach, cell, nc) + 1):
+        row = gy * nc
+        for t in range(start[row + x0], start[row + x1 + 1]):
+            dx = px[t] - xi
+            dy = py[t] - yi
+            d2 = dx * dx + dy * dy
+            j = items[t]
+            if j == i or d2 >= r2 or (cnt == k and d2 > best_d2[k - 1]):
+                continue
+            if blocked(xi, yi, px[t], py[t], p.obstacles, p.obstacle_sides):
+                continue
             cnt = cell_list.insert_topk(best_d2, best_j, cnt, k, d2, j)
     return cnt
 

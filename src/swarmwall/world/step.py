@@ -1,4 +1,4 @@
-"""The step: sense -> decide -> move -> walls -> overlaps -> metrics, batched over replications.
+"""The step: sense -> decide -> move -> walls -> obstacles -> overlaps -> metrics, batched over replications.
 
 Pure functions over :class:`WorldState`: ``sense(state, p)`` gives this step's readings (what the
 RL policy observes), ``advance(state, readings, p, controller, actions)`` returns the next state and
@@ -53,7 +53,7 @@ from swarmwall.metrics.extra import (
 )
 from swarmwall.metrics.hull import make_scratch, swarm_hull_metrics
 from swarmwall.world.params import KernelParams
-from swarmwall.world.physics import move_row, resolve_overlaps, walls_row
+from swarmwall.world.physics import move_row, obstacles_row, resolve_overlaps, restore_inside, walls_row
 from swarmwall.world.sensing import sense_kernel, sense_kernel_wide, wrap_angle
 from swarmwall.world.state import Readings, WorldState
 
@@ -139,9 +139,16 @@ def _decide_robot(cid, b, i, rep, seed, step, heading, vel, vel0, ctrl, timer, m
 
 @njit(cache=True, error_model="numpy")
 def _physics_row(b, pos, heading, vel, p):
+    # the order, and why obstacles come twice: world/physics.py's docstring
+    has_obstacles = p.obstacle_sides.shape[0] > 0
+    start = pos[b].copy() if has_obstacles else pos[b, :0].copy()
     move_row(b, pos, vel, p.dt)
     walls_row(b, pos, heading, vel, p.radius, p.arena)
+    if has_obstacles:
+        obstacles_row(b, pos, heading, vel, p.obstacles, p.obstacle_sides, p.radius, p.arena, True)
     resolve_overlaps(b, pos, p)
+    if has_obstacles:
+        restore_inside(b, pos, heading, vel, start, p.obstacles, p.obstacle_sides)
 
 
 @njit(cache=True, error_model="numpy")
