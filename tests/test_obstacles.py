@@ -175,7 +175,7 @@ def test_rollout_with_line_of_sight_senses_the_visible_neighbours(sets):
 
 # --- layouts and config ---------------------------------------------------------------------------
 def test_doorway_rooms_and_walls():
-    cfg = load_config(None, ["run.case=doorway"])
+    cfg = load_config(None, ["run.case=21"])
     p = kernel_params(cfg)
     assert p.obstacle_sides.tolist() == [4, 4]
     pos = make_state(cfg, 10).pos
