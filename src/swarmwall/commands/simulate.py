@@ -28,6 +28,7 @@ from swarmwall.experiments.store import metrics_table
 from swarmwall.io import git_commit, versions, write_json, write_npz, write_table
 from swarmwall.simulation import Rollout, run
 from swarmwall.viz.draw import frames_figure
+from swarmwall.world.layouts import obstacle_polygons
 
 SUMMARY_STEPS = (0, 100, 300, 1000, 5000)
 
@@ -102,7 +103,8 @@ def register(app: typer.Typer) -> None:
         first = roll.positions[0, 0]
         last = roll.positions[0, -1]
         frames_figure([(f"step {int(roll.frames[0])}", first), (f"step {int(roll.frames[-1])}", last)],
-                        roll.swarm, cfg.world.arena, cfg.world.radius, out / "snapshot.png")
+                        roll.swarm, cfg.world.arena, cfg.world.radius, out / "snapshot.png",
+                        obstacles=obstacle_polygons(cfg.run.case, cfg.world.arena, cfg.world.obstacles))
         agent_steps = roll.metrics.shape[0] * cfg.run.steps * cfg.n_robots
         title = (f"{cfg.controller.name}, case {cfg.run.case}, timer {cfg.controller.timer_s:g} s, "
                  f"{roll.metrics.shape[0]} reps (mean)")

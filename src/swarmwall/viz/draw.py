@@ -1,4 +1,5 @@
-"""Matplotlib drawing of one world snapshot: robots coloured by swarm, with their convex hulls."""
+"""Matplotlib drawing of one world snapshot: robots coloured by swarm, with their convex hulls, and
+the obstacles (grey polygons)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from swarmwall.metrics.hull import convex_hull
 
 COLOURS = ("#f28e2b", "#222222")  # swarm A orange, swarm B black (as in the paper)
 SWARM_NAMES = ("A", "B")
+OBSTACLE_COLOUR = "#a8a8a8"  # never a swarm colour
 
 
 def hull_polygon(points: np.ndarray) -> np.ndarray:
@@ -20,10 +22,13 @@ def hull_polygon(points: np.ndarray) -> np.ndarray:
 
 
 def draw_swarms(ax, pos: np.ndarray, swarm: np.ndarray, arena: float, radius: float = 0.1,
-                hulls: bool = True, title: str | None = None) -> None:
-    """Draw robots ``pos`` (N, 2) with ``swarm`` (N,) ids on ``ax``; the arena is [0, arena]^2."""
+                hulls: bool = True, title: str | None = None, obstacles: list | None = None) -> None:
+    """Draw robots ``pos`` (N, 2) with ``swarm`` (N,) ids on ``ax``; the arena is [0, arena]^2;
+    ``obstacles`` polygons ([x, y] vertices, m) under them."""
     from matplotlib.patches import Polygon
 
+    for poly in obstacles or []:
+        ax.add_patch(Polygon(np.asarray(poly), closed=True, facecolor=OBSTACLE_COLOUR, edgecolor="none", zorder=1))
     size = max(4.0, (radius / arena * 300) ** 2)
     for s in (0, 1):
         pts = pos[swarm == s]
@@ -44,8 +49,9 @@ def draw_swarms(ax, pos: np.ndarray, swarm: np.ndarray, arena: float, radius: fl
 
 
 def frames_figure(frames: list[tuple[str, np.ndarray]], swarm: np.ndarray, arena: float, radius: float,
-                    path) -> None:
-    """One row of panels, one per (title, positions (N, 2)), saved to ``path``."""
+                    path, obstacles: list | None = None) -> None:
+    """One row of panels, one per (title, positions (N, 2)), saved to ``path``; ``obstacles`` as in
+    :func:`draw_swarms`."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -53,7 +59,7 @@ def frames_figure(frames: list[tuple[str, np.ndarray]], swarm: np.ndarray, arena
 
     fig, axes = plt.subplots(1, len(frames), figsize=(3.2 * len(frames), 3.4), squeeze=False)
     for ax, (title, pos) in zip(axes[0], frames, strict=True):
-        draw_swarms(ax, pos, swarm, arena, radius, title=title)
+        draw_swarms(ax, pos, swarm, arena, radius, title=title, obstacles=obstacles)
     axes[0][0].legend(loc="upper center", fontsize=7, ncol=2, frameon=False, bbox_to_anchor=(0.5, -0.02))
     fig.tight_layout()
     fig.savefig(path, dpi=130)

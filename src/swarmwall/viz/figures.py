@@ -22,6 +22,7 @@ from swarmwall.experiments.analysis import HULL, LABELS, complete_cells, find_ce
 from swarmwall.experiments.plan import GRID, SWEEP, Cell
 from swarmwall.experiments.results import cell_array, read_snapshot
 from swarmwall.viz.draw import COLOURS, draw_swarms
+from swarmwall.world.layouts import obstacle_polygons
 
 METRIC_COLOURS = {"coverage_a": COLOURS[0], "coverage_b": COLOURS[1], "mixing": "#4e79a7"}
 CTRL_STYLE = {("sm", 0.0): ("#e15759", "-"), ("sm", 3.0): ("#e15759", "--"), ("rl", 0.0): ("#4e79a7", "-"),
@@ -109,7 +110,8 @@ def panel_figure(out: Path, cells: list[Cell], case: int, band: str, formats: tu
 
 
 def paper_snapshots_figure(out: Path, cells: list[Cell], cases: list[int], timer: float, arena: float, radius: float,
-                    formats: tuple[str, ...]) -> list[Path]:
+                    formats: tuple[str, ...], obstacles: list | None = None) -> list[Path]:
+    """Snapshots of replication 0 per case; each case's own obstacles and ``obstacles`` (the config's) drawn."""
     plt = _plt()
     rows = [("initial", None), ("SM", "sm"), ("RL", "rl")]
     fig, axes = plt.subplots(len(rows), len(cases), figsize=(COLUMN_IN, 0.78 * len(rows) + 0.35),
@@ -130,7 +132,8 @@ def paper_snapshots_figure(out: Path, cells: list[Cell], cases: list[int], timer
             else:
                 steps = list(snap["steps"])
                 step = 0 if ctrl is None else max(steps)
-                draw_swarms(ax, snap["positions"][steps.index(step)], snap["swarm"], arena, radius)
+                draw_swarms(ax, snap["positions"][steps.index(step)], snap["swarm"], arena, radius,
+                            obstacles=obstacle_polygons(case, arena, obstacles))
                 for c in ax.collections:
                     c.set_sizes([1.2])
             if i == 0:
@@ -265,7 +268,7 @@ def make_figures(out: Path, band: str = "minmax", formats: tuple[str, ...] = FOR
         if not any(math.isclose(c.timer_s, snap_timer) for c in grid if c.controller != "crw"):
             snap_timer = timers[-1]
         paths += paper_snapshots_figure(out, grid, cases, snap_timer, cfg["world"]["arena"], cfg["world"]["radius"],
-                                 formats)
+                                 formats, cfg["world"].get("obstacles"))
         paths += baseline_figure(out, grid, cases, formats)
     paths += size_sweep_figure(out, done, float(cfg["metrics"]["settle_tail"]), formats)
     return paths

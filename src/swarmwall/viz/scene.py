@@ -9,9 +9,9 @@ is watched, filmed or simulated in a batch.
 Picture: a square arena of ``size`` pixels on the left (world y points up), a text panel of
 ``panel`` pixels on the right. Robots are discs in their swarm colour (A orange, B dark grey) with a
 grey heading tick pointing out of the disc and a coloured centre dot for their controller state
-(no dot for the plain moving / random-walk state). Robot discs are drawn a pixel or so smaller than
-their true radius so that touching robots stay separate blobs of pixels (tests count robots that way);
-nothing else in the arena is drawn in an exact swarm colour.
+(no dot for the plain moving / random-walk state); obstacles are light grey polygons. Robot discs
+are drawn a pixel or so smaller than their true radius so that touching robots stay separate blobs
+of pixels (tests count robots that way); nothing else in the arena is drawn in an exact swarm colour.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ from swarmwall.controllers import get_controller
 from swarmwall.metrics.hull import clip_convex
 from swarmwall.simulation import Policy, Session
 from swarmwall.viz.draw import COLOURS, hull_polygon
+from swarmwall.world.layouts import obstacle_polygons
 from swarmwall.world.state import Readings, WorldState
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")  # no banner on stdout
@@ -53,6 +54,7 @@ RANGE_RING = (78, 121, 167, 40)
 SELECT = (0, 150, 136)
 LINK_SAME = (89, 161, 79)
 LINK_OTHER = (225, 87, 89)
+OBSTACLE = (168, 168, 168)
 
 HISTORY = ("coverage_a", "coverage_b", "mixing")  # the metrics of the panel's sparkline
 
@@ -157,6 +159,9 @@ class Scene:
         self.small = pygame.font.Font(None, fs)
         self._text_cache: dict[tuple, object] = {}
         self._scratch = (np.empty((2 * cfg.n_robots + 8, 2)), np.empty((2 * cfg.n_robots + 8, 2)))
+        w = cfg.world
+        self.obstacles_px = [self.to_px(np.asarray(q)) + self.arena_rect.topleft
+                             for q in obstacle_polygons(cfg.run.case, w.arena, w.obstacles)]
 
     @property
     def size_px(self) -> tuple[int, int]:
@@ -230,6 +235,8 @@ class Scene:
         ctrl = state.ctrl[b]
         swarm = state.swarm
         surface.fill(BACKGROUND)
+        for poly in self.obstacles_px:
+            pygame.draw.polygon(surface, OBSTACLE, poly.tolist())
         ov = self.overlay
         ov.fill((0, 0, 0, 0))
         ppos = self.to_px(pos)
