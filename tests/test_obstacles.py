@@ -237,3 +237,22 @@ def test_cli_bad_obstacles_exit_2(tmp_path, args, message):
     assert res.exit_code == 2, res.output
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0], res.output
+
+
+def test_scene_draws_the_obstacles():
+    pytest.importorskip("pygame")
+    from swarmwall.viz.scene import OBSTACLE, DrawOptions, LiveWorld, Scene, surface_to_array
+
+    cfg = tiny_config("run.case=21", "controller.name=crw")
+    world = LiveWorld(cfg)
+    scene = Scene(cfg, size=240)
+    surf = scene.new_surface()
+    scene.draw(surf, world.state, world.readings, world.metrics, DrawOptions(hulls=False))
+    img = surface_to_array(surf)
+
+    def colour(x, y):
+        px, py = scene.to_px(np.array([x, y])) + scene.arena_rect.topleft
+        return tuple(int(c) for c in img[int(py), int(px)])
+
+    assert colour(5.0, 2.0) == OBSTACLE and colour(5.0, 8.0) == OBSTACLE
+    assert colour(5.0, 5.0) != OBSTACLE  # the door
