@@ -159,9 +159,6 @@ class Scene:
         self.small = pygame.font.Font(None, fs)
         self._text_cache: dict[tuple, object] = {}
         self._scratch = (np.empty((2 * cfg.n_robots + 8, 2)), np.empty((2 * cfg.n_robots + 8, 2)))
-        w = cfg.world
-        self.obstacles_px = [self.to_px(np.asarray(q)) + self.arena_rect.topleft
-                             for q in obstacle_polygons(cfg.run.case, w.arena, w.obstacles)]
 
     @property
     def size_px(self) -> tuple[int, int]:
@@ -235,8 +232,9 @@ class Scene:
         ctrl = state.ctrl[b]
         swarm = state.swarm
         surface.fill(BACKGROUND)
-        for poly in self.obstacles_px:
-            pygame.draw.polygon(surface, OBSTACLE, poly.tolist())
+        # from the current config: the viewer swaps the config when the case changes
+        for poly in obstacle_polygons(cfg.run.case, cfg.world.arena, cfg.world.obstacles):
+            pygame.draw.polygon(surface, OBSTACLE, (self.to_px(np.asarray(poly)) + self.arena_rect.topleft).tolist())
         ov = self.overlay
         ov.fill((0, 0, 0, 0))
         ppos = self.to_px(pos)

@@ -138,10 +138,11 @@ def _decide_robot(cid, b, i, rep, seed, step, heading, vel, vel0, ctrl, timer, m
 
 
 @njit(cache=True, error_model="numpy")
-def _physics_row(b, pos, heading, vel, p):
-    # the order, and why obstacles come twice: world/physics.py's docstring
+def _physics_row(b, pos, heading, vel, p, start):
+    """Move, walls, obstacles, overlaps for row ``b``; ``start`` (N, 2) is the row's positions at
+    the start of the step (where a robot left inside an obstacle is put back). The order, and why
+    obstacles come twice: world/physics.py's docstring."""
     has_obstacles = p.obstacle_sides.shape[0] > 0
-    start = pos[b].copy() if has_obstacles else pos[b, :0].copy()
     move_row(b, pos, vel, p.dt)
     walls_row(b, pos, heading, vel, p.radius, p.arena)
     if has_obstacles:
@@ -198,7 +199,7 @@ def advance_row(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, moving,
     for i in range(n):
         _decide_robot(cid, b, i, rep, seed, step, heading, vel, vel0, ctrl, timer, moving, still, actions,
                       nbr, dist, aoa, same, mov, valid, p)
-    _physics_row(b, pos, heading, vel, p)
+    _physics_row(b, pos, heading, vel, p, prev)
     knn_frac, clusters, contacts, gap = _extras_serial(b, pos, swarm, p, extra)
     _metrics_row(b, pos, prev, True, ctrl, swarm, p, extra, knn_frac, clusters, contacts, gap, metrics)
 
@@ -237,7 +238,7 @@ def advance_row_wide(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, mo
     for i in prange(n):
         _decide_robot(cid, b, i, rep, seed, step, heading, vel, vel0, ctrl, timer, moving, still, actions,
                       nbr, dist, aoa, same, mov, valid, p)
-    _physics_row(b, pos, heading, vel, p)
+    _physics_row(b, pos, heading, vel, p, prev)
     knn_frac = np.zeros(n)
     clusters = 0
     contacts = 0
