@@ -81,9 +81,10 @@ def _sensed(readings, b, i):
 # --- physics ------------------------------------------------------------------------------------
 @settings(max_examples=25, deadline=None)
 @given(st.lists(convex_polygon(), min_size=1, max_size=3), st.sampled_from(["crw", "sm", "potential"]),
-       st.integers(0, 1000), st.booleans())
-def test_no_robot_centre_inside_an_obstacle_after_any_step(polys, controller, seed, los):
+       st.integers(0, 1000), st.booleans(), st.sampled_from([1, 128]))
+def test_no_robot_centre_inside_an_obstacle_after_any_step(polys, controller, seed, los, grid_min):
     cfg = tiny_config(f"world.arena={ARENA}", "world.speed=0.6", "run.case=3", f"run.seed={seed}",
+                      f"world.grid_min={grid_min}",
                       f'controller.name="{controller}"', f"sensing.line_of_sight={str(los).lower()}", robots=5)
     cfg = cfg.replace(**{"world.obstacles": polys})
     try:

@@ -58,10 +58,12 @@ def walls_row(b, pos, heading, vel, radius, arena):
 
 @njit(cache=True, error_model="numpy")
 def obstacles_row(b, pos, heading, vel, verts, sides, radius, arena, reflect):
-    """Push every robot of row ``b`` out of the obstacles (``OBSTACLE_PASSES`` passes over all of them at
-    most, clamped to the arena after each). With ``reflect``, a robot moving into an obstacle has
-    its heading and velocity ``vel[b, i]`` (2,) reflected about the contact normal, as ``walls_row``
-    does at the arena walls. Returns whether any robot moved."""
+    """Push every robot of row ``b`` out of the obstacles (``verts`` (M, V, 2), ``sides`` (M,), see
+    ``world.obstacles``), in at most ``OBSTACLE_PASSES`` passes over all of them, clamped to the
+    arena after each. With ``reflect``, a robot moving into an obstacle has its heading and velocity
+    ``vel[b, i]`` (2,) reflected about the contact normal, as ``walls_row`` does at the arena walls
+    (without, ``heading`` and ``vel`` are not read and may be empty). Returns whether any robot
+    moved."""
     lo = radius
     hi = arena - radius
     moved_any = False
@@ -93,10 +95,10 @@ def obstacles_row(b, pos, heading, vel, verts, sides, radius, arena, reflect):
 
 @njit(cache=True, error_model="numpy")
 def restore_inside(b, pos, heading, vel, start, verts, sides):
-    """Put back at its position ``start[i]`` (N, 2) of the step's start, turned around (heading and
-    velocity reversed), every
-    robot of row ``b`` whose centre ended inside an obstacle (only possible where obstacles leave
-    gaps narrower than a body, after ``OBSTACLE_PASSES`` pushes); returns how many."""
+    """Put every robot of row ``b`` whose centre ended inside an obstacle back at its position
+    ``start[i]`` of the step's start (``start`` (N, 2)), turned around (heading and velocity
+    reversed); only possible where obstacles leave gaps narrower than a body, after
+    ``OBSTACLE_PASSES`` pushes. Returns how many."""
     count = 0
     for i in range(pos.shape[1]):
         if obstacles.clearance(pos[b, i, 0], pos[b, i, 1], verts, sides) <= 0.0:
