@@ -26,6 +26,9 @@ MAX_REPS = 10**6
 MAX_STEPS = 10**8
 MAX_WEIGHT = 1e6
 """Any reward weight, in absolute value."""
+MAX_SWARMS = 4
+"""Swarms in one world (A..D); equals ``world.state.MAX_SWARMS``, which this layer cannot import."""
+MAX_SWARM_SIZE = 100_000
 
 
 class _Section(BaseModel):
@@ -36,8 +39,12 @@ class _Section(BaseModel):
 class WorldConfig(_Section):
     arena: float = Field(10.0, gt=0, le=MAX_LENGTH, description="side of the square arena, m")
     dt: float = Field(0.1, ge=1e-4, le=10, description="time step, s")
-    robots_a: int = Field(30, ge=1, le=100_000, description="robots in swarm A (orange)")
-    robots_b: int = Field(30, ge=1, le=100_000, description="robots in swarm B (black)")
+    robots_a: int = Field(30, ge=1, le=MAX_SWARM_SIZE, description="robots in swarm A (orange)")
+    robots_b: int = Field(30, ge=1, le=MAX_SWARM_SIZE, description="robots in swarm B (black)")
+    swarm_sizes: list[Annotated[int, Field(ge=0, le=MAX_SWARM_SIZE)]] = Field(
+        default_factory=list, max_length=MAX_SWARMS,
+        description="robots per swarm A, B, C, D (2..4 swarms, at least two non-empty; 0 = an empty "
+        "swarm); empty = the two swarms robots_a, robots_b, which must otherwise be left at 30 or agree")
     radius: float = Field(0.1, gt=0, le=MAX_LENGTH, description="robot body radius, m")
     speed: float = Field(0.2, ge=0, le=100, description="speed when moving, m/s")
     crw_sigma: float = Field(0.2, ge=0, le=100, description="correlated random walk: heading += N(0, sigma) rad/step")
@@ -49,7 +56,23 @@ class WorldConfig(_Section):
     def _fits(self) -> WorldConfig:
         if 2 * self.radius >= self.arena:
             raise ValueError(f"a robot of radius {self.radius} m does not fit in an arena of {self.arena} m")
+        sizes = self.swarm_sizes
+        if sizes:
+            if len(sizes) < 2:
+                raise ValueError(f"swarm_sizes needs 2 to {MAX_SWARMS} swarms, got {sizes}")
+            if sum(1 for n in sizes if n > 0) < 2:
+                raise ValueError(f"swarm_sizes needs at least two non-empty swarms, got {sizes}")
+            default = WorldConfig.model_fields["robots_a"].default
+            for j, name in enumerate(("robots_a", "robots_b")):
+                n = getattr(self, name)
+                if n not in (default, sizes[j]):
+                    raise ValueError(f"{name} = {n} disagrees with swarm_sizes {sizes}: set only swarm_sizes")
         return self
+
+    @property
+    def sizes(self) -> tuple[int, ...]:
+        """Robots per swarm, A first: ``swarm_sizes``, or (robots_a, robots_b) when it is empty."""
+        return tuple(self.swarm_sizes) if self.swarm_sizes else (self.robots_a, self.robots_b)
 
 
 class SensingConfig(_Section):
@@ -190,7 +213,16 @@ class Config(_Section):
 
     @property
     def n_robots(self) -> int:
-        return self.world.robots_a + self.world.robots_b
+        return sum(self.world.sizes)
+
+    @property
+    def swarm_sizes(self) -> tuple[int, ...]:
+        """Robots per swarm, A first (``world.swarm_sizes`` or (robots_a, robots_b))."""
+        return self.world.sizes
+
+    @property
+    def n_swarms(self) -> int:
+        return len(self.world.sizes)
 
     @property
     def timer_steps(self) -> int:

@@ -88,8 +88,9 @@ def make_state(cfg: Config, reps: np.ndarray | int, case: int | str | None = Non
     """The initial layout of ``case`` (default ``cfg.run.case``) for replications ``reps`` (ids, or
     a count meaning 0..reps-1)."""
     w = cfg.world
-    return initial_state(cfg.run.case if case is None else case, w.robots_a, w.robots_b, w.arena, w.radius,
-                         cfg.run.seed, reps)
+    n_a, n_b, *more = cfg.swarm_sizes
+    return initial_state(cfg.run.case if case is None else case, n_a, n_b, w.arena, w.radius,
+                         cfg.run.seed, reps, more=more)
 
 
 class Session:
@@ -118,7 +119,7 @@ class Session:
         self.params = kernel_params(cfg)
         self.policy = policy if self.spec.needs_policy else None
         self.extra = bool(extra)
-        columns = metric_columns(self.spec.name, extra=self.extra)
+        columns = metric_columns(self.spec.name, extra=self.extra, n_swarms=cfg.n_swarms)
         self.names = [n for n, _ in columns]
         self._cols = np.array([j for _, j in columns])
         self._rep_ids = cfg.run.reps if rep_ids is None else rep_ids

@@ -21,9 +21,10 @@ from swarmwall.commands.common import (
     option_list,
 )
 from swarmwall.config import Config
+from swarmwall.world.step import hull_metric_names, metric_label
 
 REPORT_STEPS = (100, 300, 1000, 5000)
-METRICS = (("coverage_a", "coverage A"), ("coverage_b", "coverage B"), ("mixing", "mixing"))
+
 N_BOOT = 1000
 
 
@@ -40,7 +41,8 @@ def compare(cfg: Config, rolls: dict, n_boot: int = N_BOOT) -> list[dict]:
     rows = []
     for name, roll in rolls.items():
         t_last = roll.metrics.shape[1] - 1
-        for col, label in METRICS:
+        for col in hull_metric_names(cfg.n_swarms):
+            label = metric_label(col)
             curves = roll.metric(col)
             for t in [s for s in REPORT_STEPS if s <= t_last]:
                 m, lo, hi = bootstrap_mean_ci(curves[:, t], n_boot=n_boot, seed=cfg.run.seed)

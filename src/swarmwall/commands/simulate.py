@@ -28,18 +28,19 @@ from swarmwall.experiments.store import metrics_table
 from swarmwall.io import git_commit, versions, write_json, write_npz, write_table
 from swarmwall.simulation import Rollout, run
 from swarmwall.viz.draw import frames_figure
+from swarmwall.world.step import hull_metric_names, metric_label
 
 SUMMARY_STEPS = (0, 100, 300, 1000, 5000)
 
 
-def summary_table(roll: Rollout, title: str) -> Table:
+def summary_table(roll: Rollout, title: str, n_swarms: int = 2) -> Table:
     table = Table(title=title)
-    for col in ("step", "coverage A %", "coverage B %", "mixing %"):
+    names = hull_metric_names(n_swarms)
+    for col in ("step", *(f"{metric_label(name)} %" for name in names)):
         table.add_column(col, justify="right")
     t_last = roll.metrics.shape[1] - 1
     for t in sorted({s for s in SUMMARY_STEPS if s <= t_last} | {t_last}):
-        table.add_row(str(t), *(f"{100 * roll.metric(name)[:, t].mean():.1f}"
-                                for name in ("coverage_a", "coverage_b", "mixing")))
+        table.add_row(str(t), *(f"{100 * roll.metric(name)[:, t].mean():.1f}" for name in names))
     return table
 
 
@@ -106,7 +107,7 @@ def register(app: typer.Typer) -> None:
         agent_steps = roll.metrics.shape[0] * cfg.run.steps * cfg.n_robots
         title = (f"{cfg.controller.name}, case {cfg.run.case}, timer {cfg.controller.timer_s:g} s, "
                  f"{roll.metrics.shape[0]} reps (mean)")
-        console.print(summary_table(roll, title))
+        console.print(summary_table(roll, title, cfg.n_swarms))
         console.print(f"{agent_steps / wall / 1e6:.2f} M agent-steps/s, {wall:.1f} s; results in {out}")
 
 

@@ -1,8 +1,9 @@
 """PettingZoo ``ParallelEnv`` of one world (``swarmwall.env.parallel_env(...)``), a thin dict view of
 :class:`swarmwall.env.vector.VecEnv` with one environment; see that module for the semantics.
 
-Agents: ``a_0 .. a_{n-1}`` (swarm A, orange) then ``b_0 .. b_{m-1}`` (swarm B), all live for the
-whole episode and all truncated together after ``max_cycles`` steps (no terminations).
+Agents: ``a_0 .. a_{n-1}`` (swarm A, orange) then ``b_0 .. b_{m-1}`` (swarm B) (then ``c_``, ``d_``
+with more swarms), all live for the whole episode and all truncated together after ``max_cycles``
+steps (no terminations).
 
 Observation of an agent (``obs_format="dict"``, the default): ``Dict({"tokens": Box((K, 3),
 float32), "mask": MultiBinary(K)})``: tokens are (d / UWB range, AoA / pi, same-swarm bit) of the
@@ -37,6 +38,7 @@ from pettingzoo import ParallelEnv
 from swarmwall.config import Config
 from swarmwall.env.spaces import N_ACTIONS, check_action, observation_space
 from swarmwall.env.vector import VecEnv, WorldRenderer
+from swarmwall.world.state import SWARM_LETTERS
 
 
 class SwarmWallParallelEnv(ParallelEnv):
@@ -57,8 +59,8 @@ class SwarmWallParallelEnv(ParallelEnv):
         self.max_cycles = self._vec.max_steps
         self.render_mode = render_mode
         self.render_size = render_size
-        n_a = self.cfg.world.robots_a
-        self.possible_agents = [f"a_{i}" for i in range(n_a)] + [f"b_{i}" for i in range(self.cfg.world.robots_b)]
+        self.possible_agents = [f"{letter}_{i}" for letter, n in zip(SWARM_LETTERS, self.cfg.swarm_sizes)
+                                for i in range(n)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._obs_space = observation_space(self.obs_format, self._vec.k)

@@ -86,11 +86,11 @@ class VecEnv:
         self.seed = int(self.cfg.run.seed if seed is None else seed)
         self.policy = policy
         self.autoreset = autoreset
-        self.metric_names = [name for name, _ in metric_columns(self.spec.name)]
+        self.metric_names = [name for name, _ in metric_columns(self.spec.name, n_swarms=self.cfg.n_swarms)]
         self._next_rep = 0
         self.session: Session | None = None
         self.episode_step = 0
-        self.swarm = swarm_ids(self.cfg.world.robots_a, self.cfg.world.robots_b)
+        self.swarm = swarm_ids(*self.cfg.swarm_sizes)
 
     # --- helpers --------------------------------------------------------------------------------
     @property

@@ -7,16 +7,18 @@ the tests compare them with direct NumPy/SciPy computations.
   area(hull_S intersect hull_T); with two swarms it is area(hull_A intersect hull_B), reported as a
   fraction of the arena area (like coverage). Computed from the hull metrics:
   with I the intersection and U the union, mixing = I / U and U = |A| + |B| - I give
-  I = mixing (cov_A + cov_B) / (1 + mixing).
+  I = mixing (cov_A + cov_B) / (1 + mixing); with more swarms, the same per pair of present swarms,
+  summed (``hull_overlap_pairs``).
 - ``n_clusters``: connected components of the graph linking same-swarm robots whose centres are
-  closer than ``cluster_dist`` (single linkage), both swarms together; 2 when each swarm is one
-  compact group.
+  closer than ``cluster_dist`` (single linkage), all swarms together; S when each of the S swarms is
+  one compact group.
 - ``knn_same``: the mean, over robots, of the fraction of nestmates among the robot's ``knn`` nearest
   robots (ties by lower index, as the sensing does); 0.5 for well-mixed equal swarms, 1 when segregated.
 - ``n_contacts``: cross-swarm pairs whose centres are closer than 2 radius + ``contact_tol`` (bodies
   touching: after overlap resolution touching bodies sit at 2 radius, up to rounding and unresolved
   jams, hence the tolerance).
-- ``gap``: the smallest centre-to-centre distance between a robot of A and one of B, m.
+- ``gap``: the smallest centre-to-centre distance between two robots of different swarms, m (with
+  two swarms: between A and B).
 - ``n_stationary``: robots that moved at most ``stationary_frac * speed * dt`` this step, whatever
   their controller state (0 for the initial layout, which has no previous step).
 """
@@ -50,6 +52,18 @@ def hull_overlap(cov_a, cov_b, mixing):
     if mixing <= 0.0:
         return 0.0
     return mixing * (cov_a + cov_b) / (1.0 + mixing)
+
+
+@njit(cache=True)
+def hull_overlap_pairs(cov, mix, n_swarms):
+    """``hull_overlap`` summed over the pairs s < t of present swarms; ``cov`` (S,) and ``mix``
+    (S, S) from ``metrics.hull.swarm_pair_metrics`` (-1 marks a pair with an absent swarm)."""
+    total = 0.0
+    for s in range(n_swarms):
+        for t in range(s + 1, n_swarms):
+            if mix[s, t] >= 0.0:
+                total += hull_overlap(cov[s], cov[t], mix[s, t])
+    return total
 
 
 @njit(cache=True)
@@ -211,21 +225,21 @@ def chebyshev_transform(occupied, nc):
     return dist
 
 
-# the gap search splits swarm A into this many interleaved chunks (scanned in parallel by the wide
+# the gap search from one swarm (A, then B, ... for more swarms) splits it into this many interleaved chunks (scanned in parallel by the wide
 # kernel); the minimum over chunks does not depend on how they were scheduled
 GAP_CHUNKS = 16
 
 
 @njit(cache=True)
-def gap_setup(pos, b, swarm, g):
-    """(chessboard distance transform to the cells of the other swarms, its minimum over swarm A's
-    cells); the minimum is -1 when one side is empty."""
+def gap_setup(pos, b, swarm, g, label=0):
+    """(chessboard distance transform to the cells of the swarms other than ``label``, its minimum
+    over swarm ``label``'s cells); the minimum is -1 when one side is empty."""
     cellx, celly, nc = g[2], g[3], g[7]
     n = pos.shape[1]
     occupied = np.zeros(nc * nc, np.bool_)
     any_a = False
     for i in range(n):
-        if swarm[i] != 0:
+        if swarm[i] != label:
             occupied[celly[i] * nc + cellx[i]] = True
         else:
             any_a = True
@@ -234,14 +248,15 @@ def gap_setup(pos, b, swarm, g):
         return dt, -1
     dmin = 4 * nc + 4
     for i in range(n):
-        if swarm[i] == 0:
+        if swarm[i] == label:
             dmin = min(dmin, dt[celly[i] * nc + cellx[i]])
     return dt, dmin
 
 
 @njit(cache=True)
-def gap_chunk(pos, b, swarm, g, dt, dmin, chunk):
-    """Smallest squared distance from the A robots i = chunk (mod GAP_CHUNKS) to another swarm.
+def gap_chunk(pos, b, swarm, g, dt, dmin, chunk, label=0):
+    """Smallest squared distance from the robots i = chunk (mod GAP_CHUNKS) of swarm ``label`` to
+    another swarm.
 
     They search outwards from the ring of cells where the other swarm's nearest cell lies, those
     in the closest cells first; robots whose cells cannot beat the best so far are skipped."""
@@ -252,7 +267,7 @@ def gap_chunk(pos, b, swarm, g, dt, dmin, chunk):
     best = np.inf
     for sweep in range(2):
         for i in range(chunk, n, GAP_CHUNKS):
-            if swarm[i] != 0:
+            if swarm[i] != label:
                 continue
             d = dt[celly[i] * nc + cellx[i]]
             if (sweep == 0) != (d == dmin):
@@ -268,15 +283,15 @@ def gap_chunk(pos, b, swarm, g, dt, dmin, chunk):
 
 
 @njit(cache=True)
-def swarm_gap(pos, b, swarm, g):
-    """Smallest distance between a robot of swarm 0 and a robot of another swarm (inf if none),
-    serially; the cost stays near O(N) even when the swarms are far apart."""
-    dt, dmin = gap_setup(pos, b, swarm, g)
+def swarm_gap(pos, b, swarm, g, label=0):
+    """Smallest distance between a robot of swarm ``label`` and a robot of another swarm (inf if
+    none), serially; the cost stays near O(N) even when the swarms are far apart."""
+    dt, dmin = gap_setup(pos, b, swarm, g, label)
     if dmin < 0:
         return np.inf
     best = np.inf
     for c in range(GAP_CHUNKS):
-        best = min(best, gap_chunk(pos, b, swarm, g, dt, dmin, c))
+        best = min(best, gap_chunk(pos, b, swarm, g, dt, dmin, c, label))
     return np.sqrt(best)
 
 
@@ -308,7 +323,7 @@ def all_pairs_extras(pos, b, swarm, knn, c2, k2, knn_frac):
             else:
                 if d2 < k2:
                     contacts += 1
-                if (swarm[i] == 0 or swarm[j] == 0) and d2 < gap2:
+                if d2 < gap2:
                     gap2 = d2
             for a in (i, j):
                 if k == 0 or (cnt[a] == k and d2 >= best_d2[a, k - 1]):
@@ -348,16 +363,16 @@ def count_stationary(pos, prev, b, thresh):
 
 
 @njit(cache=True)
-def extra_row(b, pos, swarm, knn_frac, clusters, contacts, gap, p, cov_a, cov_b, mixing, n_stationary,
-              out, col):
-    """Write the extra metrics of row ``b`` into ``out[b, col:col + 6]``. ``knn_frac`` (N,) holds
+def extra_row(b, pos, swarm, knn_frac, clusters, contacts, gap, p, overlap, n_stationary, out, col):
+    """Write the extra metrics of row ``b`` into ``out[b, col:col + 6]``; ``overlap`` is
+    ``hull_overlap`` (or ``hull_overlap_pairs``) of the row. ``knn_frac`` (N,) holds
     ``knn_same_robot`` of every robot (computed by the caller, possibly in parallel); it is summed
     here in index order, so the value does not depend on how it was computed."""
     n = pos.shape[1]
     tot = 0.0
     for i in range(n):
         tot += knn_frac[i]
-    out[b, col + HULL_OVERLAP] = hull_overlap(cov_a, cov_b, mixing)
+    out[b, col + HULL_OVERLAP] = overlap
     out[b, col + N_CLUSTERS] = clusters
     out[b, col + KNN_SAME] = tot / n
     out[b, col + N_CONTACTS] = contacts

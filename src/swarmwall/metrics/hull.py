@@ -331,3 +331,97 @@ def swarm_hull_metrics(pos, swarm, arena_area, scratch):
     union = aa + ab - inter
     mixing = inter / union if union > 0.0 else 0.0
     return aa / arena_area, ab / arena_area, mixing
+
+
+# ---------------------------------------------------------------------------------------------
+# More than two swarms (``world.swarm_sizes``): the hull of every swarm and the IoU of every pair.
+
+
+@njit(cache=True)
+def pair_scratch_rows(n_robots, n_swarms):
+    """Rows of the (rows, 2) float64 workspace of :func:`swarm_pair_metrics`: one hull of
+    ``n_robots + 2`` rows per swarm, then the clipping output and ping-pong buffers. For two swarms
+    it equals :func:`scratch_rows`."""
+    return n_swarms * (n_robots + 2) + 2 * (n_robots + 8)
+
+
+@njit(cache=True)
+def make_pair_scratch(n_robots, n_swarms):
+    """Workspace for :func:`swarm_pair_metrics`: float64 array (pair_scratch_rows(...), 2)."""
+    return np.empty((pair_scratch_rows(n_robots, n_swarms), 2), dtype=np.float64)
+
+
+@njit(cache=True)
+def swarm_pair_metrics(pos, swarm, n_swarms, arena_area, scratch, cov, mix):
+    """Coverage of each of S swarms and the mixing ratio (hull IoU) of each pair, from true positions.
+
+    Parameters
+    ----------
+    pos : (N, 2) float64
+        Robot centres.
+    swarm : (N,) int8
+        Swarm id of each robot, 0..S-1.
+    n_swarms : int
+        S.
+    arena_area : float
+        The denominator of coverage.
+    scratch : (>= pair_scratch_rows(N, S), 2) float64
+        Workspace from ``make_pair_scratch(N, S)``; private to the calling thread.
+    cov : (S,) float64
+        Receives ``area(hull_s) / arena_area`` (0 if the hull is degenerate).
+    mix : (S, S) float64
+        Receives, for s != t, ``area(hull_s & hull_t) / area(hull_s | hull_t)`` (0 if the union is
+        empty), each pair computed exactly as :func:`swarm_hull_metrics` computes A and B; -1 where
+        s or t has no robot (an absent swarm) and on the diagonal.
+    """
+    n_all = pos.shape[0]
+    if scratch.shape[0] < pair_scratch_rows(n_all, n_swarms) or scratch.shape[1] < 2:
+        raise ValueError("scratch too small: use make_pair_scratch(n_robots, n_swarms)")
+    h = n_all + 2
+    c0 = n_swarms * h
+    c1 = c0 + n_all + 8
+    buf_out = scratch[c0:c1]
+    buf_tmp = scratch[c1 : c1 + n_all + 8]
+    # (S,) swarm sizes, hull vertex counts and hull areas: S <= 4 numbers each, on the stack
+    present = np.zeros(n_swarms, np.int64)
+    for i in range(n_all):
+        present[swarm[i]] += 1
+    m = np.zeros(n_swarms, np.int64)
+    area = np.zeros(n_swarms)
+    for s in range(n_swarms):
+        m[s] = _swarm_hull(pos, swarm, s, buf_out, scratch[s * h : (s + 1) * h])
+        area[s] = polygon_area(scratch[s * h : (s + 1) * h], m[s])
+        cov[s] = area[s] / arena_area
+    for s in range(n_swarms):
+        mix[s, s] = -1.0
+        for t in range(s + 1, n_swarms):
+            if present[s] == 0 or present[t] == 0:
+                mix[s, t] = -1.0
+                mix[t, s] = -1.0
+                continue
+            inter = 0.0
+            if area[s] > 0.0 and area[t] > 0.0:
+                mi = clip_convex(scratch[s * h : (s + 1) * h], m[s], scratch[t * h : (t + 1) * h], m[t],
+                                 buf_out, buf_tmp)
+                inter = polygon_area(buf_out, mi)
+                inter = min(inter, area[s], area[t])
+            union = area[s] + area[t] - inter
+            mix[s, t] = inter / union if union > 0.0 else 0.0
+            mix[t, s] = mix[s, t]
+
+
+@njit(cache=True)
+def mixing_summary(mix, n_swarms):
+    """(mean, max) of the mixing ratio over the pairs s < t of present swarms (``mix[s, t] >= 0``,
+    from :func:`swarm_pair_metrics`); (0, 0) when fewer than two swarms are present. With two
+    present swarms both equal their mixing ratio exactly."""
+    total = 0.0
+    top = 0.0
+    pairs = 0
+    for s in range(n_swarms):
+        for t in range(s + 1, n_swarms):
+            if mix[s, t] >= 0.0:
+                total += mix[s, t]
+                top = max(top, mix[s, t])
+                pairs += 1
+    return (total / pairs if pairs > 0 else 0.0), top

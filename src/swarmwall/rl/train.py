@@ -53,7 +53,7 @@ from swarmwall.rl.replay import ReplayBuffer
 from swarmwall.simulation import Metrics, Session, run
 from swarmwall.world.layouts import initial_state
 from swarmwall.world.reward import reward
-from swarmwall.world.state import WorldState
+from swarmwall.world.state import MAX_SWARMS, WorldState, coverage_names
 
 TRAIN_REP_BASE = 2**40
 # Sub-keys of the counter RNG and of the torch generator seeds.
@@ -156,8 +156,9 @@ def episode_worlds(cfg: Config, episode: int) -> tuple[WorldState, list[int]]:
     TRAIN_REP_BASE + episode * num_envs + j."""
     w = cfg.world
     cases = episode_cases(cfg, episode)
-    rows = [initial_state(c, w.robots_a, w.robots_b, w.arena, w.radius, cfg.run.seed,
-                          np.array([TRAIN_REP_BASE + episode * cfg.rl.num_envs + j]))
+    n_a, n_b, *more = cfg.swarm_sizes
+    rows = [initial_state(c, n_a, n_b, w.arena, w.radius, cfg.run.seed,
+                          np.array([TRAIN_REP_BASE + episode * cfg.rl.num_envs + j]), more=more)
             for j, c in enumerate(cases)]
     return concat_states(rows), cases
 
@@ -186,7 +187,7 @@ def state_from_tensors(d: dict) -> WorldState:
 # --- evaluation ------------------------------------------------------------------------------------
 
 def evaluate_controller(cfg: Config, controller: str, policy: Callable | None) -> dict[str, dict[str, float]]:
-    """Mean coverage ((A + B) / 2) and mixing, over steps 1..eval_steps and at the last step, of
+    """Mean coverage ((A + B) / 2, the mean over the swarms) and mixing, over steps 1..eval_steps and at the last step, of
     ``rl.eval_reps`` replications (ids 0..R-1, seed ``run.seed``) of each training case, with one
     torch thread (exactly reproducible)."""
     out = {}
@@ -195,7 +196,7 @@ def evaluate_controller(cfg: Config, controller: str, policy: Callable | None) -
                            "run.reps": cfg.rl.eval_reps})
         with runtime.torch_threads(1):
             roll = run(c, policy=policy)
-        cov = np.stack([roll.metric("coverage_a")[:, 1:], roll.metric("coverage_b")[:, 1:]], axis=-1).mean(axis=-1)
+        cov = np.stack([roll.metric(name)[:, 1:] for name in coverage_names(cfg.n_swarms)], axis=-1).mean(axis=-1)
         mixing = roll.metric("mixing")[:, 1:]
         out[str(case)] = {"coverage": float(cov.mean()), "mixing": float(mixing.mean()),
                           "coverage_final": float(cov[:, -1].mean()), "mixing_final": float(mixing[:, -1].mean())}
@@ -296,8 +297,9 @@ class EpisodeStats:
 
 
 def coverage_mean(metrics: Metrics) -> float:
-    """Mean of coverage A and B over the worlds."""
-    return float(np.stack([metrics["coverage_a"], metrics["coverage_b"]], axis=1).mean())
+    """Mean of the swarms' coverage (A and B, and C, D where the metrics have them) over the worlds."""
+    names = [name for name in coverage_names(MAX_SWARMS) if name in metrics]
+    return float(np.stack([metrics[name] for name in names], axis=1).mean())
 
 
 @dataclass

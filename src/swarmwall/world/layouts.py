@@ -7,6 +7,13 @@ Robots are placed one by one with bounded rejection sampling so that bodies neve
 layout that cannot fit its robots raises :class:`LayoutError`.
 
 Add a layout with :func:`register_layout`; it is then usable everywhere by name or number.
+
+More than two swarms (``world.swarm_sizes``): a layout's ``regions()`` may name any number of
+regions, one per swarm in order A, B, C, D. A world of S swarms uses the first S; a layout with
+fewer regions than swarms is usable only when all its regions are the same (``uniform``,
+``centre-square``: every swarm then starts there), and is refused with a one-line error otherwise
+(``strips``, ``offset-strips``, ``concentric`` place exactly two swarms); trailing empty swarms
+(``swarm_sizes = [30, 30, 0]``) need no region. Layouts 31 and 32 are built for three and four swarms.
 """
 
 from __future__ import annotations
@@ -19,7 +26,9 @@ from numba import njit, prange
 
 from swarmwall import rng
 from swarmwall.errors import LayoutError
-from swarmwall.world.state import WorldState, swarm_ids
+from collections.abc import Sequence
+
+from swarmwall.world.state import SWARM_LETTERS, WorldState, swarm_ids
 
 RECT = 0
 CIRCLE = 1
@@ -51,14 +60,15 @@ class Layout:
     number: int
     name: str
     description: str
-    regions: Callable[[], tuple[Region, Region]]
+    regions: Callable[[], tuple[Region, ...]]
 
 
 LAYOUTS: dict[str, Layout] = {}
 
 
-def register_layout(number: int, name: str, description: str, regions: Callable[[], tuple[Region, Region]]):
-    """Add a layout; ``regions()`` returns the (A, B) regions in 10 m paper coordinates."""
+def register_layout(number: int, name: str, description: str, regions: Callable[[], tuple[Region, ...]]):
+    """Add a layout; ``regions()`` returns the (A, B, ...) regions in 10 m paper coordinates, one per
+    swarm (see the module docstring for worlds with more swarms than regions)."""
     if name in LAYOUTS or any(lay.number == number for lay in LAYOUTS.values()):
         raise LayoutError(f"layout {number} / {name!r} is already registered")
     LAYOUTS[name] = Layout(number, name, description, regions)
@@ -74,10 +84,18 @@ register_layout(4, "concentric", "B on a circle of radius 1.5 m, A on one of 3.5
                 lambda: (Region.circle(5.0, 5.0, 3.5), Region.circle(5.0, 5.0, 1.5)))
 register_layout(5, "centre-square", "A and B uniform in the central square 3.5-6.5 m (mixed, crowded)",
                 lambda: (Region.rect(3.5, 6.5, 3.5, 6.5), Region.rect(3.5, 6.5, 3.5, 6.5)))
+# For three and four swarms (ours). With two swarms, 31 is case 1.
+register_layout(31, "three-strips", "A in x 0.1-1.0, B in x 9.0-9.9, C in the central strip x 4.55-5.45",
+                lambda: (Region.rect(0.1, 1.0, 0.1, 9.9), Region.rect(9.0, 9.9, 0.1, 9.9),
+                         Region.rect(4.55, 5.45, 0.1, 9.9)))
+register_layout(32, "corners", "A, B, C, D in the 2.5 m corner squares: bottom-left, top-right, top-left, "
+                "bottom-right",
+                lambda: (Region.rect(0.1, 2.6, 0.1, 2.6), Region.rect(7.4, 9.9, 7.4, 9.9),
+                         Region.rect(0.1, 2.6, 7.4, 9.9), Region.rect(7.4, 9.9, 0.1, 2.6)))
 
 
 def get_layout(case: int | str) -> Layout:
-    """A layout by number (1..5) or name."""
+    """A layout by number (1..5, 31, ...) or name."""
     for lay in LAYOUTS.values():
         if str(case) in (str(lay.number), lay.name):
             return lay
@@ -86,15 +104,16 @@ def get_layout(case: int | str) -> Layout:
 
 
 @njit(cache=True)
-def _place_one(b, rep, seed, kinds, params, counts, swarm, pos, heading, arena, radius):
-    """Place all robots of replication row ``b``; returns -1 or the index of a robot that did not fit."""
+def _place_one(b, rep, seed, kinds, params, counts, first, swarm, pos, heading, arena, radius):
+    """Place all robots of replication row ``b``; returns -1 or the index of a robot that did not fit.
+    Per swarm s: ``kinds[s]``, ``params[s]`` (4,), ``counts[s]`` robots from index ``first[s]``."""
     n = swarm.shape[0]
     d2min = (2.0 * radius) ** 2
     lo = radius
     hi = arena - radius
     for i in range(n):
         s = swarm[i]
-        k = i if s == 0 else i - counts[0]
+        k = i - first[s]
         placed = False
         for t in range(MAX_TRIES):
             ux = rng.uniform(seed, rep, t, i, rng.LAYOUT_X, 0)
@@ -132,32 +151,50 @@ def _place_one(b, rep, seed, kinds, params, counts, swarm, pos, heading, arena, 
 
 
 @njit(parallel=True, cache=True)
-def _place_all(reps, seed, kinds, params, counts, swarm, pos, heading, arena, radius, failed):
+def _place_all(reps, seed, kinds, params, counts, first, swarm, pos, heading, arena, radius, failed):
     for b in prange(reps.shape[0]):
-        failed[b] = _place_one(b, reps[b], seed, kinds, params, counts, swarm, pos, heading, arena, radius)
+        failed[b] = _place_one(b, reps[b], seed, kinds, params, counts, first, swarm, pos, heading, arena,
+                               radius)
+
+
+def swarm_regions(lay: Layout, sizes: Sequence[int]) -> tuple[Region, ...]:
+    """The region of each swarm of ``sizes`` robots in ``lay`` (module docstring); trailing empty
+    swarms need none. LayoutError when the layout cannot place that many swarms."""
+    regions = tuple(lay.regions())
+    need = max((s + 1 for s, n in enumerate(sizes) if n > 0), default=0)
+    if len(regions) < need and any(r != regions[0] for r in regions):
+        multi = ", ".join(f"{x.number}={x.name}" for x in LAYOUTS.values() if len(x.regions()) >= need)
+        raise LayoutError(f"layout {lay.number} ({lay.name}) places {len(regions)} swarms, not {need} "
+                          f"(layouts for {need} swarms: {multi}, or uniform / centre-square)")
+    regions = regions + (regions[0],) * (len(sizes) - len(regions))
+    return regions[:len(sizes)]
 
 
 def generate(case: int | str, n_a: int, n_b: int, arena: float, radius: float, seed: int,
-             reps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Initial positions (B, N, 2) and headings (B, N) for the replications ``reps`` (B,)."""
+             reps: np.ndarray, more: Sequence[int] = ()) -> tuple[np.ndarray, np.ndarray]:
+    """Initial positions (B, N, 2) and headings (B, N) for the replications ``reps`` (B,);
+    ``more`` holds the sizes of swarms C, D after A and B."""
     lay = get_layout(case)
-    ra, rb = lay.regions()
+    sizes = (n_a, n_b, *more)
+    regions = swarm_regions(lay, sizes)
     scale = arena / PAPER_ARENA
-    kinds = np.array([ra.kind, rb.kind], np.int64)
-    params = np.array([ra.a, rb.a], np.float64) * scale
+    kinds = np.array([r.kind for r in regions], np.int64)
+    params = np.array([r.a for r in regions], np.float64) * scale
     params[:, 3] = np.where(kinds == CIRCLE, 0.0, params[:, 3])
-    counts = np.array([n_a, n_b], np.int64)
-    swarm = swarm_ids(n_a, n_b)
+    counts = np.array(sizes, np.int64)
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    swarm = swarm_ids(*sizes)
+    n = int(counts.sum())
     reps = np.asarray(reps, np.int64)
-    pos = np.zeros((len(reps), n_a + n_b, 2))
-    heading = np.zeros((len(reps), n_a + n_b))
+    pos = np.zeros((len(reps), n, 2))
+    heading = np.zeros((len(reps), n))
     failed = np.full(len(reps), -1, np.int64)
-    _place_all(reps, np.int64(seed), kinds, params, counts, swarm, pos, heading, float(arena), float(radius),
-               failed)
+    _place_all(reps, np.int64(seed), kinds, params, counts, first, swarm, pos, heading, float(arena),
+               float(radius), failed)
     bad = failed[failed >= 0]
     if bad.size:
         i = int(bad[0])
-        who = "A" if swarm[i] == 0 else "B"
+        who = SWARM_LETTERS[swarm[i]].upper()
         raise LayoutError(
             f"layout {lay.number} ({lay.name}) cannot fit {counts[swarm[i]]} robots of swarm {who} "
             f"(radius {radius} m, arena {arena} m) without overlap: robot {i} found no free place "
@@ -166,10 +203,11 @@ def generate(case: int | str, n_a: int, n_b: int, arena: float, radius: float, s
 
 
 def initial_state(case: int | str, n_a: int, n_b: int, arena: float, radius: float, seed: int,
-                  reps: np.ndarray | int, initial_ctrl: int = 0) -> WorldState:
-    """A fresh :class:`WorldState` for ``reps`` (an int B means replications 0..B-1)."""
+                  reps: np.ndarray | int, initial_ctrl: int = 0, more: Sequence[int] = ()) -> WorldState:
+    """A fresh :class:`WorldState` for ``reps`` (an int B means replications 0..B-1); ``more``
+    holds the sizes of swarms C, D after A and B."""
     reps = np.arange(reps, dtype=np.int64) if np.isscalar(reps) else np.asarray(reps, np.int64)
-    pos, heading = generate(case, n_a, n_b, arena, radius, seed, reps)
+    pos, heading = generate(case, n_a, n_b, arena, radius, seed, reps, more)
     b, n = heading.shape
     return WorldState(
         pos=pos,
@@ -179,7 +217,7 @@ def initial_state(case: int | str, n_a: int, n_b: int, arena: float, radius: flo
         timer=np.zeros((b, n), np.int32),
         moving=np.ones((b, n), np.uint8),
         still=np.zeros((b, n), np.int32),
-        swarm=swarm_ids(n_a, n_b),
+        swarm=swarm_ids(n_a, n_b, *more),
         reps=reps,
         step=0,
         seed=int(seed),

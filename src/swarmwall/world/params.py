@@ -47,6 +47,8 @@ class KernelParams(NamedTuple):
     min_kin_r: float
     min_other_l: float
     min_other_r: float
+    # swarms in the world (2..4): the hull metrics of more than two swarms
+    n_swarms: int
 
 
 def kernel_params(cfg: Config) -> KernelParams:
@@ -87,4 +89,5 @@ def kernel_params(cfg: Config) -> KernelParams:
         min_kin_r=float(mn.wheels_kin[1]),
         min_other_l=float(mn.wheels_other[0]),
         min_other_r=float(mn.wheels_other[1]),
+        n_swarms=int(cfg.n_swarms),
     )

@@ -22,20 +22,21 @@ from collections.abc import Mapping
 import numpy as np
 
 from swarmwall.config import Config
-from swarmwall.world.state import Readings, WorldState
+from swarmwall.world.state import Readings, WorldState, coverage_names
 
 
 def reward(cfg: Config, metrics: Mapping[str, np.ndarray], readings: Readings, state: WorldState) -> np.ndarray:
     """Rewards (B, N) float32 of the formula ``cfg.rl.reward.kind``.
 
     Args:
-        metrics: name -> (B,) metrics of the step; reads "coverage_a", "coverage_b", "mixing"
-            (fractions).
+        metrics: name -> (B,) metrics of the step; reads "coverage_a", "coverage_b" (and "coverage_c",
+            ... with more swarms) and "mixing" (fractions; with more than two swarms the mean over
+            the pairs of swarms, docs/model.md).
         readings: the readings sensed in ``state`` (after the step), (B, N, K) arrays.
         state: the state after the step (its ``still`` counters and ``swarm`` ids).
     """
     w = cfg.rl.reward
-    coverage = np.stack([metrics["coverage_a"], metrics["coverage_b"]], axis=1)  # (B, 2), by swarm id
+    coverage = np.stack([metrics[c] for c in coverage_names(cfg.n_swarms)], axis=1)  # (B, S), by swarm id
     cov = coverage[:, state.swarm]  # (B, N): coverage of each robot's own swarm
     mixing = np.asarray(metrics["mixing"])[:, None]  # (B, 1)
     other = (readings.valid == 1) & (readings.same == 0)  # (B, N, K)

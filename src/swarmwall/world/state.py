@@ -1,6 +1,7 @@
 """The world state: one object of NumPy arrays for a batch of replications.
 
-Shapes use B = replications in the batch, N = robots (swarm A first, then B), K = neighbours sensed.
+Shapes use B = replications in the batch, N = robots (swarm A first, then B, C, D), K = neighbours
+sensed, S = swarms (2..MAX_SWARMS).
 """
 
 from __future__ import annotations
@@ -8,6 +9,9 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+
+SWARM_LETTERS = "abcd"
+MAX_SWARMS = 4
 
 
 @dataclass(frozen=True)
@@ -24,7 +28,7 @@ class WorldState:
         moving: (B, N) uint8, the "moving" bit each robot broadcasts in its UWB packet.
         still: (B, N) int32, consecutive steps stood still with no non-nestmate within SafeDist
             (the deadlock counter of the RL reward).
-        swarm: (N,) int8, 0 = A, 1 = B; the same for every replication.
+        swarm: (N,) int8, 0 = A, 1 = B, 2 = C, 3 = D; the same for every replication.
         reps: (B,) int64, the global replication index of each row (randomness is keyed by it).
         step: number of steps taken so far (the next step draws randomness with this index).
         seed: master seed.
@@ -63,9 +67,14 @@ class WorldState:
         )
 
 
-def swarm_ids(n_a: int, n_b: int) -> np.ndarray:
-    """(N,) int8: ``n_a`` zeros (swarm A) then ``n_b`` ones (swarm B)."""
-    return np.concatenate([np.zeros(n_a, np.int8), np.ones(n_b, np.int8)])
+def swarm_ids(*sizes: int) -> np.ndarray:
+    """(N,) int8: ``sizes[0]`` zeros (swarm A), then ``sizes[1]`` ones (swarm B), and so on."""
+    return np.concatenate([np.full(n, s, np.int8) for s, n in enumerate(sizes)])
+
+
+def coverage_names(n_swarms: int) -> list[str]:
+    """The per-swarm coverage metrics of a world of ``n_swarms`` swarms: coverage_a, coverage_b, ..."""
+    return [f"coverage_{c}" for c in SWARM_LETTERS[:n_swarms]]
 
 
 # The channels of an RL observation token (:meth:`Readings.tokens`): name and range of a sensed

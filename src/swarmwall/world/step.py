@@ -7,7 +7,10 @@ counter-keyed randomness, so a row's trajectory never depends on the batch or th
 
 Metric columns (fractions, not percent): the hull metrics, then ``MAX_STATES`` columns counting the
 robots in each controller state code (named per controller by :func:`metric_names`), then the extra
-metrics of ``metrics.extra`` from column ``EXTRA_COL``. Few rows of many robots (B < threads,
+metrics of ``metrics.extra`` from column ``EXTRA_COL``, then from ``SWARM_COL`` the hull metrics of
+worlds of more than two swarms (coverage_c, coverage_d, mixing_max; reported only there, so two-swarm
+runs keep exactly their columns). With more than two swarms ``mixing`` is the mean, and
+``mixing_max`` the maximum, of the mixing ratio over the pairs of present swarms (docs/model.md). Few rows of many robots (B < threads,
 N >= ``WIDE_MIN``) run the ``*_wide`` kernels, parallel over robots, with bit-identical results.
 """
 
@@ -43,6 +46,8 @@ from swarmwall.metrics.extra import (
     extra_row,
     gap_chunk,
     gap_setup,
+    hull_overlap,
+    hull_overlap_pairs,
     knn_same_robot,
     metric_grid,
     pair_buffers,
@@ -51,27 +56,54 @@ from swarmwall.metrics.extra import (
     pair_scan_robot,
     swarm_gap,
 )
-from swarmwall.metrics.hull import make_scratch, swarm_hull_metrics
+from swarmwall.metrics.hull import (
+    make_pair_scratch,
+    make_scratch,
+    mixing_summary,
+    swarm_hull_metrics,
+    swarm_pair_metrics,
+)
 from swarmwall.world.params import KernelParams
 from swarmwall.world.physics import move_row, resolve_overlaps, walls_row
 from swarmwall.world.sensing import sense_kernel, sense_kernel_wide, wrap_angle
-from swarmwall.world.state import Readings, WorldState
+from swarmwall.world.state import MAX_SWARMS, SWARM_LETTERS, Readings, WorldState
 
 HULL_METRICS = ("coverage_a", "coverage_b", "mixing")
 EXTRA_COL = len(HULL_METRICS) + MAX_STATES  # extra metrics follow the per-state counts
-N_METRICS = EXTRA_COL + len(EXTRA_METRICS)
+SWARM_COL = EXTRA_COL + len(EXTRA_METRICS)  # then the hull metrics of swarms C, D and mixing_max
+SWARM_METRICS = tuple(f"coverage_{c}" for c in SWARM_LETTERS[2:MAX_SWARMS]) + ("mixing_max",)
+MIXING_MAX_COL = SWARM_COL + MAX_SWARMS - 2
+N_METRICS = SWARM_COL + len(SWARM_METRICS)
 
 
-def metric_columns(controller: str, extra: bool = True) -> list[tuple[str, int]]:
-    """(name, column of the kernel's metrics array) of every metric reported for ``controller``:
-    the hull metrics, ``n_<state>`` for each of its states, then (with ``extra``) the extra
-    metrics (``metrics.extra``). The one map from names to the kernel's columns."""
+def metric_columns(controller: str, extra: bool = True, n_swarms: int = 2) -> list[tuple[str, int]]:
+    """(name, column of the kernel's metrics array) of every metric reported for ``controller`` in
+    a world of ``n_swarms`` swarms: the hull metrics, ``n_<state>`` for each of its states, then
+    (with ``extra``) the extra metrics (``metrics.extra``), then (more than two swarms only)
+    coverage_c, coverage_d of the swarms there are and mixing_max. The one map from names to the
+    kernel's columns."""
     states = get_controller(controller).states
     cols = [(name, j) for j, name in enumerate(HULL_METRICS)]
     cols += [(f"n_{s}", len(HULL_METRICS) + c) for c, s in enumerate(states)]
     if extra:
         cols += [(name, EXTRA_COL + j) for j, name in enumerate(EXTRA_METRICS)]
+    if n_swarms > 2:
+        cols += [(SWARM_METRICS[j], SWARM_COL + j) for j in range(n_swarms - 2)]
+        cols += [("mixing_max", MIXING_MAX_COL)]
     return cols
+
+
+def hull_metric_names(n_swarms: int = 2) -> list[str]:
+    """The hull metrics of a world of ``n_swarms`` swarms, in table order: coverage_a, coverage_b,
+    (coverage_c, coverage_d,) mixing (, mixing_max)."""
+    names = [f"coverage_{c}" for c in SWARM_LETTERS[:n_swarms]] + ["mixing"]
+    return names + ["mixing_max"] if n_swarms > 2 else names
+
+
+def metric_label(name: str) -> str:
+    """A metric's name for tables: "coverage_a" -> "coverage A", "mixing_max" -> "mixing max"."""
+    head, _, tail = name.partition("_")
+    return f"{head} {tail.upper() if len(tail) == 1 else tail}" if tail else head
 
 
 def metric_names(controller: str) -> list[str]:
@@ -79,11 +111,26 @@ def metric_names(controller: str) -> list[str]:
 
 
 @njit(cache=True, error_model="numpy")
-def _hull_row(b, pos, swarm, arena_area, metrics, scratch):
-    ca, cb, mx = swarm_hull_metrics(pos[b], swarm, arena_area, scratch)
-    metrics[b, 0] = ca
-    metrics[b, 1] = cb
-    metrics[b, 2] = mx
+def _hull_row(b, pos, swarm, n_swarms, arena_area, metrics):
+    """The hull metrics of row ``b`` into ``metrics[b]``; returns its hull overlap (``metrics.extra``)."""
+    n = pos.shape[1]
+    if n_swarms == 2:
+        ca, cb, mx = swarm_hull_metrics(pos[b], swarm, arena_area, make_scratch(n))
+        metrics[b, 0] = ca
+        metrics[b, 1] = cb
+        metrics[b, 2] = mx
+        return hull_overlap(ca, cb, mx)
+    cov = np.empty(n_swarms)
+    mix = np.empty((n_swarms, n_swarms))
+    swarm_pair_metrics(pos[b], swarm, n_swarms, arena_area, make_pair_scratch(n, n_swarms), cov, mix)
+    mean, top = mixing_summary(mix, n_swarms)
+    metrics[b, 0] = cov[0]
+    metrics[b, 1] = cov[1]
+    metrics[b, 2] = mean
+    for s in range(2, n_swarms):
+        metrics[b, SWARM_COL + s - 2] = cov[s]
+    metrics[b, MIXING_MAX_COL] = top
+    return hull_overlap_pairs(cov, mix, n_swarms)
 
 
 @njit(inline="always", cache=True, error_model="numpy")
@@ -149,15 +196,14 @@ def _metrics_row(b, pos, prev, has_prev, ctrl, swarm, p, extra, knn_frac, cluste
     """Hull metrics, state counts and (when ``extra``) the extra metrics of row ``b``. ``prev``
     (N, 2) is the row's positions before the step; ``knn_frac`` (N,) from ``knn_same_robot``."""
     n = pos.shape[1]
-    _hull_row(b, pos, swarm, p.arena * p.arena, metrics, make_scratch(n))
+    overlap = _hull_row(b, pos, swarm, p.n_swarms, p.arena * p.arena, metrics)
     for c in range(MAX_STATES):
         metrics[b, 3 + c] = 0.0
     for i in range(n):
         metrics[b, 3 + ctrl[b, i]] += 1.0
     if extra:
         still = count_stationary(pos, prev, b, p.stationary_frac * p.speed * p.dt) if has_prev else 0
-        extra_row(b, pos, swarm, knn_frac, clusters, contacts, gap, p, metrics[b, 0], metrics[b, 1],
-                  metrics[b, 2], still, metrics, EXTRA_COL)
+        extra_row(b, pos, swarm, knn_frac, clusters, contacts, gap, p, overlap, still, metrics, EXTRA_COL)
 
 
 @njit(cache=True, error_model="numpy")
@@ -177,7 +223,16 @@ def _extras_serial(b, pos, swarm, p, extra):
     for i in range(n):
         knn_frac[i] = knn_same_robot(pos, b, i, swarm, g, best_d2, best_j)
     clusters, contacts = pair_counts(pos, b, swarm, g, p.cluster_dist, 2.0 * p.radius + p.contact_tol)
-    return knn_frac, clusters, contacts, swarm_gap(pos, b, swarm, g)
+    return knn_frac, clusters, contacts, _other_gaps(pos, b, swarm, g, p, swarm_gap(pos, b, swarm, g))
+
+
+@njit(cache=True, error_model="numpy")
+def _other_gaps(pos, b, swarm, g, p, gap):
+    """``gap`` (swarm A to the others) lowered to the smallest gap from swarms B, C, ... to the
+    others: every pair of different swarms has one of swarms 0..S-2 in it."""
+    for label in range(1, p.n_swarms - 1):
+        gap = min(gap, swarm_gap(pos, b, swarm, g, label))
+    return gap
 
 
 @njit(cache=True, error_model="numpy")
@@ -252,7 +307,7 @@ def advance_row_wide(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, mo
             elif dmin >= 0:
                 bests[t - n] = gap_chunk(pos, b, swarm, g, dtf, dmin, t - n)
         clusters, contacts = pair_finish(pos, b, swarm, g, c2, links, nlinks, over, cont)
-        gap = np.sqrt(bests.min())
+        gap = _other_gaps(pos, b, swarm, g, p, np.sqrt(bests.min()))
     _metrics_row(b, pos, prev, True, ctrl, swarm, p, extra, knn_frac, clusters, contacts, gap, metrics)
 
 
