@@ -59,7 +59,7 @@ class SwarmWallParallelEnv(ParallelEnv):
         self.max_cycles = self._vec.max_steps
         self.render_mode = render_mode
         self.render_size = render_size
-        self.possible_agents = [f"{letter}_{i}" for letter, n in zip(SWARM_LETTERS, self.cfg.swarm_sizes)
+        self.possible_agents = [f"{SWARM_LETTERS[s]}_{i}" for s, n in enumerate(self.cfg.swarm_sizes)
                                 for i in range(n)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}

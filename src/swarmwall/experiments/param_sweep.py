@@ -135,8 +135,9 @@ def build_param_sweep_plan(base: Config, param: str, values: tuple[Any, ...], *,
                 except ConfigError as err:
                     raise ExperimentError(f"{param} = {_value_text(v)}: {err}") from None
                 # the label fields follow the swept config (timer or swarm sizes may be the param)
-                cells.append(ParamCell("param", ctrl, case, float(cfg.controller.timer_s), cfg.world.robots_a,
-                                       cfg.world.robots_b, n_reps, steps, base.run.seed, param, json.dumps(v)))
+                n_a, n_b = cfg.swarm_sizes[:2]
+                cells.append(ParamCell("param", ctrl, case, float(cfg.controller.timer_s), n_a, n_b, n_reps, steps,
+                                       base.run.seed, param, json.dumps(v)))
     return check_budget(Plan(base, tuple(cells), chunk_reps, snapshot_steps=()))
 
 

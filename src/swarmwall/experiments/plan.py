@@ -166,7 +166,10 @@ def build_plan(base: Config, *, controllers: tuple[str, ...] = DEFAULT_CONTROLLE
     if n_reps < 1 or steps < 1:
         raise ExperimentError("--reps and --steps must be >= 1")
     seed = base.run.seed
-    na, nb = base.world.robots_a, base.world.robots_b
+    if base.n_swarms != 2:
+        raise ExperimentError(f"reproduce runs the paper's two-swarm experiments; world.swarm_sizes "
+                              f"{list(base.swarm_sizes)} has {base.n_swarms} swarms (use simulate for more)")
+    na, nb = base.swarm_sizes
     cells: list[Cell] = []
     walling = [c for c in controllers if c != BASELINE]
     for case in cases:

@@ -225,7 +225,8 @@ def chebyshev_transform(occupied, nc):
     return dist
 
 
-# the gap search from one swarm (A, then B, ... for more swarms) splits it into this many interleaved chunks (scanned in parallel by the wide
+# the gap search from one swarm (A, then B, ... with more swarms) splits it into this many interleaved
+# chunks (scanned in parallel by the wide
 # kernel); the minimum over chunks does not depend on how they were scheduled
 GAP_CHUNKS = 16
 

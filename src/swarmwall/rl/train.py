@@ -187,8 +187,8 @@ def state_from_tensors(d: dict) -> WorldState:
 # --- evaluation ------------------------------------------------------------------------------------
 
 def evaluate_controller(cfg: Config, controller: str, policy: Callable | None) -> dict[str, dict[str, float]]:
-    """Mean coverage ((A + B) / 2, the mean over the swarms) and mixing, over steps 1..eval_steps and at the last step, of
-    ``rl.eval_reps`` replications (ids 0..R-1, seed ``run.seed``) of each training case, with one
+    """Mean coverage ((A + B) / 2: the mean over the swarms) and mixing, over steps 1..eval_steps and
+    at the last step, of ``rl.eval_reps`` replications (ids 0..R-1, seed ``run.seed``) of each training case, with one
     torch thread (exactly reproducible)."""
     out = {}
     for case in cfg.rl.cases:

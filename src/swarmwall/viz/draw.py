@@ -6,8 +6,9 @@ import numpy as np
 
 from swarmwall.metrics.hull import convex_hull
 
-COLOURS = ("#f28e2b", "#222222")  # swarm A orange, swarm B black (as in the paper)
-SWARM_NAMES = ("A", "B")
+# swarm A orange, swarm B black (as in the paper); C blue and D green when there are more swarms
+COLOURS = ("#f28e2b", "#222222", "#2f6db5", "#3a9e45")
+SWARM_NAMES = ("A", "B", "C", "D")
 
 
 def hull_polygon(points: np.ndarray) -> np.ndarray:
@@ -25,7 +26,7 @@ def draw_swarms(ax, pos: np.ndarray, swarm: np.ndarray, arena: float, radius: fl
     from matplotlib.patches import Polygon
 
     size = max(4.0, (radius / arena * 300) ** 2)
-    for s in (0, 1):
+    for s in range(int(swarm.max()) + 1 if len(swarm) else 0):
         pts = pos[swarm == s]
         if hulls and len(pts) >= 3:
             poly = hull_polygon(pts)
@@ -54,7 +55,8 @@ def frames_figure(frames: list[tuple[str, np.ndarray]], swarm: np.ndarray, arena
     fig, axes = plt.subplots(1, len(frames), figsize=(3.2 * len(frames), 3.4), squeeze=False)
     for ax, (title, pos) in zip(axes[0], frames, strict=True):
         draw_swarms(ax, pos, swarm, arena, radius, title=title)
-    axes[0][0].legend(loc="upper center", fontsize=7, ncol=2, frameon=False, bbox_to_anchor=(0.5, -0.02))
+    axes[0][0].legend(loc="upper center", fontsize=7, ncol=int(swarm.max()) + 1, frameon=False,
+                      bbox_to_anchor=(0.5, -0.02))
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)

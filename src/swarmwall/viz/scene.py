@@ -7,7 +7,8 @@ Nothing here simulates on its own: :class:`LiveWorld` steps a ``simulation.Sessi
 is watched, filmed or simulated in a batch.
 
 Picture: a square arena of ``size`` pixels on the left (world y points up), a text panel of
-``panel`` pixels on the right. Robots are discs in their swarm colour (A orange, B dark grey) with a
+``panel`` pixels on the right. Robots are discs in their swarm colour (A orange, B dark grey; C blue,
+D green with more swarms) with a
 grey heading tick pointing out of the disc and a coloured centre dot for their controller state
 (no dot for the plain moving / random-walk state). Robot discs are drawn a pixel or so smaller than
 their true radius so that touching robots stay separate blobs of pixels (tests count robots that way);
@@ -29,7 +30,7 @@ from swarmwall.controllers import get_controller
 from swarmwall.metrics.hull import clip_convex
 from swarmwall.simulation import Policy, Session
 from swarmwall.viz.draw import COLOURS, hull_polygon
-from swarmwall.world.state import Readings, WorldState
+from swarmwall.world.state import SWARM_LETTERS, Readings, WorldState
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")  # no banner on stdout
 
@@ -39,16 +40,17 @@ def _rgb(hex_colour: str) -> tuple[int, int, int]:
     return int(h[0:2], 16), int(h[2:4], 16), int(h[4:6], 16)
 
 
-SWARM_RGB = tuple(_rgb(c) for c in COLOURS)  # exact body colours: A orange #f28e2b, B #222222
+SWARM_RGB = tuple(_rgb(c) for c in COLOURS)  # exact body colours: A orange #f28e2b, B #222222, C, D
 BACKGROUND = (252, 252, 250)
 PANEL_BG = (238, 238, 236)
 ARENA_EDGE = (90, 90, 90)
 TEXT = (30, 30, 30)
 MUTED = (110, 110, 110)
 TICK = (120, 120, 120)
-HULL_EDGE = ((201, 110, 20), (120, 120, 120))  # darker orange / mid grey: never an exact body colour
-HULL_FILL = ((242, 142, 43, 38), (34, 34, 34, 26))
-MIX_FILL = (176, 122, 161, 120)  # the intersection of the two hulls, purple
+# darker orange / mid grey / darker blue / darker green: never an exact body colour
+HULL_EDGE = ((201, 110, 20), (120, 120, 120), (30, 80, 140), (40, 110, 50))
+HULL_FILL = ((242, 142, 43, 38), (34, 34, 34, 26), (47, 109, 181, 34), (58, 158, 69, 34))
+MIX_FILL = (176, 122, 161, 120)  # the intersection of two hulls (every pair of swarms), purple
 RANGE_RING = (78, 121, 167, 40)
 SELECT = (0, 150, 136)
 LINK_SAME = (89, 161, 79)
@@ -128,9 +130,9 @@ class DrawOptions:
 
 
 def agent_name(i: int, swarm: np.ndarray) -> str:
-    """PettingZoo-style name of robot ``i``: a_k for the k-th robot of A, b_k for B."""
-    n_a = int((swarm == 0).sum())
-    return f"a_{i}" if i < n_a else f"b_{i - n_a}"
+    """PettingZoo-style name of robot ``i``: a_k for the k-th robot of A, b_k for B, c_k, d_k."""
+    s = int(swarm[i])
+    return f"{SWARM_LETTERS[s]}_{i - int((swarm < s).sum())}"
 
 
 class Scene:
@@ -201,16 +203,17 @@ class Scene:
         return surf
 
     def _hulls(self, pos: np.ndarray, swarm: np.ndarray):
-        polys = [hull_polygon(pos[swarm == s]) for s in (0, 1)]
-        inter = np.empty((0, 2))
-        if len(polys[0]) and len(polys[1]):
-            out, tmp = self._scratch
-            need = len(polys[0]) + len(polys[1]) + 2
-            if len(out) < need:
-                out, tmp = np.empty((need, 2)), np.empty((need, 2))
-            m = clip_convex(polys[0], len(polys[0]), polys[1], len(polys[1]), out, tmp)
-            inter = out[:m].copy() if m >= 3 else inter
-        return polys, inter
+        """(hull of each swarm, the intersections of the hulls of every pair of swarms)."""
+        polys = [hull_polygon(pos[swarm == s]) for s in range(self.cfg.n_swarms)]
+        inters = []
+        out, tmp = self._scratch
+        for s in range(len(polys)):
+            for t in range(s + 1, len(polys)):
+                if len(polys[s]) and len(polys[t]):
+                    m = clip_convex(polys[s], len(polys[s]), polys[t], len(polys[t]), out, tmp)
+                    if m >= 3:
+                        inters.append(out[:m].copy())
+        return polys, inters
 
     def draw(self, surface, state: WorldState, readings: Readings | None, metrics: Mapping[str, float],
              opts: DrawOptions, history: np.ndarray | None = None, b: int = 0) -> None:
@@ -234,11 +237,11 @@ class Scene:
         ov.fill((0, 0, 0, 0))
         ppos = self.to_px(pos)
         if opts.hulls:
-            polys, inter = self._hulls(pos, swarm)
-            for s in (0, 1):
+            polys, inters = self._hulls(pos, swarm)
+            for s in range(len(polys)):
                 if len(polys[s]):
                     pygame.draw.polygon(ov, HULL_FILL[s], self.to_px(polys[s]).tolist())
-            if len(inter):
+            for inter in inters:
                 pygame.draw.polygon(ov, MIX_FILL, self.to_px(inter).tolist())
         if opts.sensing:
             rr = max(1, int(round(cfg.sensing.uwb_range * self.scale)))
@@ -247,7 +250,7 @@ class Scene:
         surface.blit(ov, self.arena_rect.topleft)
         ox, oy = self.arena_rect.topleft
         if opts.hulls:
-            for s in (0, 1):
+            for s in range(len(polys)):
                 if len(polys[s]):
                     pts = (self.to_px(polys[s]) + (ox, oy)).tolist()
                     pygame.draw.polygon(surface, HULL_EDGE[s], pts, 1)
@@ -313,7 +316,13 @@ class Scene:
 
         put("coverage A", f"{100 * metrics['coverage_a']:5.1f} %", colour=HULL_EDGE[0])
         put("coverage B", f"{100 * metrics['coverage_b']:5.1f} %")
-        put("mixing", f"{100 * metrics['mixing']:5.1f} %", colour=(140, 80, 130))
+        for s in range(2, cfg.n_swarms):
+            put(f"coverage {SWARM_LETTERS[s].upper()}", f"{100 * metrics[f'coverage_{SWARM_LETTERS[s]}']:5.1f} %",
+                colour=HULL_EDGE[s])
+        put("mixing" if cfg.n_swarms == 2 else "mixing (mean)", f"{100 * metrics['mixing']:5.1f} %",
+            colour=(140, 80, 130))
+        if cfg.n_swarms > 2:
+            put("mixing (max)", f"{100 * metrics['mixing_max']:5.1f} %", colour=(140, 80, 130))
         put("step", f"{state.step}")
         for label, value in opts.info:
             put(label, value)
@@ -332,9 +341,9 @@ class Scene:
             put(f"last {t} steps (0-100 %)", font=self.small, colour=MUTED)
         y += 4
         states = get_controller(cfg.controller.name).states
-        for s in (0, 1):
+        for s in range(cfg.n_swarms):
             pygame.draw.circle(surface, SWARM_RGB[s], (x0 + pad + 5, y + small_h // 2), 5)
-            surface.blit(self._text(f"swarm {'AB'[s]} ({int((state.swarm == s).sum())})", self.small),
+            surface.blit(self._text(f"swarm {SWARM_LETTERS[s].upper()} ({int((state.swarm == s).sum())})", self.small),
                          (x0 + pad + 14, y))
             y += small_h
         for c, name in enumerate(states):

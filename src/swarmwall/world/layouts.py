@@ -18,7 +18,7 @@ fewer regions than swarms is usable only when all its regions are the same (``un
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,8 +26,6 @@ from numba import njit, prange
 
 from swarmwall import rng
 from swarmwall.errors import LayoutError
-from collections.abc import Sequence
-
 from swarmwall.world.state import SWARM_LETTERS, WorldState, swarm_ids
 
 RECT = 0

@@ -10,8 +10,9 @@ robots in each controller state code (named per controller by :func:`metric_name
 metrics of ``metrics.extra`` from column ``EXTRA_COL``, then from ``SWARM_COL`` the hull metrics of
 worlds of more than two swarms (coverage_c, coverage_d, mixing_max; reported only there, so two-swarm
 runs keep exactly their columns). With more than two swarms ``mixing`` is the mean, and
-``mixing_max`` the maximum, of the mixing ratio over the pairs of present swarms (docs/model.md). Few rows of many robots (B < threads,
-N >= ``WIDE_MIN``) run the ``*_wide`` kernels, parallel over robots, with bit-identical results.
+``mixing_max`` the maximum, of the mixing ratio over the pairs of present swarms (docs/model.md).
+Few rows of many robots (B < threads, N >= ``WIDE_MIN``) run the ``*_wide`` kernels, parallel over
+robots, with bit-identical results.
 """
 
 from __future__ import annotations
