@@ -195,3 +195,21 @@ def test_reproduce_refuses_more_than_two_swarms(tmp_path):
     res = CliRunner().invoke(build_app(), ["reproduce", "--quick", "--out", str(tmp_path / "r"), "--set",
                                            "world.swarm_sizes=[6, 6, 6]"])
     assert res.exit_code == 2 and "two-swarm" in res.output
+
+
+def test_the_viewer_draws_every_swarm_in_its_own_colour(tmp_path):
+    pytest.importorskip("pygame")
+    from test_viewer import count_robots
+
+    from swarmwall.viz.scene import SWARM_RGB
+    from swarmwall.viz.viewer import Viewer
+
+    cfg = three('controller.name="sm"', "run.case=32", sizes="[5, 6, 7, 4]")
+    v = Viewer(cfg, size=480, panel=220, max_fps=0, shots_dir=tmp_path)
+    try:
+        v.tick()
+        frame = v.frame_array()
+        rect = tuple(v.scene.arena_rect)
+        assert [count_robots(frame, rect, SWARM_RGB[s]) for s in range(4)] == [5, 6, 7, 4]
+    finally:
+        v.close()

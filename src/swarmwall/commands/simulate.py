@@ -64,7 +64,7 @@ def register(app: typer.Typer) -> None:
     def simulate(
         out: Annotated[Path, typer.Option("--out", "-o", help="output directory")],
         controller: Annotated[str | None, typer.Option(help="sm, crw, rl, ...")] = None,
-        case: Annotated[int | None, typer.Option(help="initial layout 1..5")] = None,
+        case: Annotated[int | None, typer.Option(help="initial layout 1..5 (31, 32: three, four swarms)")] = None,
         timer: Annotated[float | None, typer.Option(help="walling timer, seconds")] = None,
         reps: Annotated[int | None, typer.Option(help="replications")] = None,
         steps: Annotated[int | None, typer.Option(help="steps per replication")] = None,
