@@ -199,10 +199,9 @@ def test_reproduce_refuses_more_than_two_swarms(tmp_path):
 
 def test_the_viewer_draws_every_swarm_in_its_own_colour(tmp_path):
     pytest.importorskip("pygame")
-    from test_viewer import count_robots
-
     from swarmwall.viz.scene import SWARM_RGB
     from swarmwall.viz.viewer import Viewer
+    from test_viewer import count_robots
 
     cfg = three('controller.name="sm"', "run.case=32", sizes="[5, 6, 7, 4]")
     v = Viewer(cfg, size=480, panel=220, max_fps=0, shots_dir=tmp_path)

@@ -6,10 +6,10 @@ the step's metrics; ``step`` does both. Each replication row is computed by one 
 counter-keyed randomness, so a row's trajectory never depends on the batch or the thread count.
 
 Metric columns (fractions, not percent): the hull metrics, then ``MAX_STATES`` columns counting the
-robots in each controller state code (named per controller by :func:`metric_names`), then the extra
-metrics of ``metrics.extra`` from column ``EXTRA_COL``, then from ``SWARM_COL`` the hull metrics of
-worlds of more than two swarms (coverage_c, coverage_d, mixing_max; reported only there, so two-swarm
-runs keep exactly their columns). With more than two swarms ``mixing`` is the mean, and
+robots in each controller state code (named per controller by :func:`metric_names`), then from
+``SWARM_COL`` the hull metrics of worlds of more than two swarms (coverage_c, coverage_d, mixing_max;
+reported only there, so two-swarm runs keep exactly their columns), then the extra metrics of
+``metrics.extra`` from column ``EXTRA_COL`` to the end. With more than two swarms ``mixing`` is the mean, and
 ``mixing_max`` the maximum, of the mixing ratio over the pairs of present swarms (docs/model.md).
 Few rows of many robots (B < threads, N >= ``WIDE_MIN``) run the ``*_wide`` kernels, parallel over
 robots, with bit-identical results.
@@ -70,11 +70,11 @@ from swarmwall.world.sensing import sense_kernel, sense_kernel_wide, wrap_angle
 from swarmwall.world.state import MAX_SWARMS, SWARM_LETTERS, Readings, WorldState
 
 HULL_METRICS = ("coverage_a", "coverage_b", "mixing")
-EXTRA_COL = len(HULL_METRICS) + MAX_STATES  # extra metrics follow the per-state counts
-SWARM_COL = EXTRA_COL + len(EXTRA_METRICS)  # then the hull metrics of swarms C, D and mixing_max
+SWARM_COL = len(HULL_METRICS) + MAX_STATES  # the hull metrics of swarms C, D and mixing_max follow the state counts
 SWARM_METRICS = tuple(f"coverage_{c}" for c in SWARM_LETTERS[2:MAX_SWARMS]) + ("mixing_max",)
 MIXING_MAX_COL = SWARM_COL + MAX_SWARMS - 2
-N_METRICS = SWARM_COL + len(SWARM_METRICS)
+EXTRA_COL = SWARM_COL + len(SWARM_METRICS)  # then the extra metrics, to the end
+N_METRICS = EXTRA_COL + len(EXTRA_METRICS)
 
 
 def metric_columns(controller: str, extra: bool = True, n_swarms: int = 2) -> list[tuple[str, int]]:
