@@ -150,6 +150,25 @@ def test_the_sm_walls_against_every_other_swarm(me, other):
     assert list(step(mates, p, SM_ID)[0].ctrl[0]) == [MOVING, MOVING]
 
 
+@pytest.mark.parametrize("controller", ["sm", "potential", "minimal", "crw"])
+def test_every_controller_treats_every_other_swarm_alike(controller):
+    from swarmwall.controllers import get_controller
+
+    p = noiseless_params(world__swarm_sizes="[2, 2, 2]")
+    cid = get_controller(controller).id
+    pos = [[5.0, 5.0], [5.6, 5.3], [4.5, 5.9], [6.0, 4.2], [3.0, 3.0], [7.0, 7.5]]
+    heads = [0.3, 2.0, -1.0, 1.5, 0.0, -2.5]
+    runs = []
+    for swarm in ([A, B, B, A, C, C], [A, C, C, A, B, B], [B, A, A, B, C, C]):  # relabel the swarms
+        s = hand_state(pos, swarm, headings=heads)
+        for _ in range(5):
+            s, _ = step(s, p, cid)
+        runs.append(s)
+    for s in runs[1:]:
+        np.testing.assert_array_equal(s.pos, runs[0].pos)
+        np.testing.assert_array_equal(s.ctrl, runs[0].ctrl)
+
+
 def test_the_sm_avoids_both_other_swarms_at_once():
     p = noiseless_params(world__swarm_sizes="[1, 1, 1]")
     # robot 0 (A) stops walling; B 1.2 m to its right and C 1.2 m above it keep walling
@@ -212,3 +231,14 @@ def test_the_viewer_draws_every_swarm_in_its_own_colour(tmp_path):
         assert [count_robots(frame, rect, SWARM_RGB[s]) for s in range(4)] == [5, 6, 7, 4]
     finally:
         v.close()
+
+
+def test_the_parallel_env_names_the_agents_of_every_swarm():
+    pytest.importorskip("pettingzoo")
+    from swarmwall.env.parallel import SwarmWallParallelEnv
+
+    env = SwarmWallParallelEnv(three("run.case=3", sizes="[2, 2, 1]"), max_cycles=2)
+    assert env.possible_agents == ["a_0", "a_1", "b_0", "b_1", "c_0"]
+    obs, infos = env.reset()
+    assert set(obs) == set(env.possible_agents)
+    assert {"coverage_c", "mixing_max"} <= set(env.world_metrics())
