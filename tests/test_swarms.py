@@ -40,6 +40,9 @@ def test_swarm_sizes_define_the_swarms():
     assert load_config().swarm_sizes == (30, 30) and load_config().n_swarms == 2
     assert three("world.robots_a=30", "world.robots_b=20", sizes="[30, 20, 10]").n_robots == 60  # agreeing
     assert config_mod.MAX_SWARMS == state_mod.MAX_SWARMS == len(state_mod.SWARM_LETTERS)
+    # two swarms dump as before the field (manifests, plan digests, checkpoint fingerprints unchanged)
+    assert "swarm_sizes" not in load_config().to_dict()["world"]
+    assert cfg.to_dict()["world"]["swarm_sizes"] == [30, 20, 10] and cfg.replace().swarm_sizes == (30, 20, 10)
 
 
 @pytest.mark.parametrize("sets, message", [

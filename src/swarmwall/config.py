@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import annotated_types
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_serializer, model_validator
 
 from swarmwall.errors import ConfigError
 
@@ -68,6 +68,15 @@ class WorldConfig(_Section):
                 if n not in (default, sizes[j]):
                     raise ValueError(f"{name} = {n} disagrees with swarm_sizes {sizes}: set only swarm_sizes")
         return self
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler: Any) -> dict[str, Any]:
+        # An empty swarm_sizes (two swarms, the default) is left out, so that the dumped config, and
+        # with it manifests, plan digests and checkpoint fingerprints, stays as it was before the field.
+        data = handler(self)
+        if not self.swarm_sizes:
+            data.pop("swarm_sizes", None)
+        return data
 
     @property
     def sizes(self) -> tuple[int, ...]:
