@@ -51,6 +51,8 @@ class KernelParams(NamedTuple):
     min_kin_r: float
     min_other_l: float
     min_other_r: float
+    # swarms in the world (2..4): the hull metrics of more than two swarms
+    n_swarms: int
     # obstacles (world/obstacles.py): the layout's own then world.obstacles, M = 0 when none
     obstacles: np.ndarray  # (M, V, 2) float64 counter-clockwise vertices, m
     obstacle_sides: np.ndarray  # (M,) int64 vertices used of each polygon
@@ -96,6 +98,7 @@ def kernel_params(cfg: Config) -> KernelParams:
         min_kin_r=float(mn.wheels_kin[1]),
         min_other_l=float(mn.wheels_other[0]),
         min_other_r=float(mn.wheels_other[1]),
+        n_swarms=int(cfg.n_swarms),
         obstacles=verts,
         obstacle_sides=sides,
         line_of_sight=bool(s.line_of_sight),
