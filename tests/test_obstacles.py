@@ -257,3 +257,14 @@ def test_scene_draws_the_obstacles():
 
     assert colour(5.0, 2.0) == OBSTACLE and colour(5.0, 8.0) == OBSTACLE
     assert colour(5.0, 5.0) != OBSTACLE  # the door
+
+
+def test_defaults_are_left_out_of_the_config_dump():
+    from swarmwall.config import Config, validate
+
+    d = Config().to_dict()
+    assert "obstacles" not in d["world"] and "line_of_sight" not in d["sensing"]
+    cfg = load_config(None, ["run.case=21", "sensing.line_of_sight=true", "world.obstacles=[[[1, 1], [2, 1], [1, 2]]]"])
+    d = cfg.to_dict()
+    assert d["sensing"]["line_of_sight"] is True and d["world"]["obstacles"] == [[[1, 1], [2, 1], [1, 2]]]
+    assert validate(d) == cfg
