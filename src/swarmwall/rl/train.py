@@ -158,7 +158,8 @@ def episode_worlds(cfg: Config, episode: int) -> tuple[WorldState, list[int]]:
     cases = episode_cases(cfg, episode)
     n_a, n_b, *more = cfg.swarm_sizes
     rows = [initial_state(c, n_a, n_b, w.arena, w.radius, cfg.run.seed,
-                          np.array([TRAIN_REP_BASE + episode * cfg.rl.num_envs + j]), more=more)
+                          np.array([TRAIN_REP_BASE + episode * cfg.rl.num_envs + j]), more=more,
+                          obstacles=w.obstacles)
             for j, c in enumerate(cases)]
     return concat_states(rows), cases
 

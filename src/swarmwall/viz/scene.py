@@ -10,9 +10,9 @@ Picture: a square arena of ``size`` pixels on the left (world y points up), a te
 ``panel`` pixels on the right. Robots are discs in their swarm colour (A orange, B dark grey; C blue,
 D green with more swarms) with a
 grey heading tick pointing out of the disc and a coloured centre dot for their controller state
-(no dot for the plain moving / random-walk state). Robot discs are drawn a pixel or so smaller than
-their true radius so that touching robots stay separate blobs of pixels (tests count robots that way);
-nothing else in the arena is drawn in an exact swarm colour.
+(no dot for the plain moving / random-walk state); obstacles are light grey polygons. Robot discs
+are drawn a pixel or so smaller than their true radius so that touching robots stay separate blobs
+of pixels (tests count robots that way); nothing else in the arena is drawn in an exact swarm colour.
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from swarmwall.controllers import get_controller
 from swarmwall.metrics.hull import clip_convex
 from swarmwall.simulation import Policy, Session
 from swarmwall.viz.draw import COLOURS, hull_polygon
+from swarmwall.world.layouts import obstacle_polygons
 from swarmwall.world.state import SWARM_LETTERS, Readings, WorldState
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")  # no banner on stdout
@@ -55,6 +56,7 @@ RANGE_RING = (78, 121, 167, 40)
 SELECT = (0, 150, 136)
 LINK_SAME = (89, 161, 79)
 LINK_OTHER = (225, 87, 89)
+OBSTACLE = (168, 168, 168)
 
 HISTORY = ("coverage_a", "coverage_b", "mixing")  # the metrics of the panel's sparkline
 
@@ -233,6 +235,9 @@ class Scene:
         ctrl = state.ctrl[b]
         swarm = state.swarm
         surface.fill(BACKGROUND)
+        # from the current config: the viewer swaps the config when the case changes
+        for poly in obstacle_polygons(cfg.run.case, cfg.world.arena, cfg.world.obstacles):
+            pygame.draw.polygon(surface, OBSTACLE, (self.to_px(np.asarray(poly)) + self.arena_rect.topleft).tolist())
         ov = self.overlay
         ov.fill((0, 0, 0, 0))
         ppos = self.to_px(pos)

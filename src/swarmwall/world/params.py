@@ -6,7 +6,11 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numpy as np
+
 from swarmwall.config import Config
+from swarmwall.world import obstacles
+from swarmwall.world.layouts import obstacle_polygons
 
 
 class KernelParams(NamedTuple):
@@ -49,11 +53,16 @@ class KernelParams(NamedTuple):
     min_other_r: float
     # swarms in the world (2..4): the hull metrics of more than two swarms
     n_swarms: int
+    # obstacles (world/obstacles.py): the layout's own then world.obstacles, M = 0 when none
+    obstacles: np.ndarray  # (M, V, 2) float64 counter-clockwise vertices, m
+    obstacle_sides: np.ndarray  # (M,) int64 vertices used of each polygon
+    line_of_sight: bool
 
 
 def kernel_params(cfg: Config) -> KernelParams:
     w, s = cfg.world, cfg.sensing
     pot, mn = cfg.potential, cfg.minimal
+    verts, sides = obstacles.pack(obstacle_polygons(cfg.run.case, w.arena, w.obstacles))
     return KernelParams(
         arena=float(w.arena),
         dt=float(w.dt),
@@ -90,4 +99,7 @@ def kernel_params(cfg: Config) -> KernelParams:
         min_other_l=float(mn.wheels_other[0]),
         min_other_r=float(mn.wheels_other[1]),
         n_swarms=int(cfg.n_swarms),
+        obstacles=verts,
+        obstacle_sides=sides,
+        line_of_sight=bool(s.line_of_sight),
     )

@@ -1,4 +1,4 @@
-"""The step: sense -> decide -> move -> walls -> overlaps -> metrics, batched over replications.
+"""The step: sense -> decide -> move -> walls -> obstacles -> overlaps -> metrics, batched over replications.
 
 Pure functions over :class:`WorldState`: ``sense(state, p)`` gives this step's readings (what the
 RL policy observes), ``advance(state, readings, p, controller, actions)`` returns the next state and
@@ -65,7 +65,7 @@ from swarmwall.metrics.hull import (
     swarm_pair_metrics,
 )
 from swarmwall.world.params import KernelParams
-from swarmwall.world.physics import move_row, resolve_overlaps, walls_row
+from swarmwall.world.physics import move_row, obstacles_row, resolve_overlaps, restore_inside, walls_row
 from swarmwall.world.sensing import sense_kernel, sense_kernel_wide, wrap_angle
 from swarmwall.world.state import MAX_SWARMS, SWARM_LETTERS, Readings, WorldState
 
@@ -186,10 +186,18 @@ def _decide_robot(cid, b, i, rep, seed, step, heading, vel, vel0, ctrl, timer, m
 
 
 @njit(cache=True, error_model="numpy")
-def _physics_row(b, pos, heading, vel, p):
+def _physics_row(b, pos, heading, vel, p, start):
+    """Move, walls, obstacles, overlaps for row ``b``; ``start`` (N, 2) is the row's positions at
+    the start of the step (where a robot left inside an obstacle is put back). The order, and why
+    obstacles come twice: world/physics.py's docstring."""
+    has_obstacles = p.obstacle_sides.shape[0] > 0
     move_row(b, pos, vel, p.dt)
     walls_row(b, pos, heading, vel, p.radius, p.arena)
+    if has_obstacles:
+        obstacles_row(b, pos, heading, vel, p.obstacles, p.obstacle_sides, p.radius, p.arena, True)
     resolve_overlaps(b, pos, p)
+    if has_obstacles:
+        restore_inside(b, pos, heading, vel, start, p.obstacles, p.obstacle_sides)
 
 
 @njit(cache=True, error_model="numpy")
@@ -247,7 +255,7 @@ def advance_row(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, moving,
     for i in range(n):
         _decide_robot(cid, b, i, rep, seed, step, heading, vel, vel0, ctrl, timer, moving, still, actions,
                       nbr, dist, aoa, same, mov, valid, p)
-    _physics_row(b, pos, heading, vel, p)
+    _physics_row(b, pos, heading, vel, p, prev)
     knn_frac, clusters, contacts, gap = _extras_serial(b, pos, swarm, p, extra)
     _metrics_row(b, pos, prev, True, ctrl, swarm, p, extra, knn_frac, clusters, contacts, gap, metrics)
 
@@ -286,7 +294,7 @@ def advance_row_wide(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, mo
     for i in prange(n):
         _decide_robot(cid, b, i, rep, seed, step, heading, vel, vel0, ctrl, timer, moving, still, actions,
                       nbr, dist, aoa, same, mov, valid, p)
-    _physics_row(b, pos, heading, vel, p)
+    _physics_row(b, pos, heading, vel, p, prev)
     knn_frac = np.zeros(n)
     clusters = 0
     contacts = 0
