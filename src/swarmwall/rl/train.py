@@ -47,6 +47,7 @@ from swarmwall.io import write_csv
 from swarmwall.rl.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, POLICY_FORMAT, POLICY_NAME, VERSION
 from swarmwall.rl.checkpoint import save as save_file
 from swarmwall.rl.fused import FusedPolicy
+from swarmwall.rl.fused_update import FusedUpdate
 from swarmwall.rl.network import QNetwork, build_network
 from swarmwall.rl.policy import GreedyPolicy, _fold, _folded_q
 from swarmwall.rl.replay import ReplayBuffer
@@ -327,7 +328,8 @@ class TrainState:
     wall_s: float = 0.0
     curve: list[dict] = field(default_factory=list)
     evals: list[dict] = field(default_factory=list)
-    target_folded: dict | None = None  # gradient_update's cache of the folded target; None = stale
+    target_folded: dict | FusedPolicy | None = None  # gradient_update's folded target; None = stale
+    fused_update: FusedUpdate | None = None  # gradient_update's buffers (rl.update = "fused")
 
     @classmethod
     def fresh(cls, cfg: Config) -> TrainState:
@@ -420,18 +422,30 @@ def training_config(cfg: Config) -> Config:
 
 
 def gradient_update(ts: TrainState, rl_cfg) -> float:
-    """One DQN update on a replay batch (Huber TD loss, clipped gradients); returns the loss. The
-    target network's forward runs folded (refolded after every change of its weights, which
-    resets ``ts.target_folded``): ~10% of an update saved, measured in benchmarks/bench_rl.py."""
+    """One DQN update on a replay batch (Huber TD loss, clipped gradients); returns the loss.
+
+    ``rl.update = "fused"``: loss and gradients by hand (``rl.fused_update``), the target's
+    Q-values through the fused fp32 inference kernels; ``"autograd"``: torch autograd, the target's
+    forward in the folded torch form. Either way the target is refolded after every change of its
+    weights (which resets ``ts.target_folded``) and the same Adam applies the clipped gradients.
+    Costs of both: docs/benchmarks.md."""
     batch = ts.replay.sample(rl_cfg.batch_size, ts.gen_sample)
-    if ts.target_folded is None:
-        ts.target_folded = _fold(ts.target.eval(), torch.float32)
     ts.net.train()
-    loss = td_loss(ts.net, ts.target, batch, ts.target_folded)
-    ts.opt.zero_grad(set_to_none=True)
-    loss.backward()
+    if rl_cfg.update == "fused":
+        if ts.target_folded is None:
+            ts.target_folded = FusedPolicy(ts.target.eval(), "fp32")
+        if ts.fused_update is None:
+            ts.fused_update = FusedUpdate(ts.net)
+        next_q = ts.target_folded.q_values(batch["next_obs"].numpy(), batch["next_mask"].numpy()).max(axis=1)
+        value = ts.fused_update.loss_and_grads(batch, next_q)
+    else:
+        if ts.target_folded is None:
+            ts.target_folded = _fold(ts.target.eval(), torch.float32)
+        loss = td_loss(ts.net, ts.target, batch, ts.target_folded)
+        ts.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        value = float(loss.detach())
     norm = torch.nn.utils.clip_grad_norm_(ts.net.parameters(), rl_cfg.grad_clip)
-    value = float(loss.detach())
     if not (math.isfinite(value) and math.isfinite(float(norm))):
         raise TrainingDiverged(f"training diverged at step {ts.step}: the TD loss or its gradient is not finite "
                                f"(rl.lr = {rl_cfg.lr:g}); nothing after the last checkpoint was written")
