@@ -120,7 +120,8 @@ class RLConfig(_Section):
     checkpoint_every: int = Field(25_000, ge=1, le=10**10)
     torch_threads: int = Field(1, ge=1, le=256, description="torch intra-op threads while training")
     update: Literal["fused", "autograd"] = Field(
-        "fused", description="how the DQN update computes its gradients: fused = by hand (rl/fused_update.py, the default since issue 10); autograd = torch autograd (what the shipped paper policy was trained with)")
+        "fused", description="how the DQN update computes its gradients: fused = by hand (rl/fused_update.py); "
+        "autograd = torch autograd (what the shipped paper policy was trained with)")
     reward: RewardConfig = RewardConfig()
 
     @model_validator(mode="after")

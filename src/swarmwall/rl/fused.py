@@ -279,13 +279,18 @@ class FusedPolicy:
             raise ValueError(f"precision must be one of {FUSED_PRECISIONS}, got {precision!r}")
         self.precision = precision
         self.net = net.eval()
-        f = fold_arrays(self.net)
-        self._f = f
         self._heads = int(net.heads)
         self._hid = int(net.hidden)
+        self.refold()
+
+    def refold(self) -> None:
+        """Fold the network's current weights (and BatchNorm running statistics) again, whatever
+        its train/eval mode: what training's acting step does after every update."""
+        f = fold_arrays(self.net)
+        self._f = f
         self._a_t = np.ascontiguousarray(f["a"].transpose(2, 0, 1).reshape(f["a"].shape[2], -1))
         w = torch.from_numpy(f["w_qk"])
-        self._w_qk = w.to(torch.bfloat16) if precision == "bf16" else w
+        self._w_qk = w.to(torch.bfloat16) if self.precision == "bf16" else w
 
     def q_values(self, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """Q-values (..., A) float32."""

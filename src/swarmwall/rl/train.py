@@ -330,6 +330,7 @@ class TrainState:
     evals: list[dict] = field(default_factory=list)
     target_folded: dict | FusedPolicy | None = None  # gradient_update's folded target; None = stale
     fused_update: FusedUpdate | None = None  # gradient_update's buffers (rl.update = "fused")
+    acting: FusedPolicy | None = None  # act's fused policy of ``net``, refolded every step
 
     @classmethod
     def fresh(cls, cfg: Config) -> TrainState:
@@ -430,17 +431,18 @@ def gradient_update(ts: TrainState, rl_cfg) -> float:
     weights (which resets ``ts.target_folded``) and the same Adam applies the clipped gradients.
     Costs of both: docs/benchmarks.md."""
     batch = ts.replay.sample(rl_cfg.batch_size, ts.gen_sample)
-    ts.net.train()
-    if rl_cfg.update == "fused":
+    if rl_cfg.update == "fused":  # never runs the network's forward: its train/eval mode is unused
         if ts.target_folded is None:
             ts.target_folded = FusedPolicy(ts.target.eval(), "fp32")
         if ts.fused_update is None:
             ts.fused_update = FusedUpdate(ts.net)
-        next_q = ts.target_folded.q_values(batch["next_obs"].numpy(), batch["next_mask"].numpy()).max(axis=1)
+        with runtime.threads(numba=1):  # 64 robots: a second thread would only wait at the barrier
+            next_q = ts.target_folded.q_values(batch["next_obs"].numpy(), batch["next_mask"].numpy()).max(axis=1)
         value = ts.fused_update.loss_and_grads(batch, next_q)
     else:
         if ts.target_folded is None:
             ts.target_folded = _fold(ts.target.eval(), torch.float32)
+        ts.net.train()
         loss = td_loss(ts.net, ts.target, batch, ts.target_folded)
         ts.opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -459,11 +461,19 @@ class TrainingDiverged(UserError):
 
 # --- the run ---------------------------------------------------------------------------------------
 
-def act(net: QNetwork, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Greedy actions of the online network (eval mode) for the acting step: folded afresh (its
-    weights change every update) and run through the fused fp32 kernels, the network's function
-    at ~60% of the cost of its own forward for one 60-robot world (benchmarks/bench_rl.py)."""
-    return FusedPolicy(net.eval(), "fp32")(tokens, mask)
+def act(ts: TrainState, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Greedy actions of the online network (its eval-mode function) for the acting step: folded
+    afresh (its weights change every update; ``ts.acting`` keeps the fused policy, so the
+    network's train/eval mode is never toggled for it) and run through the fused fp32 kernels,
+    the network's function at ~60% of the cost of its own forward for one 60-robot world
+    (benchmarks/bench_rl.py), with at most one numba thread per world (the actions do not depend
+    on the thread count)."""
+    if ts.acting is None:
+        ts.acting = FusedPolicy(ts.net, "fp32")
+    else:
+        ts.acting.refold()
+    with runtime.row_threads(tokens.shape[0]):
+        return ts.acting(tokens, mask)
 
 
 @dataclass
@@ -528,8 +538,7 @@ def train(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | 
                 free = session.state.timer == 0
                 ts.open.close(ts.open.has & free, tokens, mask, ts.replay)
                 eps = epsilon(rl, ts.step)
-                ts.net.eval()
-                actions = explore(seed, session.state, act(ts.net, tokens, mask), eps)
+                actions = explore(seed, session.state, act(ts, tokens, mask), eps)
                 ts.open.start(free, tokens, mask, actions)
 
                 # 2. step the worlds; reward every robot; accumulate the open transitions
