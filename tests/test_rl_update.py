@@ -89,3 +89,24 @@ def test_refolded_acting_policy_equals_a_fresh_one():
     acting.refold()
     fresh = FusedPolicy(copy.deepcopy(net), "fp32")
     assert np.array_equal(acting.q_values(tok, mask), fresh.q_values(tok, mask))
+
+
+def test_a_checkpoint_from_before_rl_update_resumes_with_autograd(tmp_path):
+    import json
+
+    from helpers import tiny_config
+    from swarmwall.rl import checkpoint as ck
+    from swarmwall.rl.run_dir import load_resume
+    from swarmwall.rl.train import train
+
+    cfg = tiny_config("rl.total_steps=3", "rl.learning_starts=1", "rl.batch_size=4", "rl.hidden=8",
+                      "rl.eval_every=1000000", "rl.checkpoint_every=1000000", robots=4)
+    train(cfg, tmp_path, final_eval=False)
+    path = tmp_path / ck.CHECKPOINT_NAME
+    data = ck.load(path, ck.CHECKPOINT_FORMAT)
+    assert load_resume(tmp_path)[0].rl.update == "fused"
+    old = json.loads(data["config"])
+    del old["rl"]["update"]
+    data["config"] = json.dumps(old)
+    ck.save(path, data)
+    assert load_resume(tmp_path)[0].rl.update == "autograd"

@@ -63,11 +63,15 @@ def curve_figure(curve: list[dict], evals: list[dict], path: Path) -> None:
 
 def load_resume(run: Path, steps: int | None = None) -> tuple[Config, dict]:
     """The config (``steps``, if given, extends rl.total_steps) and checkpoint of the run in ``run``
-    (a directory or its checkpoint file)."""
+    (a directory or its checkpoint file). A checkpoint from before ``rl.update`` existed was
+    trained with torch autograd and continues with it, so that its run stays exact."""
     path = run / CHECKPOINT_NAME if run.is_dir() else run
     ckpt = load(path, CHECKPOINT_FORMAT)
     try:
-        cfg = validate(stored_config(ckpt, path))
+        stored = stored_config(ckpt, path)
+        if isinstance(stored.get("rl"), dict):
+            stored["rl"].setdefault("update", "autograd")
+        cfg = validate(stored)
         if steps is not None:
             cfg = cfg.replace(**{"rl.total_steps": steps})
     except ConfigError as err:
