@@ -88,6 +88,47 @@ def train_rate(steps: int, warmup: int | None = None, sets: list[str] | None = N
     return steps / (marks[warmup + steps] - marks[warmup])
 
 
+def train_breakdown(variants: dict[str, list[str]], steps: int = 200, blocks: int = 5,
+                    warmup: int | None = None) -> dict:
+    """Training steps/s of each variant (config overrides of the paper config) and where a step's
+    time goes, side by side in this process: every variant's ``TrainState`` is warmed up
+    (default learning_starts + 200 steps), then ``blocks`` blocks of ``steps`` steps run
+    round-robin over the variants, so that all see the same machine load. Per variant: steps/s
+    in wall and in CPU time (this process's, all threads) and each part's CPU ms per step
+    (``train.training_step``'s marks); one torch thread, as training runs."""
+    from collections import defaultdict
+
+    from swarmwall import runtime
+    from swarmwall.rl.train import TrainState, training_step
+
+    runs = {}
+    with runtime.threads(torch=1):
+        for name, sets in variants.items():
+            cfg = load_config(None, sets)
+            ts = TrainState.fresh(cfg)
+            for _ in range(cfg.rl.learning_starts + 200 if warmup is None else warmup):
+                training_step(cfg, ts)
+            runs[name] = (cfg, ts, defaultdict(float), [0.0, 0.0])
+        for _ in range(blocks):
+            for cfg, ts, parts, tot in runs.values():
+                last = [time.process_time()]
+
+                def mark(part: str, parts=parts, last=last) -> None:
+                    now = time.process_time()
+                    parts[part] += now - last[0]
+                    last[0] = now
+
+                w0, c0 = time.perf_counter(), time.process_time()
+                for _ in range(steps):
+                    training_step(cfg, ts, mark)
+                tot[0] += time.perf_counter() - w0
+                tot[1] += time.process_time() - c0
+    n = steps * blocks
+    return {name: {"steps_per_s_wall": n / tot[0], "steps_per_s_cpu": n / tot[1],
+                   "cpu_ms_per_step": {k: 1e3 * v / n for k, v in parts.items()}}
+            for name, (_, _, parts, tot) in runs.items()}
+
+
 def rl_benchmarks(sim_steps: int = 20, train_steps: int = 1000, echo: Callable[[str], None] | None = None) -> dict:
     """The ``rl`` entry of ``swarmwall bench --json``: the default policy (``load_policy()``)."""
     from swarmwall.rl.policy import load_policy

@@ -1,10 +1,11 @@
 """CTDE DQN for the RL-FSM hybrid: one Q-network shared by every robot, one replay buffer.
 
-Read top to bottom, :func:`train` is the whole algorithm (CleanRL style); the helpers above it are
-small. One training step = one step of the ``num_envs`` training worlds (a ``simulation.Session``;
-every free robot decides, epsilon-greedy) + one gradient update (:func:`gradient_update`) on a
-batch from the replay buffer. What carries from step to step is a :class:`TrainState` (networks,
-optimizer, replay, generators, counters, curves, the worlds) holding the :class:`OpenTransitions`;
+Read top to bottom, :func:`training_step` and :func:`train` are the whole algorithm (CleanRL
+style); the helpers above them are small. One training step = one step of the ``num_envs``
+training worlds (a ``simulation.Session``; every free robot decides, epsilon-greedy) + one
+gradient update (:func:`gradient_update`) on a batch from the replay buffer. What carries from
+step to step is a :class:`TrainState` (networks, optimizer, replay, generators, counters,
+curves, the worlds) holding the :class:`OpenTransitions`;
 both pack and unpack themselves, and that is the checkpoint.
 
 Transitions are semi-Markov. A robot only decides when it is free (``timer == 0``); a STANDSTILL
@@ -476,6 +477,62 @@ def act(ts: TrainState, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
         return ts.acting(tokens, mask)
 
 
+def _no_mark(part: str) -> None:
+    pass
+
+
+def training_step(cfg: Config, ts: TrainState, mark: Callable[[str], None] = _no_mark) -> tuple[float, dict | None]:
+    """One training step (the body of :func:`train`'s loop): act, step the worlds, one gradient
+    update, and at an episode's end its learning-curve row (appended to ``ts.curve``, returned)
+    and the next episode's worlds. Returns (epsilon, row or None). ``mark(part)`` is called after
+    each part (benchmarks time the parts with it)."""
+    rl = cfg.rl
+    session = ts.session
+    # 1. act: every free robot closes its open transition and decides, epsilon-greedy
+    tokens, mask = session.observation()
+    free = session.state.timer == 0
+    ts.open.close(ts.open.has & free, tokens, mask, ts.replay)
+    mark("observe, close transitions into the replay")
+    eps = epsilon(rl, ts.step)
+    greedy = act(ts, tokens, mask)
+    mark("act: refold + fused greedy actions")
+    actions = explore(cfg.run.seed, session.state, greedy, eps)
+    ts.open.start(free, tokens, mask, actions)
+    mark("explore, open transitions")
+
+    # 2. step the worlds; reward every robot; accumulate the open transitions
+    res = session.step(actions)
+    mark("step the world (Session.step)")
+    r = reward(cfg, res.metrics, res.readings, res.state).astype(np.float64)
+    ts.open.accumulate(r, rl.gamma)
+    ts.stats.add_step(r, res.metrics)
+    ts.ep_t += 1
+    mark("reward, accumulate")
+
+    # 3. one gradient update, target copy on schedule
+    if updates_at(rl, ts.step) and len(ts.replay) >= rl.batch_size:
+        ts.stats.add_loss(gradient_update(ts, rl))
+    mark("gradient update")
+    if target_copy_at(rl, ts.step):
+        ts.target.load_state_dict(ts.net.state_dict())
+        ts.target_folded = None
+    ts.step += 1
+
+    # 4. episode end (truncation): close open transitions with a bootstrap, log, reset
+    row = None
+    if ts.ep_t == rl.episode_steps:
+        tokens, mask = session.observation()
+        ts.open.close(ts.open.has, tokens, mask, ts.replay)
+        row = {"step": ts.step, "episode": ts.episode, "case": "/".join(map(str, ts.cases)),
+               "epsilon": float(eps), **ts.stats.row(ts.ep_t),
+               "coverage_final": coverage_mean(res.metrics),
+               "mixing_final": float(res.metrics["mixing"].mean())}
+        ts.curve.append(row)
+        ts.new_episode(cfg)
+    mark("target copy, episode end")
+    return eps, row
+
+
 @dataclass
 class TrainingProgress:
     """What the progress bar shows, refreshed every ``every`` steps."""
@@ -515,12 +572,10 @@ def train(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | 
     given, ``stop_after`` more steps; checkpoint to ``out``. Returns a summary dict; with
     ``final_eval`` it holds the greedy evaluation of the final network (``evaluate_controller``)."""
     rl = cfg.rl
-    seed = cfg.run.seed
     with runtime.threads(torch=rl.torch_threads):
         ts = TrainState.fresh(cfg)
         if resume is not None:
             ts.unpack(resume, cfg)
-        session = ts.session
         sm_eval = evaluate_controller(cfg, "sm", None) if rl.eval_every <= rl.total_steps else {}
         end = rl.total_steps if stop_after is None else min(rl.total_steps, ts.step + stop_after)
         t0 = time.perf_counter()
@@ -533,43 +588,12 @@ def train(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | 
         old_handlers = _install_stop_handlers(stop)
         try:
             while ts.step < end and not stop["flag"]:
-                # 1. act: every free robot closes its open transition and decides, epsilon-greedy
-                tokens, mask = session.observation()
-                free = session.state.timer == 0
-                ts.open.close(ts.open.has & free, tokens, mask, ts.replay)
-                eps = epsilon(rl, ts.step)
-                actions = explore(seed, session.state, act(ts, tokens, mask), eps)
-                ts.open.start(free, tokens, mask, actions)
-
-                # 2. step the worlds; reward every robot; accumulate the open transitions
-                res = session.step(actions)
-                r = reward(cfg, res.metrics, res.readings, res.state).astype(np.float64)
-                ts.open.accumulate(r, rl.gamma)
-                ts.stats.add_step(r, res.metrics)
-                ts.ep_t += 1
-
-                # 3. one gradient update, target copy on schedule
-                if updates_at(rl, ts.step) and len(ts.replay) >= rl.batch_size:
-                    ts.stats.add_loss(gradient_update(ts, rl))
-                if target_copy_at(rl, ts.step):
-                    ts.target.load_state_dict(ts.net.state_dict())
-                    ts.target_folded = None
-                ts.step += 1
-
-                # 4. episode end (truncation): close open transitions with a bootstrap, log, reset
-                if ts.ep_t == rl.episode_steps:
-                    tokens, mask = session.observation()
-                    ts.open.close(ts.open.has, tokens, mask, ts.replay)
-                    row = {"step": ts.step, "episode": ts.episode, "case": "/".join(map(str, ts.cases)),
-                           "epsilon": float(eps), **ts.stats.row(ts.ep_t),
-                           "coverage_final": coverage_mean(res.metrics),
-                           "mixing_final": float(res.metrics["mixing"].mean())}
-                    ts.curve.append(row)
+                eps, row = training_step(cfg, ts)
+                if row is not None:
                     prog.loss, prog.ret = row["loss"], row["return"]
                     prog.coverage, prog.mixing = row["coverage"], row["mixing"]
-                    ts.new_episode(cfg)
 
-                # 5. periodic evaluation against the SM on fixed seeds; checkpoints
+                # periodic evaluation against the SM on fixed seeds; checkpoints
                 if ts.step % rl.eval_every == 0 or (ts.step == rl.total_steps and rl.eval_every <= rl.total_steps):
                     if not ts.evals or ts.evals[-1]["step"] != ts.step:
                         ts.net.eval()
