@@ -14,21 +14,28 @@ run (``swarmwall.benchmark.time_steps``). Agreement: the greedy actions of every
 the fp32 torch network's own forward on the observations of the torch_fp32 rollouts, with the
 fp32 Q-gap (best minus second best) of the disagreements and its quantiles over all observations.
 
-Training: ``rl.benchmark.train_rate``, steps/s of the paper config after the warm-up; and
-``update_variants``: the pieces of a training step timed side by side on a replay buffer of
-recorded rollout observations (batch 64 x 7 tokens, one torch thread): the gradient update as
-``rl.train.gradient_update`` does it, with the target network's forward in the folded form
-(``policy._fold``), with the forwards under bfloat16 autocast, and under ``torch.compile``; and
-the acting forward of 60 robots (the network's own eval forward vs. refolding + the fused path).
+Training: ``rl.benchmark.train_rate``, steps/s of the paper config after the warm-up, for the
+default ``rl.update = "fused"`` and for ``"autograd"``; ``rl.benchmark.train_breakdown`` (both
+updates side by side in one process, interleaved blocks: wall and CPU steps/s, CPU ms per part of
+a step); and ``update_variants``: the gradient update alone, timed side by side on a replay buffer
+of recorded rollout observations (batch 64 x 7 tokens, one torch thread): torch autograd with the
+target network's own forward, with the target folded (``policy._fold``), with the forwards under
+bfloat16 autocast, under ``torch.compile``, and the fused update (``rl.fused_update``); and the
+acting forward of 60 robots (the network's own eval forward vs. refolding + the fused path).
+
+Import order matters for every timing here: swarmwall is imported before torch, so that OpenMP
+waits passively (``swarmwall.runtime``); with torch first, numba's and torch's pools spin against
+each other and the acting step alone costs ~10x more (measured: 13 ms instead of 1.2 ms).
 """
 
-from __future__ import annotations
+from __future__ import annotations  # noqa: I001  (swarmwall before torch, below)
 
 import argparse
 import json
 import tempfile
 from pathlib import Path
 
+import swarmwall  # noqa: F401  (first: OMP_WAIT_POLICY=PASSIVE before torch starts OpenMP, see runtime)
 import numpy as np
 import torch
 
@@ -197,20 +204,24 @@ def update_variants(repeats: int = 300, compile_: bool = True) -> dict:
             variants["torch_compile"] = lambda b: compiled(ts.net, ts.target, b)
         except Exception as err:
             print(f"torch.compile skipped: {err}")
+    fused_ts = T.TrainState.fresh(cfg)
+    fused_ts.replay = ts.replay
     res = {}
     with torch.inference_mode(False), torch.enable_grad():
         torch.set_num_threads(1)
-        for name, fn in variants.items():
+        runs = {name: (lambda fn=fn: update(fn)) for name, fn in variants.items()}
+        runs["fused_update"] = lambda: T.gradient_update(fused_ts, rl)
+        for name, run_once in runs.items():
             try:
                 t_first = time.perf_counter()
-                update(fn)
+                run_once()
                 first = time.perf_counter() - t_first
                 for _ in range(20):
-                    update(fn)
+                    run_once()
                 times = []
                 for _ in range(repeats):
                     t0 = time.perf_counter()
-                    update(fn)
+                    run_once()
                     times.append(time.perf_counter() - t0)
                 res[name] = {"ms_per_update": 1e3 * statistics.median(times), "first_call_s": first}
             except Exception as err:  # a variant that does not run here is reported, not fatal
@@ -232,19 +243,15 @@ def update_variants(repeats: int = 300, compile_: bool = True) -> dict:
 
 
 def train_comparison(steps: int) -> dict:
-    """Training steps/s of the paper config as ``rl.train`` runs it, and with both kept changes
-    undone in the same process: acting through the network's own forward instead of ``train.act``
-    (refold + fused), the target's forward unfolded instead of ``policy._fold``."""
-    from unittest import mock
+    """Training steps/s of the paper config with the default fused update and with torch autograd
+    (``rl.update``), one after the other, then both side by side in interleaved blocks
+    (``train_breakdown``, which also says where a step's time goes)."""
+    from swarmwall.rl.benchmark import train_breakdown
 
-    from swarmwall.rl import train as T
-
-    def unfused_act(net, tokens, mask):
-        return GreedyPolicy(net.eval(), fold=False)(tokens, mask)
-
-    res = {"train_steps_per_s": train_rate(steps)}
-    with mock.patch.object(T, "act", unfused_act), mock.patch.object(T, "_fold", lambda *a: None):
-        res["train_steps_per_s_without_fused_acting_and_folded_target"] = train_rate(steps)
+    res = {"train_steps_per_s": train_rate(steps),
+           "train_steps_per_s_autograd": train_rate(steps, sets=['rl.update="autograd"'])}
+    res["breakdown"] = train_breakdown({"fused": [], "autograd": ['rl.update="autograd"']},
+                                       steps=max(1, steps // 5), blocks=5)
     return res
 
 

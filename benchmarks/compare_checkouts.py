@@ -2,6 +2,11 @@
 
     git archive f781dad src | tar -x -C /tmp/old
     python benchmarks/compare_checkouts.py /tmp/old/src --threads 1 --pairs 3 --seconds 8
+    python benchmarks/compare_checkouts.py /tmp/old/src --train 1000 --pairs 3
+
+With ``--train STEPS``: RL training of the paper config instead (each checkout's own ``rl.train``,
+evaluations and checkpoints off, one torch thread), steps/s over STEPS steps after learning_starts
++ 500, in wall time and in CPU time of the process.
 
 SM, case 3, 100 replications x 60 robots, the paper's metrics, 100 steps per timed run, median over
 ``--seconds`` of runs; each pair runs the old checkout then this one, so both see the same load. The
@@ -53,11 +58,38 @@ print(6000 * 100 / np.median(ts))
 """
 
 
+TRAIN_CHILD = r"""
+import sys, tempfile, time
+from pathlib import Path
+import swarmwall
+from swarmwall.config import load_config
+from swarmwall.rl.train import train
+steps = int(sys.argv[1])
+warm = load_config(None, []).rl.learning_starts + 500
+cfg = load_config(None, [f"rl.total_steps={warm + steps}", "rl.eval_every=100000000", "rl.checkpoint_every=100000000"])
+marks = {}
+with tempfile.TemporaryDirectory() as d:
+    train(cfg, Path(d), on_progress=lambda p: marks.__setitem__(p.step, (time.perf_counter(), time.process_time())),
+          progress_every=100, final_eval=False)
+(w0, c0), (w1, c1) = marks[warm], marks[warm + steps]
+print(steps / (w1 - w0), steps / (c1 - c0))
+"""
+
+
 def measure(src: str, threads: int, seconds: float) -> float:
     env = dict(os.environ, PYTHONPATH=src, OMP_WAIT_POLICY="PASSIVE")
     out = subprocess.run([sys.executable, "-c", CHILD, str(threads), str(seconds)], env=env, check=True,
                          capture_output=True, text=True).stdout
     return float(out.strip().splitlines()[-1])
+
+
+def measure_train(src: str, steps: int) -> tuple[float, float]:
+    """(wall, CPU) training steps/s of the checkout ``src``."""
+    env = dict(os.environ, PYTHONPATH=src, OMP_WAIT_POLICY="PASSIVE")
+    out = subprocess.run([sys.executable, "-c", TRAIN_CHILD, str(steps)], env=env, check=True,
+                         capture_output=True, text=True).stdout
+    wall, cpu = out.strip().splitlines()[-1].split()
+    return float(wall), float(cpu)
 
 
 if __name__ == "__main__":
@@ -66,9 +98,17 @@ if __name__ == "__main__":
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--pairs", type=int, default=3)
     ap.add_argument("--seconds", type=float, default=8.0)
+    ap.add_argument("--train", type=int, default=0, help="compare RL training over this many steps instead")
     args = ap.parse_args()
     here = str(Path(__file__).resolve().parents[1] / "src")
-    for _ in range(args.pairs):
+    for _ in range(args.pairs if args.train else 0):
+        load = os.getloadavg()[0]
+        old_w, old_c = measure_train(args.old_src, args.train)
+        new_w, new_c = measure_train(here, args.train)
+        print(f"training: old {old_w:.1f} wall / {old_c:.1f} CPU steps/s, this {new_w:.1f} / {new_c:.1f} "
+              f"({new_w / old_w:.2f}x wall, {new_c / old_c:.2f}x CPU), load average {load:.1f} -> "
+              f"{os.getloadavg()[0]:.1f}", flush=True)
+    for _ in range(0 if args.train else args.pairs):
         old = measure(args.old_src, args.threads, args.seconds)
         new = measure(here, args.threads, args.seconds)
         print(f"threads {args.threads}: old {old / 1e6:.3f} M, this {new / 1e6:.3f} M agent-steps/s "
