@@ -110,3 +110,26 @@ def test_a_checkpoint_from_before_rl_update_resumes_with_autograd(tmp_path):
     data["config"] = json.dumps(old)
     ck.save(path, data)
     assert load_resume(tmp_path)[0].rl.update == "autograd"
+
+
+def test_direct_clip_and_adam_equal_torch_bitwise():
+    from swarmwall.rl.fused_update import ClipAdam
+
+    nets = [_net(32, 0.2, seed=5) for _ in range(2)]
+    nets[1].load_state_dict(nets[0].state_dict())
+    opts = [torch.optim.Adam(n.parameters(), lr=1e-3, fused=True) for n in nets]
+    direct = ClipAdam(opts[1], 0.05)
+    assert direct.direct
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(4):  # the first step initialises the state through torch's own path
+        for a, b in zip(nets[0].parameters(), nets[1].parameters(), strict=True):
+            a.grad = torch.randn(a.shape, generator=gen)
+            b.grad = a.grad.clone()
+        norm = torch.nn.utils.clip_grad_norm_(nets[0].parameters(), 0.05)
+        opts[0].step()
+        assert torch.equal(direct.clip(), norm)
+        direct.step()
+    for a, b in zip(nets[0].parameters(), nets[1].parameters(), strict=True):
+        assert torch.equal(a, b)
+    for a, b in zip(opts[0].state.values(), opts[1].state.values(), strict=True):
+        assert all(torch.equal(a[k], b[k]) for k in ("step", "exp_avg", "exp_avg_sq"))

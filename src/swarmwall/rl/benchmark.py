@@ -95,29 +95,31 @@ def train_breakdown(variants: dict[str, list[str]], steps: int = 200, blocks: in
     (default learning_starts + 200 steps), then ``blocks`` blocks of ``steps`` steps run
     round-robin over the variants, so that all see the same machine load. Per variant: steps/s
     in wall and in CPU time (this process's, all threads) and each part's CPU ms per step
-    (``train.training_step``'s marks); one torch thread, as training runs."""
+    (``train.training_step``'s marks); each variant with its ``rl.torch_threads`` torch threads,
+    as ``train`` runs it."""
     from collections import defaultdict
 
     from swarmwall import runtime
     from swarmwall.rl.train import TrainState, training_step
 
     runs = {}
-    with runtime.threads(torch=1):
-        for name, sets in variants.items():
-            cfg = load_config(None, sets)
+    for name, sets in variants.items():
+        cfg = load_config(None, sets)
+        with runtime.threads(torch=cfg.rl.torch_threads):
             ts = TrainState.fresh(cfg)
             for _ in range(cfg.rl.learning_starts + 200 if warmup is None else warmup):
                 training_step(cfg, ts)
-            runs[name] = (cfg, ts, defaultdict(float), [0.0, 0.0])
-        for _ in range(blocks):
-            for cfg, ts, parts, tot in runs.values():
-                last = [time.process_time()]
+        runs[name] = (cfg, ts, defaultdict(float), [0.0, 0.0])
+    for _ in range(blocks):
+        for cfg, ts, parts, tot in runs.values():
+            last = [time.process_time()]
 
-                def mark(part: str, parts=parts, last=last) -> None:
-                    now = time.process_time()
-                    parts[part] += now - last[0]
-                    last[0] = now
+            def mark(part: str, parts=parts, last=last) -> None:
+                now = time.process_time()
+                parts[part] += now - last[0]
+                last[0] = now
 
+            with runtime.threads(torch=cfg.rl.torch_threads):
                 w0, c0 = time.perf_counter(), time.process_time()
                 for _ in range(steps):
                     training_step(cfg, ts, mark)

@@ -448,3 +448,45 @@ class FusedUpdate:
         for prm, grad in self._pairs:
             prm.grad = grad
         return float(loss)
+
+
+class ClipAdam:
+    """``clip_grad_norm_`` + ``Adam(fused=True).step()`` of ``opt`` without their per-call Python
+    (grouping, hooks, state lookups): the same torch kernels on the same tensors in the same order
+    (``_foreach_norm``, the stacked norm, ``_foreach_mul_`` by the clamped coefficient, then
+    ``_fused_adam_``), so the result is bit-identical to theirs (tests/test_rl_update.py). The
+    first call (no optimizer state yet) and any optimizer it does not cover (several parameter
+    groups, amsgrad, weight decay, not fused, a torch without these kernels) take torch's own path."""
+
+    def __init__(self, opt: torch.optim.Optimizer, max_norm: float):
+        self.opt = opt
+        self.max_norm = float(max_norm)
+        self.params = [p for g in opt.param_groups for p in g["params"]]
+        g = opt.param_groups[0]
+        self.direct = (len(opt.param_groups) == 1 and isinstance(opt, torch.optim.Adam) and g.get("fused")
+                       and not g["amsgrad"] and g["weight_decay"] == 0 and not g["maximize"]
+                       and hasattr(torch, "_fused_adam_") and hasattr(torch, "_foreach_norm"))
+
+    def clip(self) -> torch.Tensor:
+        """Clip the gradients to ``max_norm`` in place; returns their norm before clipping."""
+        grads = [p.grad for p in self.params]
+        if not self.direct:
+            return torch.nn.utils.clip_grad_norm_(self.params, self.max_norm)
+        total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads, 2.0)), 2.0)
+        torch._foreach_mul_(grads, torch.clamp(self.max_norm / (total + 1e-6), max=1.0))
+        return total
+
+    def step(self) -> None:
+        state = self.opt.state
+        if not self.direct or any(len(state[p]) == 0 for p in self.params):
+            self.opt.step()
+            return
+        g = self.opt.param_groups[0]
+        beta1, beta2 = g["betas"]
+        sts = [state[p] for p in self.params]
+        steps = [s["step"] for s in sts]
+        torch._foreach_add_(steps, 1)
+        torch._fused_adam_(self.params, [p.grad for p in self.params], [s["exp_avg"] for s in sts],
+                           [s["exp_avg_sq"] for s in sts], [], steps, amsgrad=False, lr=g["lr"], beta1=beta1,
+                           beta2=beta2, weight_decay=0.0, eps=g["eps"], maximize=False, grad_scale=None,
+                           found_inf=None)

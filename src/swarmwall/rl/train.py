@@ -48,7 +48,7 @@ from swarmwall.io import write_csv
 from swarmwall.rl.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, POLICY_FORMAT, POLICY_NAME, VERSION
 from swarmwall.rl.checkpoint import save as save_file
 from swarmwall.rl.fused import FusedPolicy
-from swarmwall.rl.fused_update import FusedUpdate
+from swarmwall.rl.fused_update import ClipAdam, FusedUpdate
 from swarmwall.rl.network import QNetwork, build_network
 from swarmwall.rl.policy import GreedyPolicy, _fold, _folded_q
 from swarmwall.rl.replay import ReplayBuffer
@@ -332,6 +332,7 @@ class TrainState:
     target_folded: dict | FusedPolicy | None = None  # gradient_update's folded target; None = stale
     fused_update: FusedUpdate | None = None  # gradient_update's buffers (rl.update = "fused")
     acting: FusedPolicy | None = None  # act's fused policy of ``net``, refolded every step
+    clip_adam: ClipAdam | None = None  # gradient_update's clip + Adam step (rl.update = "fused")
 
     @classmethod
     def fresh(cls, cfg: Config) -> TrainState:
@@ -437,9 +438,11 @@ def gradient_update(ts: TrainState, rl_cfg) -> float:
             ts.target_folded = FusedPolicy(ts.target.eval(), "fp32")
         if ts.fused_update is None:
             ts.fused_update = FusedUpdate(ts.net)
+            ts.clip_adam = ClipAdam(ts.opt, rl_cfg.grad_clip)
         with runtime.threads(numba=1):  # 64 robots: a second thread would only wait at the barrier
             next_q = ts.target_folded.q_values(batch["next_obs"].numpy(), batch["next_mask"].numpy()).max(axis=1)
         value = ts.fused_update.loss_and_grads(batch, next_q)
+        norm = ts.clip_adam.clip()
     else:
         if ts.target_folded is None:
             ts.target_folded = _fold(ts.target.eval(), torch.float32)
@@ -448,11 +451,14 @@ def gradient_update(ts: TrainState, rl_cfg) -> float:
         ts.opt.zero_grad(set_to_none=True)
         loss.backward()
         value = float(loss.detach())
-    norm = torch.nn.utils.clip_grad_norm_(ts.net.parameters(), rl_cfg.grad_clip)
+        norm = torch.nn.utils.clip_grad_norm_(ts.net.parameters(), rl_cfg.grad_clip)
     if not (math.isfinite(value) and math.isfinite(float(norm))):
         raise TrainingDiverged(f"training diverged at step {ts.step}: the TD loss or its gradient is not finite "
                                f"(rl.lr = {rl_cfg.lr:g}); nothing after the last checkpoint was written")
-    ts.opt.step()
+    if rl_cfg.update == "fused":
+        ts.clip_adam.step()
+    else:
+        ts.opt.step()
     return value
 
 
