@@ -67,7 +67,10 @@ def test_permutation_invariance(net):
     tok, mask = random_obs(500, seed=2)
     perm = np.random.default_rng(3).permutation(7)
     pol = FusedPolicy(net, "fp32")
-    np.testing.assert_allclose(pol.q_values(tok[:, perm], mask[:, perm]), pol.q_values(tok, mask), rtol=0, atol=1e-5)
+    # up to float rounding: another token order is another summation order (Q-values reach ~50
+    # here, where one fp32 ulp is 4e-6; on an AVX2-only CPU the difference reached 1.1e-5)
+    np.testing.assert_allclose(pol.q_values(tok[:, perm], mask[:, perm]), pol.q_values(tok, mask), rtol=1e-6,
+                               atol=1e-5)
 
 
 def test_any_leading_shape_and_fewer_slots(net):
