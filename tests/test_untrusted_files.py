@@ -105,14 +105,26 @@ def test_resume_on_a_bad_checkpoint_gives_one_line(tmp_path, good_checkpoint, ho
     assert lines and lines[-1].startswith("error: ") and "Traceback" not in res.output, res.output
 
 
-def test_diverging_training_stops_without_writing_a_nan_policy(tmp_path, monkeypatch):
+@pytest.mark.parametrize("update", ["fused", "autograd"])
+def test_diverging_training_stops_without_writing_a_nan_policy(tmp_path, monkeypatch, update):
+    from swarmwall.rl.fused_update import FusedUpdate
+
     def nan_loss(net, target, batch, target_folded=None):
         return train_mod.F.smooth_l1_loss(net(batch["obs"], batch["mask"])[:, 0] * float("nan"),
                                           batch["reward"])
 
+    real = FusedUpdate.loss_and_grads
+
+    def nan_grads(self, batch, next_q):
+        real(self, batch, next_q)
+        for g in self.grads.values():
+            g.fill_(float("nan"))
+        return float("nan")
+
     monkeypatch.setattr(train_mod, "td_loss", nan_loss)
+    monkeypatch.setattr(FusedUpdate, "loss_and_grads", nan_grads)
     res = CliRunner().invoke(build_app(), ["train", "--out", str(tmp_path), "--quiet", "--steps", "60"]
-                             + sum((["--set", s] for s in SMALL), []))
+                             + sum((["--set", s] for s in [*SMALL, f'rl.update="{update}"']), []))
     assert res.exit_code == 2, res.output
     assert "training diverged" in res.output
     assert not (tmp_path / ck.POLICY_NAME).exists() and not (tmp_path / ck.CHECKPOINT_NAME).exists()
