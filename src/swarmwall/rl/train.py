@@ -403,7 +403,7 @@ class TrainState:
     def _unpack(self, ckpt: dict) -> None:
         self.net.load_state_dict(ckpt["net"])
         self.target.load_state_dict(ckpt["target"])
-        self.target_folded = None
+        self.target_folded = self.fused_update = self.clip_adam = self.acting = None  # rebuilt on use
         self.opt.load_state_dict(ckpt["optim"])
         self.replay.load_state_dict(ckpt["replay"])
         self.gen_sample.set_state(ckpt["rng"]["sample"])
