@@ -1,10 +1,11 @@
 """CTDE DQN for the RL-FSM hybrid: one Q-network shared by every robot, one replay buffer.
 
-Read top to bottom, :func:`train` is the whole algorithm (CleanRL style); the helpers above it are
-small. One training step = one step of the ``num_envs`` training worlds (a ``simulation.Session``;
-every free robot decides, epsilon-greedy) + one gradient update (:func:`gradient_update`) on a
-batch from the replay buffer. What carries from step to step is a :class:`TrainState` (networks,
-optimizer, replay, generators, counters, curves, the worlds) holding the :class:`OpenTransitions`;
+Read top to bottom, :func:`training_step` and :func:`train` are the whole algorithm (CleanRL
+style); the helpers above them are small. One training step = one step of the ``num_envs``
+training worlds (a ``simulation.Session``; every free robot decides, epsilon-greedy) + one
+gradient update (:func:`gradient_update`) on a batch from the replay buffer. What carries from
+step to step is a :class:`TrainState` (networks, optimizer, replay, generators, counters,
+curves, the worlds) holding the :class:`OpenTransitions`;
 both pack and unpack themselves, and that is the checkpoint.
 
 Transitions are semi-Markov. A robot only decides when it is free (``timer == 0``); a STANDSTILL
@@ -47,6 +48,7 @@ from swarmwall.io import write_csv
 from swarmwall.rl.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, POLICY_FORMAT, POLICY_NAME, VERSION
 from swarmwall.rl.checkpoint import save as save_file
 from swarmwall.rl.fused import FusedPolicy
+from swarmwall.rl.fused_update import ClipAdam, FusedUpdate
 from swarmwall.rl.network import QNetwork, build_network
 from swarmwall.rl.policy import GreedyPolicy, _fold, _folded_q
 from swarmwall.rl.replay import ReplayBuffer
@@ -330,7 +332,10 @@ class TrainState:
     wall_s: float = 0.0
     curve: list[dict] = field(default_factory=list)
     evals: list[dict] = field(default_factory=list)
-    target_folded: dict | None = None  # gradient_update's cache of the folded target; None = stale
+    target_folded: dict | FusedPolicy | None = None  # gradient_update's folded target; None = stale
+    fused_update: FusedUpdate | None = None  # gradient_update's buffers (rl.update = "fused")
+    acting: FusedPolicy | None = None  # act's fused policy of ``net``, refolded every step
+    clip_adam: ClipAdam | None = None  # gradient_update's clip + Adam step (rl.update = "fused")
 
     @classmethod
     def fresh(cls, cfg: Config) -> TrainState:
@@ -401,7 +406,7 @@ class TrainState:
     def _unpack(self, ckpt: dict) -> None:
         self.net.load_state_dict(ckpt["net"])
         self.target.load_state_dict(ckpt["target"])
-        self.target_folded = None
+        self.target_folded = self.fused_update = self.clip_adam = self.acting = None  # rebuilt on use
         self.opt.load_state_dict(ckpt["optim"])
         self.replay.load_state_dict(ckpt["replay"])
         self.gen_sample.set_state(ckpt["rng"]["sample"])
@@ -423,22 +428,40 @@ def training_config(cfg: Config) -> Config:
 
 
 def gradient_update(ts: TrainState, rl_cfg) -> float:
-    """One DQN update on a replay batch (Huber TD loss, clipped gradients); returns the loss. The
-    target network's forward runs folded (refolded after every change of its weights, which
-    resets ``ts.target_folded``): ~10% of an update saved, measured in benchmarks/bench_rl.py."""
+    """One DQN update on a replay batch (Huber TD loss, clipped gradients); returns the loss.
+
+    ``rl.update = "fused"``: loss and gradients by hand (``rl.fused_update``), the target's
+    Q-values through the fused fp32 inference kernels; ``"autograd"``: torch autograd, the target's
+    forward in the folded torch form. Either way the target is refolded after every change of its
+    weights (which resets ``ts.target_folded``) and the same Adam applies the clipped gradients.
+    Costs of both: docs/benchmarks.md."""
     batch = ts.replay.sample(rl_cfg.batch_size, ts.gen_sample)
-    if ts.target_folded is None:
-        ts.target_folded = _fold(ts.target.eval(), torch.float32)
-    ts.net.train()
-    loss = td_loss(ts.net, ts.target, batch, ts.target_folded)
-    ts.opt.zero_grad(set_to_none=True)
-    loss.backward()
-    norm = torch.nn.utils.clip_grad_norm_(ts.net.parameters(), rl_cfg.grad_clip)
-    value = float(loss.detach())
+    if rl_cfg.update == "fused":  # never runs the network's forward: its train/eval mode is unused
+        if ts.target_folded is None:
+            ts.target_folded = FusedPolicy(ts.target.eval(), "fp32")
+        if ts.fused_update is None:
+            ts.fused_update = FusedUpdate(ts.net)
+            ts.clip_adam = ClipAdam(ts.opt, rl_cfg.grad_clip)
+        with runtime.threads(numba=1):  # 64 robots: a second thread would only wait at the barrier
+            next_q = ts.target_folded.q_values(batch["next_obs"].numpy(), batch["next_mask"].numpy()).max(axis=1)
+        value = ts.fused_update.loss_and_grads(batch, next_q)
+        norm = ts.clip_adam.clip()
+    else:
+        if ts.target_folded is None:
+            ts.target_folded = _fold(ts.target.eval(), torch.float32)
+        ts.net.train()
+        loss = td_loss(ts.net, ts.target, batch, ts.target_folded)
+        ts.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        value = float(loss.detach())
+        norm = torch.nn.utils.clip_grad_norm_(ts.net.parameters(), rl_cfg.grad_clip)
     if not (math.isfinite(value) and math.isfinite(float(norm))):
         raise TrainingDiverged(f"training diverged at step {ts.step}: the TD loss or its gradient is not finite "
                                f"(rl.lr = {rl_cfg.lr:g}); nothing after the last checkpoint was written")
-    ts.opt.step()
+    if rl_cfg.update == "fused":
+        ts.clip_adam.step()
+    else:
+        ts.opt.step()
     return value
 
 
@@ -448,11 +471,75 @@ class TrainingDiverged(UserError):
 
 # --- the run ---------------------------------------------------------------------------------------
 
-def act(net: QNetwork, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Greedy actions of the online network (eval mode) for the acting step: folded afresh (its
-    weights change every update) and run through the fused fp32 kernels, the network's function
-    at ~60% of the cost of its own forward for one 60-robot world (benchmarks/bench_rl.py)."""
-    return FusedPolicy(net.eval(), "fp32")(tokens, mask)
+def act(ts: TrainState, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Greedy actions of the online network (its eval-mode function) for the acting step: folded
+    afresh (its weights change every update; ``ts.acting`` keeps the fused policy, so the
+    network's train/eval mode is never toggled for it) and run through the fused fp32 kernels,
+    the network's function at ~60% of the cost of its own forward for one 60-robot world
+    (benchmarks/bench_rl.py), with at most one numba thread per world (the actions do not depend
+    on the thread count)."""
+    if ts.acting is None:
+        ts.acting = FusedPolicy(ts.net, "fp32")
+    else:
+        ts.acting.refold()
+    with runtime.row_threads(tokens.shape[0]):
+        return ts.acting(tokens, mask)
+
+
+def _no_mark(part: str) -> None:
+    pass
+
+
+def training_step(cfg: Config, ts: TrainState, mark: Callable[[str], None] = _no_mark) -> tuple[float, dict | None]:
+    """One training step (the body of :func:`train`'s loop): act, step the worlds, one gradient
+    update, and at an episode's end its learning-curve row (appended to ``ts.curve``, returned)
+    and the next episode's worlds. Returns (epsilon, row or None). ``mark(part)`` is called after
+    each part (benchmarks time the parts with it)."""
+    rl = cfg.rl
+    session = ts.session
+    # 1. act: every free robot closes its open transition and decides, epsilon-greedy
+    tokens, mask = session.observation()
+    free = session.state.timer == 0
+    ts.open.close(ts.open.has & free, tokens, mask, ts.replay)
+    mark("observe, close transitions into the replay")
+    eps = epsilon(rl, ts.step)
+    greedy = act(ts, tokens, mask)
+    mark("act: refold + fused greedy actions")
+    actions = explore(cfg.run.seed, session.state, greedy, eps)
+    ts.open.start(free, tokens, mask, actions)
+    mark("explore, open transitions")
+
+    # 2. step the worlds; reward every robot; accumulate the open transitions
+    res = session.step(actions)
+    mark("step the world (Session.step)")
+    r = reward(cfg, res.metrics, res.readings, res.state).astype(np.float64)
+    ts.open.accumulate(r, rl.gamma)
+    ts.stats.add_step(r, res.metrics)
+    ts.ep_t += 1
+    mark("reward, accumulate")
+
+    # 3. one gradient update, target copy on schedule
+    if updates_at(rl, ts.step) and len(ts.replay) >= rl.batch_size:
+        ts.stats.add_loss(gradient_update(ts, rl))
+    mark("gradient update")
+    if target_copy_at(rl, ts.step):
+        ts.target.load_state_dict(ts.net.state_dict())
+        ts.target_folded = None
+    ts.step += 1
+
+    # 4. episode end (truncation): close open transitions with a bootstrap, log, reset
+    row = None
+    if ts.ep_t == rl.episode_steps:
+        tokens, mask = session.observation()
+        ts.open.close(ts.open.has, tokens, mask, ts.replay)
+        row = {"step": ts.step, "episode": ts.episode, "case": "/".join(map(str, ts.cases)),
+               "epsilon": float(eps), **ts.stats.row(ts.ep_t),
+               "coverage_final": coverage_mean(res.metrics),
+               "mixing_final": float(res.metrics["mixing"].mean())}
+        ts.curve.append(row)
+        ts.new_episode(cfg)
+    mark("target copy, episode end")
+    return eps, row
 
 
 @dataclass
@@ -494,12 +581,10 @@ def train(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | 
     given, ``stop_after`` more steps; checkpoint to ``out``. Returns a summary dict; with
     ``final_eval`` it holds the greedy evaluation of the final network (``evaluate_controller``)."""
     rl = cfg.rl
-    seed = cfg.run.seed
     with runtime.threads(torch=rl.torch_threads):
         ts = TrainState.fresh(cfg)
         if resume is not None:
             ts.unpack(resume, cfg)
-        session = ts.session
         sm_eval = evaluate_controller(cfg, "sm", None) if rl.eval_every <= rl.total_steps else {}
         end = rl.total_steps if stop_after is None else min(rl.total_steps, ts.step + stop_after)
         t0 = time.perf_counter()
@@ -512,44 +597,12 @@ def train(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | 
         old_handlers = _install_stop_handlers(stop)
         try:
             while ts.step < end and not stop["flag"]:
-                # 1. act: every free robot closes its open transition and decides, epsilon-greedy
-                tokens, mask = session.observation()
-                free = session.state.timer == 0
-                ts.open.close(ts.open.has & free, tokens, mask, ts.replay)
-                eps = epsilon(rl, ts.step)
-                ts.net.eval()
-                actions = explore(seed, session.state, act(ts.net, tokens, mask), eps)
-                ts.open.start(free, tokens, mask, actions)
-
-                # 2. step the worlds; reward every robot; accumulate the open transitions
-                res = session.step(actions)
-                r = reward(cfg, res.metrics, res.readings, res.state).astype(np.float64)
-                ts.open.accumulate(r, rl.gamma)
-                ts.stats.add_step(r, res.metrics)
-                ts.ep_t += 1
-
-                # 3. one gradient update, target copy on schedule
-                if updates_at(rl, ts.step) and len(ts.replay) >= rl.batch_size:
-                    ts.stats.add_loss(gradient_update(ts, rl))
-                if target_copy_at(rl, ts.step):
-                    ts.target.load_state_dict(ts.net.state_dict())
-                    ts.target_folded = None
-                ts.step += 1
-
-                # 4. episode end (truncation): close open transitions with a bootstrap, log, reset
-                if ts.ep_t == rl.episode_steps:
-                    tokens, mask = session.observation()
-                    ts.open.close(ts.open.has, tokens, mask, ts.replay)
-                    row = {"step": ts.step, "episode": ts.episode, "case": "/".join(map(str, ts.cases)),
-                           "epsilon": float(eps), **ts.stats.row(ts.ep_t),
-                           "coverage_final": coverage_mean(res.metrics),
-                           "mixing_final": float(res.metrics["mixing"].mean())}
-                    ts.curve.append(row)
+                eps, row = training_step(cfg, ts)
+                if row is not None:
                     prog.loss, prog.ret = row["loss"], row["return"]
                     prog.coverage, prog.mixing = row["coverage"], row["mixing"]
-                    ts.new_episode(cfg)
 
-                # 5. periodic evaluation against the SM on fixed seeds; checkpoints
+                # periodic evaluation against the SM on fixed seeds; checkpoints
                 if ts.step % rl.eval_every == 0 or (ts.step == rl.total_steps and rl.eval_every <= rl.total_steps):
                     if not ts.evals or ts.evals[-1]["step"] != ts.step:
                         ts.net.eval()
