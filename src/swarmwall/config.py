@@ -81,11 +81,12 @@ class RunConfig(_Section):
 
 
 class RewardConfig(_Section):
-    kind: Literal["model", "individual", "mixing_first", "graded"] = Field(
+    kind: Literal["model", "individual", "mixing_first", "graded", "task"] = Field(
         "model", description="reward formula (docs/rl.md, 'Reward variants'): model = MODEL.md's; individual = "
         "each robot's own sensed non-nestmate fraction instead of the shared mixing; mixing_first = mixing "
         "weighted mixing_over_coverage times; graded = a proximity penalty graded by distance, over every "
-        "sensed non-nestmate within SafeDist")
+        "sensed non-nestmate within SafeDist; task = w_trip per task leg completed instead of the coverage "
+        "term (needs task.kind = forage; docs/tasks.md)")
     w_coverage: float = Field(1.0, ge=-MAX_WEIGHT, le=MAX_WEIGHT)
     w_mixing: float = Field(1.0, ge=-MAX_WEIGHT, le=MAX_WEIGHT)
     w_proximity: float = Field(0.5, ge=-MAX_WEIGHT, le=MAX_WEIGHT)
@@ -93,6 +94,8 @@ class RewardConfig(_Section):
     deadlock_steps: int = Field(50, ge=1, le=MAX_STEPS)
     mixing_over_coverage: float = Field(3.0, ge=0, le=MAX_WEIGHT, description="kind mixing_first: the mixing "
                                         "term's weight is this times w_mixing")
+    w_trip: float = Field(1.0, ge=-MAX_WEIGHT, le=MAX_WEIGHT, description="kind task: reward of a robot for each "
+                          "task leg it completes (reaching its food site, or its nest with food)")
 
 
 class RLConfig(_Section):
@@ -178,6 +181,37 @@ class MinimalConfig(_Section):
         return self
 
 
+_Point = Annotated[list[Annotated[float, Field(ge=0, le=10.0)]], Field(min_length=2, max_length=2)]
+
+
+class TaskConfig(_Section):
+    """What the robots do besides separating (docs/tasks.md). ``crw``: nothing (the paper's
+    correlated random walk; every result bit-identical to a config without this section)."""
+
+    kind: Literal["crw", "forage"] = Field("crw", description="crw = no task (the paper); forage = shuttle "
+                                           "between the swarm's nest and food site")
+    nests: list[_Point] | None = Field(None, min_length=1, max_length=4, description="nest centre (x, y) of "
+                                       "each swarm in paper coordinates (10 m arena, scaled to world.arena); "
+                                       "None = the layout's")
+    foods: list[_Point] | None = Field(None, min_length=1, max_length=4, description="food-site centre (x, y) "
+                                       "of each swarm, paper coordinates; None = the layout's")
+    radius: float = Field(0.5, gt=0, le=5.0, description="radius of the nest and food discs, paper metres "
+                          "(scaled like the positions)")
+    gain: float = Field(0.2, gt=0, le=1, description="steering: a moving robot turns by gain x the sensed "
+                        "beacon bearing each step (1 = face the beacon at once)")
+    potential_gain: float = Field(0.5, gt=0, le=1e6, description="potential baseline: acceleration towards "
+                                  "the beacon, m/s^2")
+    window: int = Field(1000, ge=1, le=MAX_STEPS, description="throughput window, steps")
+
+    @model_validator(mode="after")
+    def _pairs(self) -> TaskConfig:
+        if (self.nests is None) != (self.foods is None):
+            raise ValueError("give both nests and foods, or neither (the layout's sites)")
+        if self.nests is not None and len(self.nests) != len(self.foods):
+            raise ValueError(f"{len(self.nests)} nests but {len(self.foods)} food sites: one of each per swarm")
+        return self
+
+
 class Config(_Section):
     world: WorldConfig = WorldConfig()
     sensing: SensingConfig = SensingConfig()
@@ -187,6 +221,15 @@ class Config(_Section):
     metrics: MetricsConfig = MetricsConfig()
     potential: PotentialConfig = PotentialConfig()
     minimal: MinimalConfig = MinimalConfig()
+    task: TaskConfig = TaskConfig()
+
+    @model_validator(mode="after")
+    def _task_fits(self) -> Config:
+        if self.task.kind != "crw" and self.controller.name == "minimal":
+            raise ValueError("task.kind = forage is not defined for the minimal controller (docs/tasks.md)")
+        if self.rl.reward.kind == "task" and self.task.kind == "crw":
+            raise ValueError("rl.reward.kind = task needs task.kind = forage")
+        return self
 
     @property
     def n_robots(self) -> int:

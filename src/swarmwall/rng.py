@@ -23,6 +23,7 @@ LOSS = 6  # packet loss of one (robot, neighbour) reading
 EPISODE = 7  # per-episode choices in training (layout case)
 POLICY = 8  # epsilon-greedy exploration
 BASELINE = 9  # randomness of baseline controllers
+BEACON = 10  # angle-of-arrival noise of a robot's task-beacon reading
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)

@@ -21,6 +21,7 @@ from swarmwall import runtime
 from swarmwall.config import Config
 from swarmwall.controllers import get_controller
 from swarmwall.errors import SwarmwallError
+from swarmwall.metrics.task import throughput
 from swarmwall.world.layouts import initial_state
 from swarmwall.world.params import kernel_params
 from swarmwall.world.rollout import run_block
@@ -118,7 +119,8 @@ class Session:
         self.params = kernel_params(cfg)
         self.policy = policy if self.spec.needs_policy else None
         self.extra = bool(extra)
-        columns = metric_columns(self.spec.name, extra=self.extra)
+        self.task = cfg.task.kind != "crw"
+        columns = metric_columns(self.spec.name, extra=self.extra, task=self.task)
         self.names = [n for n, _ in columns]
         self._cols = np.array([j for _, j in columns])
         self._rep_ids = cfg.run.reps if rep_ids is None else rep_ids
@@ -239,8 +241,23 @@ class Session:
             if progress is not None and (t % tick == 0 or t == steps):
                 progress(tick if t % tick == 0 else t % tick)
         positions = np.stack(saved, axis=1) if saved else None
-        return Rollout(out, list(self.names), self.state.reps.copy(), np.array(frames, np.int64), positions,
+        names = list(self.names)
+        if self.task:
+            out, names = self._with_throughput(out, names)
+        return Rollout(out, names, self.state.reps.copy(), np.array(frames, np.int64), positions,
                        self.state.swarm.copy(), self.state)
+
+    def _with_throughput(self, out: np.ndarray, names: list[str]) -> tuple[np.ndarray, list[str]]:
+        """``out`` (B, T + 1, M) with a ``throughput_<s>`` column after the others for each
+        ``trips_<s>`` (``metrics.task.throughput`` over ``task.window`` steps of this rollout)."""
+        sizes = np.bincount(self.state.swarm)
+        extra, added = [], []
+        for s, n in enumerate(sizes):
+            name = f"trips_{'abcd'[s]}"
+            if name in names:
+                extra.append(throughput(out[..., names.index(name)], int(n), self.cfg.task.window))
+                added.append(f"throughput_{'abcd'[s]}")
+        return np.concatenate([out, np.stack(extra, axis=-1)], axis=-1), names + added
 
 
 def run(cfg: Config, reps: np.ndarray | int | None = None, policy: Policy | None = None,

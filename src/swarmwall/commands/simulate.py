@@ -6,6 +6,7 @@ import time
 from pathlib import Path
 from typing import Annotated
 
+import numpy as np
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -26,6 +27,7 @@ from swarmwall.config import MAX_STEPS, Config
 from swarmwall.controllers import get_controller
 from swarmwall.experiments.store import metrics_table
 from swarmwall.io import git_commit, versions, write_json, write_npz, write_table
+from swarmwall.metrics.task import task_summary
 from swarmwall.simulation import Rollout, run
 from swarmwall.viz.draw import frames_figure
 
@@ -40,6 +42,26 @@ def summary_table(roll: Rollout, title: str) -> Table:
     for t in sorted({s for s in SUMMARY_STEPS if s <= t_last} | {t_last}):
         table.add_row(str(t), *(f"{100 * roll.metric(name)[:, t].mean():.1f}"
                                 for name in ("coverage_a", "coverage_b", "mixing")))
+    return table
+
+
+def task_table(roll: Rollout, cfg: Config) -> Table:
+    """The task's answers (docs/tasks.md), means over the replications."""
+    sizes = [cfg.world.robots_a, cfg.world.robots_b]
+    sc = task_summary(roll.metric, sizes, cfg.task.window)
+    table = Table(title=f"task {cfg.task.kind} (mean of {roll.metrics.shape[0]} reps)")
+    rows = [("round trips per robot A / B", f"{sc['trips_a'].mean():.2f} / {sc['trips_b'].mean():.2f}"),
+            (f"throughput A / B (trips per robot per 1,000 steps, last {cfg.task.window})",
+             f"{sc['throughput_a'].mean():.3f} / {sc['throughput_b'].mean():.3f}"),
+            ("mixing % (mean over the run)", f"{100 * sc['mixing'].mean():.1f}"),
+            ("standing still % first / last 10% of the run",
+             f"{100 * sc['stopped_early'].mean():.1f} / {100 * sc['stopped_late'].mean():.1f}"),
+            ("wall lifetime, steps (mean stretch stood still)", f"{np.nanmean(sc['wall_lifetime']):.1f}"
+             if np.isfinite(sc["wall_lifetime"]).any() else "-")]
+    table.add_column("task")
+    table.add_column("value", justify="right")
+    for row in rows:
+        table.add_row(*row)
     return table
 
 
@@ -107,6 +129,8 @@ def register(app: typer.Typer) -> None:
         title = (f"{cfg.controller.name}, case {cfg.run.case}, timer {cfg.controller.timer_s:g} s, "
                  f"{roll.metrics.shape[0]} reps (mean)")
         console.print(summary_table(roll, title))
+        if cfg.task.kind != "crw":
+            console.print(task_table(roll, cfg))
         console.print(f"{agent_steps / wall / 1e6:.2f} M agent-steps/s, {wall:.1f} s; results in {out}")
 
 

@@ -21,6 +21,16 @@ def crw_heading(seed, rep, step, i, heading, sigma):
     return heading + sigma * rng.normal(seed, rep, step, i, rng.CRW, 0)
 
 
+@njit(inline="always", cache=True)
+def task_steer(heading, beacon, gain):
+    """The moving robot's heading before the CRW noise: turned towards its task beacon by ``gain``
+    times the sensed bearing ``beacon`` (robot frame, rad); ``heading`` itself when there is no task
+    (``beacon`` NaN), so the CRW is unchanged bit for bit."""
+    if np.isnan(beacon):
+        return heading
+    return heading + gain * beacon
+
+
 @njit(inline="always", cache=True, error_model="numpy")
 def collision_heading(b, i, heading, dist, aoa, valid, r_avoid):
     """Collision avoidance: if the nearest sensed robot is closer than ``r_avoid`` and in front

@@ -29,9 +29,11 @@ SPEC = ControllerSpec("potential", 3, STATES, (None,), needs_policy=False, secti
 
 
 @njit(cache=True, error_model="numpy")
-def decide(b, i, heading, vel0, nbr, dist, aoa, same, valid, p):
+def decide(b, i, heading, beacon, vel0, nbr, dist, aoa, same, valid, p):
     """New velocity (vx, vy) of robot ``i`` of row ``b``. ``vel0`` (N, 2) is the row's velocities at
-    the start of the step (what the robots broadcast); readings are the (B, N, K) arrays."""
+    the start of the step (what the robots broadcast); readings are the (B, N, K) arrays. With a
+    task, ``beacon`` (the sensed bearing, NaN without one) adds a constant pull ``task_pot_gain``
+    towards the robot's target to the control (docs/tasks.md)."""
     k = dist.shape[2]
     vx = vel0[i, 0]
     vy = vel0[i, 1]
@@ -49,6 +51,9 @@ def decide(b, i, heading, vel0, nbr, dist, aoa, same, valid, p):
         j = nbr[b, i, s]
         ux += f * np.cos(a) - p.pot_damping * (vx - vel0[j, 0])
         uy += f * np.sin(a) - p.pot_damping * (vy - vel0[j, 1])
+    if not np.isnan(beacon):
+        ux += p.task_pot_gain * np.cos(heading + beacon)
+        uy += p.task_pot_gain * np.sin(heading + beacon)
     un = np.sqrt(ux * ux + uy * uy)
     if un > p.pot_accel:
         ux *= p.pot_accel / un

@@ -19,6 +19,7 @@ from swarmwall.controllers.behaviours import (
     away_heading,
     collision_heading,
     crw_heading,
+    task_steer,
 )
 from swarmwall.controllers.spec import AWAY_OTHER, AWAY_SAME, STILL, ControllerSpec
 
@@ -34,9 +35,10 @@ N_ACTIONS = 4
 
 
 @njit(cache=True, error_model="numpy")
-def decide(b, i, rep, seed, step, heading, mode, timer, action, dist, aoa, same, mov, valid, p):
+def decide(b, i, rep, seed, step, heading, beacon, mode, timer, action, dist, aoa, same, mov, valid, p):
     """Returns (mode, timer, heading, speed). ``timer`` counts the standstill steps still owed;
-    a robot with ``timer > 0`` ignores ``action``."""
+    a robot with ``timer > 0`` ignores ``action``. ``beacon``: the sensed task bearing (NaN without
+    a task); RANDOM_WALK follows it (the task's "work" mode)."""
     hold = max(1, p.timer_steps)
     if timer > 0:
         if any_within(b, i, dist, same, valid, SAME, p.r_enc, True, mov):
@@ -50,7 +52,7 @@ def decide(b, i, rep, seed, step, heading, mode, timer, action, dist, aoa, same,
     elif action == AVOID_NON_NESTMATE:
         h = away_heading(b, i, heading, dist, aoa, same, valid, OTHER, np.inf)
     if np.isnan(h):  # RANDOM_WALK, or nobody of that kind sensed
-        h = crw_heading(seed, rep, step, i, heading, p.crw_sigma)
+        h = crw_heading(seed, rep, step, i, task_steer(heading, beacon, p.task_gain), p.crw_sigma)
     ca = collision_heading(b, i, heading, dist, aoa, valid, p.r_avoid)
     if not np.isnan(ca):
         h = ca

@@ -18,6 +18,7 @@ from swarmwall.controllers.behaviours import (
     away_heading,
     collision_heading,
     crw_heading,
+    task_steer,
 )
 from swarmwall.controllers.spec import AWAY_OTHER, STILL, ControllerSpec
 
@@ -30,9 +31,9 @@ SPEC = ControllerSpec("sm", 1, STATES, (None, STILL, AWAY_OTHER), needs_policy=F
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def decide(b, i, rep, seed, step, heading, state, timer, dist, aoa, same, mov, valid, p):
+def decide(b, i, rep, seed, step, heading, beacon, state, timer, dist, aoa, same, mov, valid, p):
     """Returns (state, timer, heading, speed) of robot ``i`` of row ``b`` after this step's
-    transitions."""
+    transitions. ``beacon``: the sensed task bearing (NaN without a task), followed in MOVING."""
     if state == WALLING:
         if any_within(b, i, dist, same, valid, SAME, p.r_enc, True, mov):
             timer = p.timer_steps  # MovingNestmateEncounter: hold the wall
@@ -52,5 +53,5 @@ def decide(b, i, rep, seed, step, heading, state, timer, dist, aoa, same, mov, v
     if any_within(b, i, dist, same, valid, OTHER, p.r_enc, False, mov):
         return WALLING, p.timer_steps, heading, 0.0
     ca = collision_heading(b, i, heading, dist, aoa, valid, p.r_avoid)
-    h = heading if np.isnan(ca) else ca
+    h = task_steer(heading, beacon, p.task_gain) if np.isnan(ca) else ca
     return MOVING, 0, crw_heading(seed, rep, step, i, h, p.crw_sigma), p.speed

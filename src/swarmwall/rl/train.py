@@ -167,11 +167,11 @@ def concat_states(states: list[WorldState]) -> WorldState:
         return states[0]
     s0 = states[0]
     arrays = {f: np.concatenate([getattr(s, f) for s in states])
-              for f in ("pos", "heading", "vel", "ctrl", "timer", "moving", "still", "reps")}
+              for f in ("pos", "heading", "vel", "ctrl", "timer", "moving", "still", "reps", "target", "trips")}
     return WorldState(swarm=s0.swarm, step=s0.step, seed=s0.seed, **arrays)
 
 
-_STATE_ARRAYS = ("pos", "heading", "vel", "ctrl", "timer", "moving", "still", "swarm", "reps")
+_STATE_ARRAYS = ("pos", "heading", "vel", "ctrl", "timer", "moving", "still", "swarm", "reps", "target", "trips")
 
 
 def state_to_tensors(state: WorldState) -> dict:
@@ -180,7 +180,12 @@ def state_to_tensors(state: WorldState) -> dict:
 
 
 def state_from_tensors(d: dict) -> WorldState:
-    return WorldState(**{f: d[f].numpy().copy() for f in _STATE_ARRAYS}, step=int(d["step"]), seed=int(d["seed"]))
+    # checkpoints from before the task hold no target / trips: fresh ones (zeros) are what they had
+    return WorldState(**{f: d[f].numpy().copy() for f in _STATE_ARRAYS if f in d or f not in _TASK_ARRAYS},
+                      step=int(d["step"]), seed=int(d["seed"]))
+
+
+_TASK_ARRAYS = ("target", "trips")
 
 
 # --- evaluation ------------------------------------------------------------------------------------
@@ -199,6 +204,9 @@ def evaluate_controller(cfg: Config, controller: str, policy: Callable | None) -
         mixing = roll.metric("mixing")[:, 1:]
         out[str(case)] = {"coverage": float(cov.mean()), "mixing": float(mixing.mean()),
                           "coverage_final": float(cov[:, -1].mean()), "mixing_final": float(mixing[:, -1].mean())}
+        if "trips_a" in roll.names:  # the task: round trips per robot by the end
+            trips = roll.metric("trips_a")[:, -1] + roll.metric("trips_b")[:, -1]
+            out[str(case)]["trips"] = float(trips.mean() / c.n_robots)
     return out
 
 
@@ -208,11 +216,12 @@ CHECK = {"case": 3, "reps": 2, "steps": 200}
 def reproduction_check(cfg: Config, policy: Callable) -> dict:
     """A short, exactly reproducible evaluation recorded in a policy's manifest (a test replays it):
     CHECK's case, replications 0..reps-1, seed ``run.seed``; final and mean metrics as float64."""
-    c = cfg.replace(**{"controller.name": "rl", "run.case": CHECK["case"], "run.steps": CHECK["steps"],
+    case = CHECK["case"] if cfg.task.kind == "crw" else cfg.rl.cases[0]  # the task needs its sites
+    c = cfg.replace(**{"controller.name": "rl", "run.case": case, "run.steps": CHECK["steps"],
                        "run.reps": CHECK["reps"]})
     with runtime.torch_threads(1):
         roll = run(c, policy=policy)
-    out = {"case": CHECK["case"], "reps": list(range(CHECK["reps"])), "steps": CHECK["steps"], "seed": cfg.run.seed,
+    out = {"case": case, "reps": list(range(CHECK["reps"])), "steps": CHECK["steps"], "seed": cfg.run.seed,
            "timer_s": cfg.controller.timer_s}
     for name in roll.names:
         values = roll.metric(name)
@@ -415,8 +424,14 @@ class TrainState:
 
 
 def training_config(cfg: Config) -> Config:
-    """``cfg`` with the RL controller (the training worlds always run the hybrid)."""
-    return cfg.replace(**{"controller.name": "rl"})
+    """``cfg`` with the RL controller (the training worlds always run the hybrid); with a task, on
+    its one training layout (whose sites the kernels take)."""
+    if cfg.task.kind == "crw":
+        return cfg.replace(**{"controller.name": "rl"})
+    if len(set(cfg.rl.cases)) != 1:
+        raise UserError(f"training on the task takes one layout (its nest and food sites): set rl.cases = [N], "
+                        f"got {cfg.rl.cases}")
+    return cfg.replace(**{"controller.name": "rl", "run.case": cfg.rl.cases[0]})
 
 
 def gradient_update(ts: TrainState, rl_cfg) -> float:
@@ -519,8 +534,9 @@ def train(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | 
                 ts.open.start(free, tokens, mask, actions)
 
                 # 2. step the worlds; reward every robot; accumulate the open transitions
+                before = session.state
                 res = session.step(actions)
-                r = reward(cfg, res.metrics, res.readings, res.state).astype(np.float64)
+                r = reward(cfg, res.metrics, res.readings, res.state, before).astype(np.float64)
                 ts.open.accumulate(r, rl.gamma)
                 ts.stats.add_step(r, res.metrics)
                 ts.ep_t += 1
@@ -604,6 +620,8 @@ def eval_row(step: int, ev: dict, sm: dict) -> dict:
             continue
         row[f"{who}_coverage"] = float(np.mean([v["coverage"] for v in d.values()]))
         row[f"{who}_mixing"] = float(np.mean([v["mixing"] for v in d.values()]))
+        if all("trips" in v for v in d.values()):
+            row[f"{who}_trips"] = float(np.mean([v["trips"] for v in d.values()]))
     for case, v in ev.items():
         row[f"rl_coverage_case{case}"] = v["coverage"]
         row[f"rl_mixing_case{case}"] = v["mixing"]

@@ -46,22 +46,31 @@ class Region:
         return Region(CIRCLE, (cx, cy, radius, 0.0))
 
 
+Point = tuple[float, float]
+
+
 @dataclass(frozen=True)
 class Layout:
+    """A registered layout. ``task_sites``: for each swarm, its (nest, food) centres in paper
+    coordinates, used by ``task.kind = "forage"`` unless the config gives its own; None = no sites."""
+
     number: int
     name: str
     description: str
     regions: Callable[[], tuple[Region, Region]]
+    task_sites: tuple[tuple[Point, Point], ...] | None = None
 
 
 LAYOUTS: dict[str, Layout] = {}
 
 
-def register_layout(number: int, name: str, description: str, regions: Callable[[], tuple[Region, Region]]):
-    """Add a layout; ``regions()`` returns the (A, B) regions in 10 m paper coordinates."""
+def register_layout(number: int, name: str, description: str, regions: Callable[[], tuple[Region, Region]],
+                    task_sites: tuple[tuple[Point, Point], ...] | None = None):
+    """Add a layout; ``regions()`` returns the (A, B) regions in 10 m paper coordinates,
+    ``task_sites`` each swarm's (nest, food) centres (paper coordinates) for the forage task."""
     if name in LAYOUTS or any(lay.number == number for lay in LAYOUTS.values()):
         raise LayoutError(f"layout {number} / {name!r} is already registered")
-    LAYOUTS[name] = Layout(number, name, description, regions)
+    LAYOUTS[name] = Layout(number, name, description, regions, task_sites)
 
 
 register_layout(1, "strips", "A in x 0.1-1.0, B in x 9.0-9.9 (separated at the walls)",
@@ -74,6 +83,24 @@ register_layout(4, "concentric", "B on a circle of radius 1.5 m, A on one of 3.5
                 lambda: (Region.circle(5.0, 5.0, 3.5), Region.circle(5.0, 5.0, 1.5)))
 register_layout(5, "centre-square", "A and B uniform in the central square 3.5-6.5 m (mixed, crowded)",
                 lambda: (Region.rect(3.5, 6.5, 3.5, 6.5), Region.rect(3.5, 6.5, 3.5, 6.5)))
+
+
+def _at_nest(x: float, y: float) -> Region:
+    """A swarm's start: the 2 m x 2 m square centred on its nest."""
+    return Region.rect(x - 1.0, x + 1.0, y - 1.0, y + 1.0)
+
+
+# Task layouts (docs/tasks.md): every trail (nest centre to food centre) is 7 m long; robots start
+# around their nests. Numbers 11-13 leave 6-10 to other layout families.
+register_layout(11, "crossing-trails", "forage: A's trail x 1.5 -> 8.5 at y 5, B's y 1.5 -> 8.5 at x 5; "
+                "they cross at the centre", lambda: (_at_nest(1.5, 5.0), _at_nest(5.0, 1.5)),
+                task_sites=(((1.5, 5.0), (8.5, 5.0)), ((5.0, 1.5), (5.0, 8.5))))
+register_layout(12, "parallel-trails", "forage: A's trail x 1.5 -> 8.5 at y 2.5, B's at y 7.5 (5 m apart, "
+                "out of UWB range: the no-conflict control)", lambda: (_at_nest(1.5, 2.5), _at_nest(1.5, 7.5)),
+                task_sites=(((1.5, 2.5), (8.5, 2.5)), ((1.5, 7.5), (8.5, 7.5))))
+register_layout(13, "head-on", "forage: one corridor, A x 1.5 -> 8.5 at y 4.5, B x 8.5 -> 1.5 at y 5.5 "
+                "(opposite directions, 1 m apart)", lambda: (_at_nest(1.5, 4.5), _at_nest(8.5, 5.5)),
+                task_sites=(((1.5, 4.5), (8.5, 4.5)), ((8.5, 5.5), (1.5, 5.5))))
 
 
 def get_layout(case: int | str) -> Layout:

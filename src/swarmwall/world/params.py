@@ -6,7 +6,14 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numpy as np
+
 from swarmwall.config import Config
+from swarmwall.errors import ConfigError
+from swarmwall.world.layouts import PAPER_ARENA, get_layout
+
+TASK_NONE = 0
+TASK_FORAGE = 1
 
 
 class KernelParams(NamedTuple):
@@ -47,11 +54,41 @@ class KernelParams(NamedTuple):
     min_kin_r: float
     min_other_l: float
     min_other_r: float
+    # the task (docs/tasks.md); task_kind TASK_NONE leaves every other number's meaning unchanged
+    task_kind: int
+    task_nest: np.ndarray  # (S, 2) float64, nest centre of each swarm, m
+    task_food: np.ndarray  # (S, 2) float64, food-site centre of each swarm, m
+    task_radius: float
+    task_gain: float
+    task_pot_gain: float
+
+
+def task_sites(cfg: Config, n_swarms: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """(nests, foods), each (S, 2) float64 in metres of the configured arena: ``task.nests`` /
+    ``task.foods`` when given, else the layout's; zeros (2, 2) without a task. ``ConfigError``
+    when the forage task has no sites for every swarm."""
+    t = cfg.task
+    if t.kind == "crw":
+        return np.zeros((n_swarms, 2)), np.zeros((n_swarms, 2))
+    if t.nests is not None:
+        nests, foods = t.nests, t.foods
+    else:
+        lay = get_layout(cfg.run.case)
+        if lay.task_sites is None:
+            raise ConfigError(f"task.kind = forage: layout {lay.number} ({lay.name}) has no nest and food sites; "
+                              "use a task layout (11-13) or set task.nests and task.foods")
+        nests = [s[0] for s in lay.task_sites]
+        foods = [s[1] for s in lay.task_sites]
+    if len(nests) != n_swarms:
+        raise ConfigError(f"task: {len(nests)} nest/food pairs for {n_swarms} swarms")
+    scale = cfg.world.arena / PAPER_ARENA
+    return np.array(nests, np.float64) * scale, np.array(foods, np.float64) * scale
 
 
 def kernel_params(cfg: Config) -> KernelParams:
     w, s = cfg.world, cfg.sensing
     pot, mn = cfg.potential, cfg.minimal
+    nests, foods = task_sites(cfg)
     return KernelParams(
         arena=float(w.arena),
         dt=float(w.dt),
@@ -87,4 +124,10 @@ def kernel_params(cfg: Config) -> KernelParams:
         min_kin_r=float(mn.wheels_kin[1]),
         min_other_l=float(mn.wheels_other[0]),
         min_other_r=float(mn.wheels_other[1]),
+        task_kind=TASK_NONE if cfg.task.kind == "crw" else TASK_FORAGE,
+        task_nest=nests,
+        task_food=foods,
+        task_radius=float(cfg.task.radius * w.arena / PAPER_ARENA),
+        task_gain=float(cfg.task.gain),
+        task_pot_gain=float(cfg.task.potential_gain),
     )

@@ -9,6 +9,10 @@ variants of the reward study (``rl.reward.kind``; docs/rl.md, "Reward variants")
 ``mixing_first``: M(t) weighted ``mixing_over_coverage`` * w_m instead of w_m.
 ``graded``: the proximity indicator replaced by sum over the sensed non-nestmates j with
     d_j < SafeDist of (1 - d_j / SafeDist) (noisy distances).
+``task`` (with ``task.kind = "forage"``; docs/tasks.md): the coverage term replaced by the work done,
+    r_i = w_trip * [i completed a task leg in the step (reached its food site, or its nest with
+    food)] - w_m * M(t) - w_p * [proximity] - w_d * [deadlock]; a leg is half a round trip, so the
+    reward is denser than whole trips and sums to 2 w_trip per trip.
 
 Each is evaluated on the state a step leads to: ``metrics`` of that step, the readings sensed in
 the state it produced, and its deadlock counters. The network never sees coverage or mixing; only
@@ -25,7 +29,8 @@ from swarmwall.config import Config
 from swarmwall.world.state import Readings, WorldState
 
 
-def reward(cfg: Config, metrics: Mapping[str, np.ndarray], readings: Readings, state: WorldState) -> np.ndarray:
+def reward(cfg: Config, metrics: Mapping[str, np.ndarray], readings: Readings, state: WorldState,
+           prev: WorldState | None = None) -> np.ndarray:
     """Rewards (B, N) float32 of the formula ``cfg.rl.reward.kind``.
 
     Args:
@@ -33,6 +38,7 @@ def reward(cfg: Config, metrics: Mapping[str, np.ndarray], readings: Readings, s
             (fractions).
         readings: the readings sensed in ``state`` (after the step), (B, N, K) arrays.
         state: the state after the step (its ``still`` counters and ``swarm`` ids).
+        prev: the state before the step (kind ``task`` only: a changed ``target`` is a completed leg).
     """
     w = cfg.rl.reward
     coverage = np.stack([metrics["coverage_a"], metrics["coverage_b"]], axis=1)  # (B, 2), by swarm id
@@ -49,5 +55,11 @@ def reward(cfg: Config, metrics: Mapping[str, np.ndarray], readings: Readings, s
         proximity = np.where(within, 1.0 - readings.dist / cfg.sensing.safe_dist, 0.0).sum(axis=2)
     else:
         proximity = within.any(axis=2)
+    if w.kind == "task":
+        if prev is None:
+            raise ValueError("rl.reward.kind = task needs the state before the step (prev)")
+        cov = (state.target != prev.target).astype(np.float64)
+        r = w.w_trip * cov - w_mixing * mixing - w.w_proximity * proximity - w.w_deadlock * deadlock
+        return r.astype(np.float32)
     r = w.w_coverage * cov - w_mixing * mixing - w.w_proximity * proximity - w.w_deadlock * deadlock
     return r.astype(np.float32)

@@ -56,7 +56,8 @@ def _record(b, s, pos, m, cols, metrics_out, save_every, pos_out):
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer, moving, still, swarm, p,
+def rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer, moving, still, swarm, target,
+                   trips, p,
                    extra, lists, cols, metrics_out, save_every, pos_out, nbr, dist, aoa, same, mov, valid):
     """Advance every row ``steps`` steps in place (steps ``step0`` .. ``step0 + steps - 1``), one
     thread per row to the end of the block.
@@ -89,7 +90,7 @@ def rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer
                 sense_row(b, rep, seed, t, pos, heading, swarm, moving, p, nbr, dist, aoa, same, mov, valid)
             if s == steps:
                 break  # the final state's readings stay in the buffers
-            advance_row(cid, b, rep, seed, t, pos, heading, vel, ctrl, timer, moving, still, swarm,
+            advance_row(cid, b, rep, seed, t, pos, heading, vel, ctrl, timer, moving, still, swarm, target, trips,
                         nbr, dist, aoa, same, mov, valid, actions, p, extra, m)
             _record(b, s, pos, m, cols, metrics_out, save_every, pos_out)
 
@@ -116,7 +117,8 @@ def _sense_row_wide(b, rep, seed, step, pos, heading, swarm, moving, p, lists, n
 
 @njit(cache=True, error_model="numpy")
 def rollout_kernel_wide(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer, moving, still, swarm,
-                        p, extra, lists, cols, metrics_out, save_every, pos_out, nbr, dist, aoa, same, mov, valid):
+                        target, trips, p, extra, lists, cols, metrics_out, save_every, pos_out,
+                        nbr, dist, aoa, same, mov, valid):
     """``rollout_kernel`` for few rows of many robots: rows in turn, each step's per-robot parts in
     parallel (``step.advance_row_wide``), with the same results."""
     nb, n = heading.shape
@@ -134,7 +136,7 @@ def rollout_kernel_wide(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, 
             if s == steps:
                 break
             advance_row_wide(cid, b, rep, seed, t, pos, heading, vel, ctrl, timer, moving, still, swarm,
-                             nbr, dist, aoa, same, mov, valid, actions, p, extra, m)
+                             target, trips, nbr, dist, aoa, same, mov, valid, actions, p, extra, m)
             _record(b, s, pos, m, cols, metrics_out, save_every, pos_out)
 
 
@@ -175,7 +177,8 @@ def run_block(state: WorldState, p: KernelParams, controller_id: int, steps: int
     wide = _wide(state, p)
     _launch(rollout_kernel_wide if wide else rollout_kernel, wide, nb,
             np.int64(controller_id), nxt.reps, np.int64(state.seed), np.int64(state.step), np.int64(steps),
-            nxt.pos, nxt.heading, nxt.vel, nxt.ctrl, nxt.timer, nxt.moving, nxt.still, nxt.swarm, p,
+            nxt.pos, nxt.heading, nxt.vel, nxt.ctrl, nxt.timer, nxt.moving, nxt.still, nxt.swarm, nxt.target,
+            nxt.trips, p,
             bool(extra), bool(lists), cols, out, np.int64(save_every), pos_out,
             r.nbr, r.dist, r.aoa, r.same, r.moving, r.valid)
     if metrics_out is not None and out is not metrics_out:

@@ -9,6 +9,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+SWARM_LETTERS = "abcd"
+MAX_SWARMS = 4
+
+# Task targets (``WorldState.target``): where a foraging robot is heading.
+TO_FOOD = 0
+TO_NEST = 1
+
 
 @dataclass(frozen=True)
 class WorldState:
@@ -28,6 +35,9 @@ class WorldState:
         reps: (B,) int64, the global replication index of each row (randomness is keyed by it).
         step: number of steps taken so far (the next step draws randomness with this index).
         seed: master seed.
+        target: (B, N) int8, the forage task's current target, TO_FOOD or TO_NEST (docs/tasks.md);
+            all TO_FOOD at the start. Unused (left as it is) without a task. Default: zeros.
+        trips: (B, N) int32, round trips (food, then nest) completed by each robot. Default: zeros.
     """
 
     pos: np.ndarray
@@ -41,6 +51,16 @@ class WorldState:
     reps: np.ndarray
     step: int
     seed: int
+    target: np.ndarray | None = None
+    trips: np.ndarray | None = None
+
+    def __post_init__(self):
+        # states built before the task existed (or without one) start every robot fresh
+        shape = self.heading.shape
+        if self.target is None:
+            object.__setattr__(self, "target", np.zeros(shape, np.int8))
+        if self.trips is None:
+            object.__setattr__(self, "trips", np.zeros(shape, np.int32))
 
     @property
     def batch(self) -> int:
@@ -60,6 +80,8 @@ class WorldState:
             timer=self.timer.copy(),
             moving=self.moving.copy(),
             still=self.still.copy(),
+            target=self.target.copy(),
+            trips=self.trips.copy(),
         )
 
 

@@ -52,25 +52,32 @@ from swarmwall.metrics.extra import (
     swarm_gap,
 )
 from swarmwall.metrics.hull import make_scratch, swarm_hull_metrics
-from swarmwall.world.params import KernelParams
+from swarmwall.world.params import TASK_NONE, KernelParams
 from swarmwall.world.physics import move_row, resolve_overlaps, walls_row
 from swarmwall.world.sensing import sense_kernel, sense_kernel_wide, wrap_angle
 from swarmwall.world.state import Readings, WorldState
+from swarmwall.world.task import N_TASK, TASK_METRICS, arrivals_row, beacon_bearing, task_metrics_row
 
 HULL_METRICS = ("coverage_a", "coverage_b", "mixing")
 EXTRA_COL = len(HULL_METRICS) + MAX_STATES  # extra metrics follow the per-state counts
-N_METRICS = EXTRA_COL + len(EXTRA_METRICS)
+TASK_COL = EXTRA_COL + len(EXTRA_METRICS)  # then the task metrics (world.task)
+N_METRICS = TASK_COL + N_TASK
 
 
-def metric_columns(controller: str, extra: bool = True) -> list[tuple[str, int]]:
+def metric_columns(controller: str, extra: bool = True, task: bool = False,
+                   n_swarms: int = 2) -> list[tuple[str, int]]:
     """(name, column of the kernel's metrics array) of every metric reported for ``controller``:
     the hull metrics, ``n_<state>`` for each of its states, then (with ``extra``) the extra
-    metrics (``metrics.extra``). The one map from names to the kernel's columns."""
+    metrics (``metrics.extra``), then (with ``task``) the task metrics of ``world.task`` (trips of
+    the first ``n_swarms`` swarms). The one map from names to the kernel's columns."""
     states = get_controller(controller).states
     cols = [(name, j) for j, name in enumerate(HULL_METRICS)]
     cols += [(f"n_{s}", len(HULL_METRICS) + c) for c, s in enumerate(states)]
     if extra:
         cols += [(name, EXTRA_COL + j) for j, name in enumerate(EXTRA_METRICS)]
+    if task:
+        cols += [(name, TASK_COL + j) for j, name in enumerate(TASK_METRICS)
+                 if not name.startswith("trips_") or j < n_swarms]
     return cols
 
 
@@ -87,23 +94,25 @@ def _hull_row(b, pos, swarm, arena_area, metrics, scratch):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _decide_robot(cid, b, i, rep, seed, step, heading, vel, vel0, ctrl, timer, moving, still, actions,
-                  nbr, dist, aoa, same, mov, valid, p):
-    """Robot ``i`` of row ``b`` decides from its readings and sets its state, heading and velocity.
-    ``vel0`` (N, 2) is the row's velocities at the start of the step (read by ``potential``)."""
+def _decide_robot(cid, b, i, rep, seed, step, pos, heading, vel, vel0, ctrl, timer, moving, still, swarm, target,
+                  actions, nbr, dist, aoa, same, mov, valid, p):
+    """Robot ``i`` of row ``b`` decides from its readings (and its task beacon) and sets its state,
+    heading and velocity. ``vel0`` (N, 2) is the row's velocities at the start of the step (read by
+    ``potential``); ``pos`` is only read for the beacon's bearing."""
     h0 = heading[b, i]
+    beacon = beacon_bearing(b, i, rep, seed, step, pos, heading, swarm, target, p)
     vx = 0.0
     vy = 0.0
     if cid == SM_ID:
-        st, tm, h, v = sm.decide(b, i, rep, seed, step, h0, ctrl[b, i], timer[b, i],
+        st, tm, h, v = sm.decide(b, i, rep, seed, step, h0, beacon, ctrl[b, i], timer[b, i],
                                  dist, aoa, same, mov, valid, p)
         bit = 1 if st == sm.MOVING else 0
     elif cid == RL_ID:
-        st, tm, h, v = rl.decide(b, i, rep, seed, step, h0, ctrl[b, i], timer[b, i], actions[b, i],
+        st, tm, h, v = rl.decide(b, i, rep, seed, step, h0, beacon, ctrl[b, i], timer[b, i], actions[b, i],
                                  dist, aoa, same, mov, valid, p)
         bit = 0 if st == rl.STANDSTILL else 1
     elif cid == POTENTIAL_ID:
-        vx, vy = potential.decide(b, i, h0, vel0, nbr, dist, aoa, same, valid, p)
+        vx, vy = potential.decide(b, i, h0, beacon, vel0, nbr, dist, aoa, same, valid, p)
         v = np.sqrt(vx * vx + vy * vy)
         h = np.arctan2(vy, vx) if v > 0.0 else h0
         st = potential.MOVING
@@ -114,7 +123,7 @@ def _decide_robot(cid, b, i, rep, seed, step, heading, vel, vel0, ctrl, timer, m
         tm = 0
         bit = 1 if v != 0.0 else 0
     else:
-        st, h, v = crw.decide(b, i, rep, seed, step, h0, dist, aoa, valid, p)
+        st, h, v = crw.decide(b, i, rep, seed, step, h0, beacon, dist, aoa, valid, p)
         tm = 0
         bit = 1
     h = wrap_angle(h)
@@ -181,44 +190,55 @@ def _extras_serial(b, pos, swarm, p, extra):
 
 
 @njit(cache=True, error_model="numpy")
-def advance_row(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm,
+def _task_row(b, pos, swarm, moving, moving0, target, trips, p, metrics):
+    """The task's part of a step of row ``b`` after its physics: arrivals and the task metrics."""
+    if p.task_kind != TASK_NONE:
+        arrivals_row(b, pos, swarm, target, trips, p)
+        task_metrics_row(b, swarm, trips, moving, moving0, True, metrics, TASK_COL)
+
+
+@njit(cache=True, error_model="numpy")
+def advance_row(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm, target, trips,
                 nbr, dist, aoa, same, mov, valid, actions, p, extra, metrics):
     """Advance row ``b`` (replication ``rep``) one step in place from its readings; writes
-    ``metrics[b]`` (the extra metrics only when ``extra``)."""
+    ``metrics[b]`` (the extra metrics only when ``extra``). ``target`` and ``trips`` (B, N) are the
+    task state (``WorldState``), changed only with a task."""
     n = heading.shape[1]
     vel0 = vel[b].copy()
     prev = pos[b].copy()
+    moving0 = moving[b].copy()
     for i in range(n):
-        _decide_robot(cid, b, i, rep, seed, step, heading, vel, vel0, ctrl, timer, moving, still, actions,
-                      nbr, dist, aoa, same, mov, valid, p)
+        _decide_robot(cid, b, i, rep, seed, step, pos, heading, vel, vel0, ctrl, timer, moving, still, swarm,
+                      target, actions, nbr, dist, aoa, same, mov, valid, p)
     _physics_row(b, pos, heading, vel, p)
     knn_frac, clusters, contacts, gap = _extras_serial(b, pos, swarm, p, extra)
     _metrics_row(b, pos, prev, True, ctrl, swarm, p, extra, knn_frac, clusters, contacts, gap, metrics)
+    _task_row(b, pos, swarm, moving, moving0, target, trips, p, metrics)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def advance_kernel(cid, reps, seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm,
+def advance_kernel(cid, reps, seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm, target, trips,
                    nbr, dist, aoa, same, mov, valid, actions, p, extra, metrics):
     """Advance every row one step in place, one thread per row. ``actions`` (B, N) int8 is read by
     RL only; ``metrics`` (B, N_METRICS) receives the step's metrics (the extra ones only when
     ``extra``)."""
     for b in prange(heading.shape[0]):
-        advance_row(cid, b, reps[b], seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm,
-                    nbr, dist, aoa, same, mov, valid, actions, p, extra, metrics)
+        advance_row(cid, b, reps[b], seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm, target,
+                    trips, nbr, dist, aoa, same, mov, valid, actions, p, extra, metrics)
 
 
 @njit(cache=True, error_model="numpy")
-def advance_kernel_wide(cid, reps, seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm,
-                        nbr, dist, aoa, same, mov, valid, actions, p, extra, metrics):
+def advance_kernel_wide(cid, reps, seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm, target,
+                        trips, nbr, dist, aoa, same, mov, valid, actions, p, extra, metrics):
     """``advance_kernel`` for few replications of many robots: rows in turn, each by
     ``advance_row_wide``."""
     for b in range(heading.shape[0]):
         advance_row_wide(cid, b, reps[b], seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm,
-                         nbr, dist, aoa, same, mov, valid, actions, p, extra, metrics)
+                         target, trips, nbr, dist, aoa, same, mov, valid, actions, p, extra, metrics)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def advance_row_wide(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm,
+def advance_row_wide(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm, target, trips,
                      nbr, dist, aoa, same, mov, valid, actions, p, extra, metrics):
     """``advance_row`` with the per-robot parts (decisions, neighbour scans of the metrics) in
     parallel, the rest serial. Every robot's decision reads only the step's snapshot, every
@@ -227,9 +247,10 @@ def advance_row_wide(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, mo
     n = heading.shape[1]
     vel0 = vel[b].copy()
     prev = pos[b].copy()
+    moving0 = moving[b].copy()
     for i in prange(n):
-        _decide_robot(cid, b, i, rep, seed, step, heading, vel, vel0, ctrl, timer, moving, still, actions,
-                      nbr, dist, aoa, same, mov, valid, p)
+        _decide_robot(cid, b, i, rep, seed, step, pos, heading, vel, vel0, ctrl, timer, moving, still, swarm,
+                      target, actions, nbr, dist, aoa, same, mov, valid, p)
     _physics_row(b, pos, heading, vel, p)
     knn_frac = np.zeros(n)
     clusters = 0
@@ -254,15 +275,18 @@ def advance_row_wide(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, mo
         clusters, contacts = pair_finish(pos, b, swarm, g, c2, links, nlinks, over, cont)
         gap = np.sqrt(bests.min())
     _metrics_row(b, pos, prev, True, ctrl, swarm, p, extra, knn_frac, clusters, contacts, gap, metrics)
+    _task_row(b, pos, swarm, moving, moving0, target, trips, p, metrics)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def metrics_kernel(pos, ctrl, swarm, p, metrics):
+def metrics_kernel(pos, ctrl, swarm, moving, trips, p, metrics):
     """The metrics of a state without stepping it (the initial state, for instance)."""
     nb, n = ctrl.shape
     for b in prange(nb):
         knn_frac, clusters, contacts, gap = _extras_serial(b, pos, swarm, p, True)
         _metrics_row(b, pos, pos[b], False, ctrl, swarm, p, True, knn_frac, clusters, contacts, gap, metrics)
+        if p.task_kind != TASK_NONE:
+            task_metrics_row(b, swarm, trips, moving, moving[b], False, metrics, TASK_COL)
 
 
 # Robots per row from which few rows (B < threads) run the robot-parallel kernels. Below it a
@@ -306,8 +330,8 @@ def advance(state: WorldState, readings: Readings, p: KernelParams, controller_i
     wide = _wide(state, p)
     _launch(advance_kernel_wide if wide else advance_kernel, wide, state.batch,
             np.int64(controller_id), nxt.reps, np.int64(state.seed), np.int64(state.step),
-            nxt.pos, nxt.heading, nxt.vel, nxt.ctrl, nxt.timer, nxt.moving, nxt.still, nxt.swarm,
-            readings.nbr, readings.dist, readings.aoa, readings.same, readings.moving, readings.valid,
+            nxt.pos, nxt.heading, nxt.vel, nxt.ctrl, nxt.timer, nxt.moving, nxt.still, nxt.swarm, nxt.target,
+            nxt.trips, readings.nbr, readings.dist, readings.aoa, readings.same, readings.moving, readings.valid,
             np.ascontiguousarray(actions, np.int8), p, bool(extra), metrics)
     return replace(nxt, step=state.step + 1), metrics
 
@@ -321,7 +345,7 @@ def step(state: WorldState, p: KernelParams, controller_id: int,
 def state_metrics(state: WorldState, p: KernelParams) -> np.ndarray:
     """Metrics (B, N_METRICS) of ``state`` as it is (``n_stationary`` is 0: there is no previous step)."""
     out = np.zeros((state.batch, N_METRICS))
-    metrics_kernel(state.pos, state.ctrl, state.swarm, p, out)
+    metrics_kernel(state.pos, state.ctrl, state.swarm, state.moving, state.trips, p, out)
     return out
 
 
