@@ -76,7 +76,7 @@ def test_every_controller_section_is_a_config_section():
     from swarmwall.controllers import CONTROLLERS
 
     sections = {s.section for s in CONTROLLERS.values() if s.section}
-    shared = {"world", "sensing", "controller", "run", "rl", "metrics"}
+    shared = {"world", "sensing", "controller", "run", "rl", "metrics", "task"}
     # every section that is not shared belongs to exactly the controller that names it
     assert sections == set(Config.model_fields) - shared
     for spec in CONTROLLERS.values():

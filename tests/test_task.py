@@ -123,12 +123,34 @@ def test_block_kernel_equals_stepping_with_the_task():
 
 @pytest.mark.parametrize("controller", ["sm", "potential"])
 def test_walling_and_potential_controllers_do_the_task(controller):
-    cfg = load_config(None, ['task.kind="forage"', "run.case=11", "world.robots_a=10", "world.robots_b=10",
+    # parallel trails: no conflict, every swarm works; crossing trails: the SM walls where they meet
+    cfg = load_config(None, ['task.kind="forage"', "run.case=12", "world.robots_a=10", "world.robots_b=10",
                              f"controller.name={controller}", "run.steps=1500"])
     roll = run(cfg, reps=2)
     assert (roll.metric("trips_a")[:, -1] > 0).all() and (roll.metric("trips_b")[:, -1] > 0).all()
     assert (np.diff(roll.metric("trips_a"), axis=1) >= 0).all()
-    if controller == "sm":  # the trails cross: SM robots wall where they meet
-        assert roll.metric("stopped").max() > 0 and roll.metric("stop_starts").sum() > 0
     np.testing.assert_allclose(roll.metric("throughput_a")[:, -1],
                                (roll.metric("trips_a")[:, -1] - roll.metric("trips_a")[:, -1001]) / 10 / 1000 * 1000)
+    if controller == "sm":
+        roll = run(cfg.replace(**{"run.case": 11, "run.steps": 600}), reps=2)
+        assert roll.metric("stopped").max() > 0.2 and roll.metric("stop_starts").sum() > 0
+
+
+def test_the_scene_draws_the_task_sites_and_keeps_the_robots_countable():
+    pytest.importorskip("pygame")
+    ndimage = pytest.importorskip("scipy.ndimage")
+    from swarmwall.viz.scene import SWARM_RGB, DrawOptions, LiveWorld, Scene, surface_to_array
+
+    cfg = load_config(None, ['task.kind="forage"', "run.case=11", "world.robots_a=5", "world.robots_b=5"])
+    world, scene = LiveWorld(cfg), Scene(cfg, size=240, panel=120)
+    surf = scene.new_surface()
+    for _ in range(3):
+        world.advance(20)
+        scene.draw(surf, world.state, world.readings, world.metrics, DrawOptions(), world.history)
+    frame = surface_to_array(surf)
+    x, y = scene.to_px(scene.sites[0][0]).astype(int) + scene.arena_rect.topleft
+    assert tuple(frame[y, x]) != (252, 252, 250)  # the nest is painted
+    x0, y0, w, h = scene.arena_rect
+    for s, rgb in enumerate(SWARM_RGB):
+        mask = np.all(frame[y0:y0 + h, x0:x0 + w] == np.array(rgb, np.uint8), axis=-1)
+        assert ndimage.label(mask)[1] == 5, s

@@ -11,7 +11,9 @@ Picture: a square arena of ``size`` pixels on the left (world y points up), a te
 grey heading tick pointing out of the disc and a coloured centre dot for their controller state
 (no dot for the plain moving / random-walk state). Robot discs are drawn a pixel or so smaller than
 their true radius so that touching robots stay separate blobs of pixels (tests count robots that way);
-nothing else in the arena is drawn in an exact swarm colour.
+nothing else in the arena is drawn in an exact swarm colour. With the forage task the arena also
+shows each swarm's nest (filled disc) and food site (ring) in its hull-edge colour, and a fading
+trace of the robots' last :data:`TRAIL_LEN` drawn positions (docs/tasks.md).
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ from swarmwall.controllers import get_controller
 from swarmwall.metrics.hull import clip_convex
 from swarmwall.simulation import Policy, Session
 from swarmwall.viz.draw import COLOURS, hull_polygon
+from swarmwall.world.layouts import PAPER_ARENA
+from swarmwall.world.params import task_sites
 from swarmwall.world.state import Readings, WorldState
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")  # no banner on stdout
@@ -55,6 +59,7 @@ LINK_SAME = (89, 161, 79)
 LINK_OTHER = (225, 87, 89)
 
 HISTORY = ("coverage_a", "coverage_b", "mixing")  # the metrics of the panel's sparkline
+TRAIL_LEN = 60  # drawn frames of the task's fading trace
 
 
 class LiveWorld:
@@ -157,6 +162,8 @@ class Scene:
         self.small = pygame.font.Font(None, fs)
         self._text_cache: dict[tuple, object] = {}
         self._scratch = (np.empty((2 * cfg.n_robots + 8, 2)), np.empty((2 * cfg.n_robots + 8, 2)))
+        self.sites = task_sites(cfg) if cfg.task.kind != "crw" else None  # (nests, foods) (S, 2), m
+        self._trail: list[np.ndarray] = []  # pixel positions (N, 2) of the last drawn frames, oldest first
 
     @property
     def size_px(self) -> tuple[int, int]:
@@ -240,6 +247,8 @@ class Scene:
                     pygame.draw.polygon(ov, HULL_FILL[s], self.to_px(polys[s]).tolist())
             if len(inter):
                 pygame.draw.polygon(ov, MIX_FILL, self.to_px(inter).tolist())
+        if self.sites is not None:
+            self._draw_task(ov, ppos, swarm)
         if opts.sensing:
             rr = max(1, int(round(cfg.sensing.uwb_range * self.scale)))
             for x, y in ppos:
@@ -276,6 +285,24 @@ class Scene:
         if sel is not None:
             pygame.draw.circle(surface, SELECT, (cx[sel], cy[sel]), r + 3, 2)
         self._draw_panel(surface, state, readings, metrics, opts, history, sel, marks, b)
+
+    def _draw_task(self, ov, ppos: np.ndarray, swarm: np.ndarray) -> None:
+        """Nests, food sites and the fading trace, on the arena overlay."""
+        import pygame
+
+        self._trail = [*self._trail[-(TRAIL_LEN - 1):], ppos.copy()]
+        for age, frame in enumerate(reversed(self._trail)):
+            alpha = int(140 * (1 - age / TRAIL_LEN))
+            for (x, y), s in zip(frame, swarm, strict=True):
+                ov.set_at((int(x), int(y)), (*HULL_EDGE[min(int(s), 1)], alpha))
+        nests, foods = self.sites
+        rr = max(2, int(round(self.cfg.task.radius * self.cfg.world.arena / PAPER_ARENA * self.scale)))
+        for s in range(len(nests)):
+            edge = HULL_EDGE[min(s, 1)]
+            pygame.draw.circle(ov, (*edge, 60), self.to_px(nests[s]).tolist(), rr)
+            pygame.draw.circle(ov, (*edge, 200), self.to_px(nests[s]).tolist(), rr, 2)
+            pygame.draw.circle(ov, (*edge, 200), self.to_px(foods[s]).tolist(), rr, 2)
+            pygame.draw.circle(ov, (*edge, 200), self.to_px(foods[s]).tolist(), max(1, rr // 4))
 
     def _draw_selection(self, surface, i: int, ppos: np.ndarray, readings: Readings, b: int) -> None:
         import pygame
@@ -315,6 +342,8 @@ class Scene:
         put("coverage B", f"{100 * metrics['coverage_b']:5.1f} %")
         put("mixing", f"{100 * metrics['mixing']:5.1f} %", colour=(140, 80, 130))
         put("step", f"{state.step}")
+        if "trips_a" in metrics:
+            put("trips A / B", f"{metrics['trips_a']:.0f} / {metrics['trips_b']:.0f}")
         for label, value in opts.info:
             put(label, value)
         if history is not None and len(history) >= 2:
