@@ -154,3 +154,22 @@ def test_the_scene_draws_the_task_sites_and_keeps_the_robots_countable():
     for s, rgb in enumerate(SWARM_RGB):
         mask = np.all(frame[y0:y0 + h, x0:x0 + w] == np.array(rgb, np.uint8), axis=-1)
         assert ndimage.label(mask)[1] == 5, s
+
+
+def test_task_reward_pays_each_completed_leg():
+    from dataclasses import replace
+
+    from helpers import hand_state
+    from swarmwall.world.reward import reward
+    from swarmwall.world.state import TO_NEST, Readings
+
+    cfg = load_config(None, ['task.kind="forage"', "run.case=11", 'rl.reward.kind="task"', "rl.reward.w_trip=20"])
+    prev = hand_state([[1, 1], [5, 5], [9, 9]], [0, 0, 1])
+    target = prev.target.copy()
+    target[0, 1] = TO_NEST  # robot 1 reached its food site in the step
+    state = replace(prev, target=target)
+    metrics = {"coverage_a": np.array([0.3]), "coverage_b": np.array([0.2]), "mixing": np.array([0.25])}
+    r = reward(cfg, metrics, Readings.empty(1, 3, cfg.sensing.k), state, prev)
+    np.testing.assert_allclose(r, [[-0.25, 20 - 0.25, -0.25]], rtol=1e-6)
+    with pytest.raises(ValueError, match="prev"):
+        reward(cfg, metrics, Readings.empty(1, 3, cfg.sensing.k), state)
