@@ -53,7 +53,7 @@ def _check(pos, swarm, p):
     m = state_metrics(_state(pos, swarm), p)
     for b in range(pos.shape[0]):
         want = reference(pos[b], swarm, p)
-        got = dict(zip(EXTRA_METRICS, m[b, EXTRA_COL:], strict=True))
+        got = dict(zip(EXTRA_METRICS, m[b, EXTRA_COL:EXTRA_COL + len(EXTRA_METRICS)], strict=True))
         assert got["hull_overlap"] == pytest.approx(want["hull_overlap"], abs=1e-9)
         assert got["n_clusters"] == want["n_clusters"]
         assert got["knn_same"] == pytest.approx(want["knn_same"], abs=1e-12)

@@ -86,8 +86,9 @@ register_layout(5, "centre-square", "A and B uniform in the central square 3.5-6
 
 
 def _at_nest(x: float, y: float) -> Region:
-    """A swarm's start: the 2 m x 2 m square centred on its nest."""
-    return Region.rect(x - 1.0, x + 1.0, y - 1.0, y + 1.0)
+    """A swarm's start: the 2.5 m x 2.5 m square centred on its nest (30 robots at 4.8 per m^2, less
+    crowded than case 5's 6.7)."""
+    return Region.rect(x - 1.25, x + 1.25, y - 1.25, y + 1.25)
 
 
 # Task layouts (docs/tasks.md): every trail (nest centre to food centre) is 7 m long; robots start
