@@ -5,7 +5,8 @@ one ``swarmwall simulate`` run per cell, then per-replication scores with bootst
 
 Resumable: a cell whose ``manifest.json`` exists is not run again. Writes ``OUT/study.md`` (the
 table docs/tasks.md quotes) and ``OUT/study.json``. RL uses the shipped ``crossing-trails`` policy
-on every layout (it was trained on crossing-trails only).
+on every layout (it was trained on crossing-trails only); ``rl_paper`` is the shipped paper policy,
+trained without a task, for reference.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ CELLS = {
     "sm3": ("sm", 3.0, [], "SM, timer 3 s"),
     "potential": ("potential", 3.0, [], "potential"),
     "rl": ("rl", 3.0, ["--policy", "crossing-trails"], "RL (crossing-trails policy), timer 3 s"),
+    "rl_paper": ("rl", 3.0, ["--policy", "paper"], "RL (the paper's policy, trained without a task), timer 3 s"),
 }
 SCORES = ("trips_a", "trips_b", "trips", "mixing", "stopped_early", "stopped_late", "wall_lifetime")
 
