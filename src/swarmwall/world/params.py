@@ -54,6 +54,8 @@ class KernelParams(NamedTuple):
     min_kin_r: float
     min_other_l: float
     min_other_r: float
+    # swarms in the world (2..4): the hull metrics of more than two swarms
+    n_swarms: int
     # the task (docs/tasks.md); task_kind TASK_NONE leaves every other number's meaning unchanged
     task_kind: int
     task_nest: np.ndarray  # (S, 2) float64, nest centre of each swarm, m
@@ -63,10 +65,11 @@ class KernelParams(NamedTuple):
     task_pot_gain: float
 
 
-def task_sites(cfg: Config, n_swarms: int = 2) -> tuple[np.ndarray, np.ndarray]:
-    """(nests, foods), each (S, 2) float64 in metres of the configured arena: ``task.nests`` /
-    ``task.foods`` when given, else the layout's; zeros (2, 2) without a task. ``ConfigError``
-    when the forage task has no sites for every swarm."""
+def task_sites(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
+    """(nests, foods), each (S, 2) float64 in metres of the configured arena (S swarms):
+    ``task.nests`` / ``task.foods`` when given, else the layout's; zeros without a task.
+    ``ConfigError`` when the forage task has no sites for every swarm."""
+    n_swarms = cfg.n_swarms
     t = cfg.task
     if t.kind == "crw":
         return np.zeros((n_swarms, 2)), np.zeros((n_swarms, 2))
@@ -124,6 +127,7 @@ def kernel_params(cfg: Config) -> KernelParams:
         min_kin_r=float(mn.wheels_kin[1]),
         min_other_l=float(mn.wheels_other[0]),
         min_other_r=float(mn.wheels_other[1]),
+        n_swarms=int(cfg.n_swarms),
         task_kind=TASK_NONE if cfg.task.kind == "crw" else TASK_FORAGE,
         task_nest=nests,
         task_food=foods,
