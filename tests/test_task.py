@@ -151,7 +151,7 @@ def test_the_scene_draws_the_task_sites_and_keeps_the_robots_countable():
     x, y = scene.to_px(scene.sites[0][0]).astype(int) + scene.arena_rect.topleft
     assert tuple(frame[y, x]) != (252, 252, 250)  # the nest is painted
     x0, y0, w, h = scene.arena_rect
-    for s, rgb in enumerate(SWARM_RGB):
+    for s, rgb in enumerate(SWARM_RGB[:2]):  # the two swarms of the layout
         mask = np.all(frame[y0:y0 + h, x0:x0 + w] == np.array(rgb, np.uint8), axis=-1)
         assert ndimage.label(mask)[1] == 5, s
 

@@ -206,7 +206,7 @@ def evaluate_controller(cfg: Config, controller: str, policy: Callable | None) -
         out[str(case)] = {"coverage": float(cov.mean()), "mixing": float(mixing.mean()),
                           "coverage_final": float(cov[:, -1].mean()), "mixing_final": float(mixing[:, -1].mean())}
         if "trips_a" in roll.names:  # the task: round trips per robot by the end
-            trips = roll.metric("trips_a")[:, -1] + roll.metric("trips_b")[:, -1]
+            trips = sum(roll.metric(n)[:, -1] for n in roll.names if n.startswith("trips_"))
             out[str(case)]["trips"] = float(trips.mean() / c.n_robots)
     return out
 

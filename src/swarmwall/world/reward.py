@@ -59,8 +59,8 @@ def reward(cfg: Config, metrics: Mapping[str, np.ndarray], readings: Readings, s
     if w.kind == "task":
         if prev is None:
             raise ValueError("rl.reward.kind = task needs the state before the step (prev)")
-        cov = (state.target != prev.target).astype(np.float64)
-        r = w.w_trip * cov - w_mixing * mixing - w.w_proximity * proximity - w.w_deadlock * deadlock
+        legs = (state.target != prev.target).astype(np.float64)  # (B, N): a target reached in the step
+        r = w.w_trip * legs - w_mixing * mixing - w.w_proximity * proximity - w.w_deadlock * deadlock
         return r.astype(np.float32)
     r = w.w_coverage * cov - w_mixing * mixing - w.w_proximity * proximity - w.w_deadlock * deadlock
     return r.astype(np.float32)
