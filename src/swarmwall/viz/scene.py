@@ -7,12 +7,14 @@ Nothing here simulates on its own: :class:`LiveWorld` steps a ``simulation.Sessi
 is watched, filmed or simulated in a batch.
 
 Picture: a square arena of ``size`` pixels on the left (world y points up), a text panel of
-``panel`` pixels on the right. Robots are discs in their swarm colour (A orange, B dark grey; C blue,
-D green with more swarms) with a
-grey heading tick pointing out of the disc and a coloured centre dot for their controller state
-(no dot for the plain moving / random-walk state); obstacles are light grey polygons. Robot discs
-are drawn a pixel or so smaller than their true radius so that touching robots stay separate blobs
-of pixels (tests count robots that way); nothing else in the arena is drawn in an exact swarm colour.
+``panel`` pixels on the right. Robots are discs in their swarm colour (A orange, B dark grey; C
+blue, D green with more swarms) with a grey heading tick pointing out of the disc and a coloured
+centre dot for their controller state (no dot for the plain moving / random-walk state); obstacles
+are light grey polygons. Robot discs are drawn a pixel or so smaller than their true radius so that
+touching robots stay separate blobs of pixels (tests count robots that way); nothing else in the
+arena is drawn in an exact swarm colour. With the forage task the arena also shows each swarm's nest
+(filled disc) and food site (ring) in its hull-edge colour, and a fading trace of the robots' last
+:data:`TRAIL_LEN` drawn positions (docs/tasks.md).
 """
 
 from __future__ import annotations
@@ -30,7 +32,8 @@ from swarmwall.controllers import get_controller
 from swarmwall.metrics.hull import clip_convex
 from swarmwall.simulation import Policy, Session
 from swarmwall.viz.draw import COLOURS, hull_polygon
-from swarmwall.world.layouts import obstacle_polygons
+from swarmwall.world.layouts import PAPER_ARENA, obstacle_polygons
+from swarmwall.world.params import task_sites
 from swarmwall.world.state import SWARM_LETTERS, Readings, WorldState
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")  # no banner on stdout
@@ -59,6 +62,7 @@ LINK_OTHER = (225, 87, 89)
 OBSTACLE = (168, 168, 168)
 
 HISTORY = ("coverage_a", "coverage_b", "mixing")  # the metrics of the panel's sparkline
+TRAIL_LEN = 60  # drawn frames of the task's fading trace
 
 
 class LiveWorld:
@@ -161,6 +165,8 @@ class Scene:
         self.small = pygame.font.Font(None, fs)
         self._text_cache: dict[tuple, object] = {}
         self._scratch = (np.empty((2 * cfg.n_robots + 8, 2)), np.empty((2 * cfg.n_robots + 8, 2)))
+        self.sites = task_sites(cfg) if cfg.task.kind != "crw" else None  # (nests, foods) (S, 2), m
+        self._trail: list[np.ndarray] = []  # pixel positions (N, 2) of the last drawn frames, oldest first
 
     @property
     def size_px(self) -> tuple[int, int]:
@@ -248,6 +254,8 @@ class Scene:
                     pygame.draw.polygon(ov, HULL_FILL[s], self.to_px(polys[s]).tolist())
             for inter in inters:
                 pygame.draw.polygon(ov, MIX_FILL, self.to_px(inter).tolist())
+        if self.sites is not None:
+            self._draw_task(ov, ppos, swarm)
         if opts.sensing:
             rr = max(1, int(round(cfg.sensing.uwb_range * self.scale)))
             for x, y in ppos:
@@ -284,6 +292,24 @@ class Scene:
         if sel is not None:
             pygame.draw.circle(surface, SELECT, (cx[sel], cy[sel]), r + 3, 2)
         self._draw_panel(surface, state, readings, metrics, opts, history, sel, marks, b)
+
+    def _draw_task(self, ov, ppos: np.ndarray, swarm: np.ndarray) -> None:
+        """Nests, food sites and the fading trace, on the arena overlay."""
+        import pygame
+
+        self._trail = [*self._trail[-(TRAIL_LEN - 1):], ppos.copy()]
+        for age, frame in enumerate(reversed(self._trail)):
+            alpha = int(140 * (1 - age / TRAIL_LEN))
+            for (x, y), s in zip(frame, swarm, strict=True):
+                ov.set_at((int(x), int(y)), (*HULL_EDGE[int(s)], alpha))
+        nests, foods = self.sites
+        rr = max(2, int(round(self.cfg.task.radius * self.cfg.world.arena / PAPER_ARENA * self.scale)))
+        for s in range(len(nests)):
+            edge = HULL_EDGE[s]
+            pygame.draw.circle(ov, (*edge, 60), self.to_px(nests[s]).tolist(), rr)
+            pygame.draw.circle(ov, (*edge, 200), self.to_px(nests[s]).tolist(), rr, 2)
+            pygame.draw.circle(ov, (*edge, 200), self.to_px(foods[s]).tolist(), rr, 2)
+            pygame.draw.circle(ov, (*edge, 200), self.to_px(foods[s]).tolist(), max(1, rr // 4))
 
     def _draw_selection(self, surface, i: int, ppos: np.ndarray, readings: Readings, b: int) -> None:
         import pygame
@@ -329,6 +355,8 @@ class Scene:
         if cfg.n_swarms > 2:
             put("mixing (max)", f"{100 * metrics['mixing_max']:5.1f} %", colour=(140, 80, 130))
         put("step", f"{state.step}")
+        if "trips_a" in metrics:
+            put("trips A / B", f"{metrics['trips_a']:.0f} / {metrics['trips_b']:.0f}")
         for label, value in opts.info:
             put(label, value)
         if history is not None and len(history) >= 2:

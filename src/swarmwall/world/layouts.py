@@ -56,27 +56,37 @@ class Region:
         return Region(CIRCLE, (cx, cy, radius, 0.0))
 
 
+Point = tuple[float, float]
+
+
 @dataclass(frozen=True)
 class Layout:
+    """A registered layout. ``obstacles``: its convex polygons; ``task_sites``: for each swarm, its
+    (nest, food) centres in paper coordinates, used by ``task.kind = "forage"`` unless the config
+    gives its own; None = no sites."""
+
     number: int
     name: str
     description: str
     regions: Callable[[], tuple[Region, ...]]
     obstacles: tuple[tuple[tuple[float, float], ...], ...] = ()
     """Convex polygons, counter-clockwise [x, y] vertices in 10 m paper coordinates."""
+    task_sites: tuple[tuple[Point, Point], ...] | None = None
 
 
 LAYOUTS: dict[str, Layout] = {}
 
 
 def register_layout(number: int, name: str, description: str, regions: Callable[[], tuple[Region, ...]],
-                    obstacles: tuple[tuple[tuple[float, float], ...], ...] = ()):
+                    obstacles: tuple[tuple[tuple[float, float], ...], ...] = (),
+                    task_sites: tuple[tuple[Point, Point], ...] | None = None):
     """Add a layout; ``regions()`` returns the (A, B, ...) regions in 10 m paper coordinates, one per
     swarm (see the module docstring for worlds with more swarms than regions); ``obstacles`` its
-    convex polygons (counter-clockwise vertices, paper coordinates)."""
+    convex polygons (counter-clockwise vertices, paper coordinates); ``task_sites`` each swarm's
+    (nest, food) centres (paper coordinates) for the forage task."""
     if name in LAYOUTS or any(lay.number == number for lay in LAYOUTS.values()):
         raise LayoutError(f"layout {number} / {name!r} is already registered")
-    LAYOUTS[name] = Layout(number, name, description, regions, tuple(obstacles))
+    LAYOUTS[name] = Layout(number, name, description, regions, tuple(obstacles), task_sites)
 
 
 def _box(x0: float, x1: float, y0: float, y1: float) -> tuple[tuple[float, float], ...]:
@@ -124,6 +134,25 @@ def obstacle_polygons(case: int | str, arena: float, extra: list | None = None) 
         raise ConfigError(f"invalid config: world.obstacles: layout {case} has {len(own)} obstacles of its own, "
                           f"with world.obstacles {len(polys)}; allowed: at most {MAX_OBSTACLES}")
     return polys
+
+
+def _at_nest(x: float, y: float) -> Region:
+    """A swarm's start: the 2.5 m x 2.5 m square centred on its nest (30 robots at 4.8 per m^2, less
+    crowded than case 5's 6.7)."""
+    return Region.rect(x - 1.25, x + 1.25, y - 1.25, y + 1.25)
+
+
+# Task layouts (docs/tasks.md): every trail (nest centre to food centre) is 7 m long; robots start
+# around their nests. Numbers 11-13 leave 6-10 to other layout families.
+register_layout(11, "crossing-trails", "forage: A's trail x 1.5 -> 8.5 at y 5, B's y 1.5 -> 8.5 at x 5; "
+                "they cross at the centre", lambda: (_at_nest(1.5, 5.0), _at_nest(5.0, 1.5)),
+                task_sites=(((1.5, 5.0), (8.5, 5.0)), ((5.0, 1.5), (5.0, 8.5))))
+register_layout(12, "parallel-trails", "forage: A's trail x 1.5 -> 8.5 at y 2.5, B's at y 7.5 (5 m apart, "
+                "out of UWB range: the no-conflict control)", lambda: (_at_nest(1.5, 2.5), _at_nest(1.5, 7.5)),
+                task_sites=(((1.5, 2.5), (8.5, 2.5)), ((1.5, 7.5), (8.5, 7.5))))
+register_layout(13, "head-on", "forage: one corridor, A x 1.5 -> 8.5 at y 4.5, B x 8.5 -> 1.5 at y 5.5 "
+                "(opposite directions, 1 m apart)", lambda: (_at_nest(1.5, 4.5), _at_nest(8.5, 5.5)),
+                task_sites=(((1.5, 4.5), (8.5, 4.5)), ((8.5, 5.5), (1.5, 5.5))))
 
 
 def get_layout(case: int | str) -> Layout:

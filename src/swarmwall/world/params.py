@@ -9,8 +9,12 @@ from typing import NamedTuple
 import numpy as np
 
 from swarmwall.config import Config
+from swarmwall.errors import ConfigError
 from swarmwall.world import obstacles
-from swarmwall.world.layouts import obstacle_polygons
+from swarmwall.world.layouts import PAPER_ARENA, get_layout, obstacle_polygons
+
+TASK_NONE = 0
+TASK_FORAGE = 1
 
 
 class KernelParams(NamedTuple):
@@ -57,12 +61,43 @@ class KernelParams(NamedTuple):
     obstacles: np.ndarray  # (M, V, 2) float64 counter-clockwise vertices, m
     obstacle_sides: np.ndarray  # (M,) int64 vertices used of each polygon
     line_of_sight: bool
+    # the task (docs/tasks.md); task_kind TASK_NONE leaves every other number's meaning unchanged
+    task_kind: int
+    task_nest: np.ndarray  # (S, 2) float64, nest centre of each swarm, m
+    task_food: np.ndarray  # (S, 2) float64, food-site centre of each swarm, m
+    task_radius: float
+    task_gain: float
+    task_pot_gain: float
+
+
+def task_sites(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
+    """(nests, foods), each (S, 2) float64 in metres of the configured arena (S swarms):
+    ``task.nests`` / ``task.foods`` when given, else the layout's; zeros without a task.
+    ``ConfigError`` when the forage task has no sites for every swarm."""
+    n_swarms = cfg.n_swarms
+    t = cfg.task
+    if t.kind == "crw":
+        return np.zeros((n_swarms, 2)), np.zeros((n_swarms, 2))
+    if t.nests is not None:
+        nests, foods = t.nests, t.foods
+    else:
+        lay = get_layout(cfg.run.case)
+        if lay.task_sites is None:
+            raise ConfigError(f"task.kind = forage: layout {lay.number} ({lay.name}) has no nest and food sites; "
+                              "use a task layout (11-13) or set task.nests and task.foods")
+        nests = [s[0] for s in lay.task_sites]
+        foods = [s[1] for s in lay.task_sites]
+    if len(nests) != n_swarms:
+        raise ConfigError(f"task: {len(nests)} nest/food pairs for {n_swarms} swarms")
+    scale = cfg.world.arena / PAPER_ARENA
+    return np.array(nests, np.float64) * scale, np.array(foods, np.float64) * scale
 
 
 def kernel_params(cfg: Config) -> KernelParams:
     w, s = cfg.world, cfg.sensing
     pot, mn = cfg.potential, cfg.minimal
     verts, sides = obstacles.pack(obstacle_polygons(cfg.run.case, w.arena, w.obstacles))
+    nests, foods = task_sites(cfg)
     return KernelParams(
         arena=float(w.arena),
         dt=float(w.dt),
@@ -102,4 +137,10 @@ def kernel_params(cfg: Config) -> KernelParams:
         obstacles=verts,
         obstacle_sides=sides,
         line_of_sight=bool(s.line_of_sight),
+        task_kind=TASK_NONE if cfg.task.kind == "crw" else TASK_FORAGE,
+        task_nest=nests,
+        task_food=foods,
+        task_radius=float(cfg.task.radius * w.arena / PAPER_ARENA),
+        task_gain=float(cfg.task.gain),
+        task_pot_gain=float(cfg.task.potential_gain),
     )
