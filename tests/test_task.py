@@ -191,3 +191,26 @@ def test_shipped_crossing_trails_policy_reproduces_its_recorded_check():
     assert got["case"] == 11 and "trips_a_final" in got
     for key, value in m["check"].items():
         assert got[key] == value, key
+
+
+@pytest.mark.parametrize("controller", ["sm", "crw"])
+def test_task_obstacles_and_three_swarms_compose(controller):
+    """The three parts of issue 13 in one world: three swarms foraging around an obstacle with
+    line-of-sight sensing. Every swarm gets its trips column, nobody ends inside the obstacle, and
+    the trip counters only grow."""
+    from swarmwall.world.obstacles import clearance, pack
+
+    square = [[4.5, 4.5], [5.5, 4.5], [5.5, 5.5], [4.5, 5.5]]
+    cfg = load_config(None, [f"controller.name={controller}", "run.case=31", "run.reps=2", "run.steps=300",
+                             "world.swarm_sizes=[6,6,6]", f"world.obstacles=[{square}]",
+                             "sensing.line_of_sight=true", 'task.kind="forage"',
+                             "task.nests=[[1,5],[5,1],[9,5]]", "task.foods=[[9,5],[5,9],[1,5]]"])
+    roll = run(cfg)
+    assert {"trips_a", "trips_b", "trips_c", "coverage_c", "mixing_max"} <= set(roll.names)
+    for name in ("trips_a", "trips_b", "trips_c"):
+        assert (np.diff(roll.metric(name), axis=1) >= 0).all()
+    verts, sides = pack([square])
+    pos = roll.final.pos
+    gaps = [clearance(x, y, verts, sides) for x, y in pos.reshape(-1, 2)]
+    assert min(gaps) >= 0.0
+    assert (roll.final.target >= 0).all() and roll.final.trips.shape == (2, 18)
