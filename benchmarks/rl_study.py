@@ -93,25 +93,23 @@ def short_name(plan: dict, name: str) -> str:
 
 # --- 1. train ---------------------------------------------------------------------------------------
 
-def phase_train(plan: dict, out: Path, executor: str, jobs: int | None) -> None:
-    """Two pools: every run to the common budget, then the runs with a longer
-    budget extended from there, after their policies at the common budget are copied aside."""
-    short, longer = [], []
-    for name, (_, seeds, steps) in plan["variants"].items():
-        for s in parse_seeds(seeds):
-            short.append((seed_config(variant_config(plan, name, plan["short"]), s), seed_dir(out / "train" / name, s)))
-            if steps != plan["short"]:
-                longer.append((name, s, seed_config(variant_config(plan, name, steps), s)))
-    pending = [(c, d) for (c, d), name_seed in zip(short, _names(plan), strict=True)
-               if not _snapshot_done(plan, out, *name_seed)]
-    _train(pending, executor, jobs)
-    for name, s, _ in longer:
+def phase_train(plan: dict, out: Path, executor: str, jobs: int | None, extend: bool) -> None:
+    """Every run to the common budget (``extend=False``; the policies of runs with a longer budget
+    are then copied aside), or those runs extended to their own budget (``extend=True``)."""
+    if not extend:
+        short = [(seed_config(variant_config(plan, name, plan["short"]), s), seed_dir(out / "train" / name, s))
+                 for name, s in _names(plan) if not _snapshot_done(plan, out, name, s)]
+        _train(short, executor, jobs)
+    longer = [(name, s) for name, s in _names(plan) if plan["variants"][name][2] != plan["short"]]
+    for name, s in longer:
         snap = seed_dir(out / "train" / short_name(plan, name), s)
         if not (snap / "policy.pt").is_file():
             snap.mkdir(parents=True, exist_ok=True)
             for f in ("manifest.json", "policy.pt"):  # policy last: its presence marks a complete copy
                 shutil.copy2(seed_dir(out / "train" / name, s) / f, snap / f)
-    _train([(c, seed_dir(out / "train" / name, s)) for name, s, c in longer], executor, jobs)
+    if extend:
+        _train([(seed_config(variant_config(plan, name, plan["variants"][name][2]), s),
+                 seed_dir(out / "train" / name, s)) for name, s in longer], executor, jobs)
 
 
 def _names(plan: dict) -> list[tuple[str, int]]:
@@ -252,7 +250,7 @@ def replace_section(text: str, key: str, body: str) -> str:
 
 
 def write_doc(doc: Path, out: Path, plan: dict, validation: dict, selection: dict, evaluation: dict,
-              figures: dict[str, Path], command: str) -> None:
+              figures: dict[str, Path], command: str, pending: list[str]) -> None:
     text = doc.read_text()
     v_any = next(iter(validation.values()))
     e_any = next(iter(evaluation.values()))
@@ -267,7 +265,9 @@ def write_doc(doc: Path, out: Path, plan: dict, validation: dict, selection: dic
     text = replace_section(text, "evaluation", (
         f"Evaluation replications: {protocol_line(e_any)}. Every variant, never only the selected one.\n\n"
         + aggregate_table(evaluation, plan) + "\n\nPer seed (evaluation replications):\n\n" + seeds
-        + f"\n\nFigures (seed {FIGURE_SEED} of each variant, like docs/figures/rl_vs_sm.png):\n\n" + figs))
+        + f"\n\nFigures (seed {FIGURE_SEED} of each variant, like docs/figures/rl_vs_sm.png):\n\n" + figs
+        + (f"\n\nStill training (this table gains their rows when they finish): {', '.join(pending)}."
+           if pending else "")))
     write_text(doc, text)
 
 
@@ -301,29 +301,33 @@ def main(argv: list[str] | None = None) -> None:
             sys.exit(f"error: {out} holds a study with another plan; use another --out")
     else:
         write_json(out / "plan.json", record)
-    phase_train(plan, out, args.executor, args.jobs)
-    if stop < 1:
-        return
-    short = [short_name(plan, n) for n in plan["variants"]]
-    validation = phase_evaluate(plan, out, "validation", short)
-    if stop < 2:
-        return
-    sel_path = out / "selection.json"
-    if not sel_path.is_file():  # fixed once, from validation results only
-        write_json(sel_path, select(validation))
-    selection = json.loads(sel_path.read_text())
-    print(f"selected: {selection['chosen']}", flush=True)
-    if stop < 3:
-        return
-    full = [n for n in plan["variants"] if short_name(plan, n) != n]
-    evaluation = phase_evaluate(plan, out, "evaluation", short + full)
-    if stop < 4:
-        return
-    figures = phase_figures(plan, out, short + full)
     command = "python benchmarks/rl_study.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    write_doc(args.doc, out, plan, validation, selection, evaluation, figures, command)
-    print(f"tables written to {args.doc}", flush=True)
-
+    short = [short_name(plan, n) for n in plan["variants"]]
+    full = [n for n in plan["variants"] if short_name(plan, n) != n]
+    # The common budget first, to the end (report included), then the longer runs: a study cut
+    # short still has its selection and its equal-budget table.
+    for extend in (False, True):
+        phase_train(plan, out, args.executor, args.jobs, extend)
+        if stop < 1:
+            continue
+        validation = phase_evaluate(plan, out, "validation", short)
+        if stop < 2:
+            continue
+        sel_path = out / "selection.json"
+        if not sel_path.is_file():  # fixed once, from validation results only
+            write_json(sel_path, select(validation))
+        selection = json.loads(sel_path.read_text())
+        print(f"selected: {selection['chosen']}", flush=True)
+        if stop < 3:
+            continue
+        names = short + full if extend else short
+        evaluation = phase_evaluate(plan, out, "evaluation", names)
+        if stop < 4:
+            continue
+        figures = phase_figures(plan, out, names)
+        pending = [] if extend else [f"{n} ({plan['variants'][n][2]:,} steps)" for n in full]
+        write_doc(args.doc, out, plan, validation, selection, evaluation, figures, command, pending)
+        print(f"tables written to {args.doc}", flush=True)
 
 if __name__ == "__main__":
     main()
