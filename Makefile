@@ -26,7 +26,8 @@ quick: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q
+	# one worker per core, a test file per worker at a time (module fixtures such as the Ray instance start once)
+	$(BIN)/python -m pytest -q -n auto --dist loadfile
 
 bench: $(STAMP)
 	$(BIN)/swarmwall bench

@@ -66,3 +66,36 @@ def hand_state(positions, swarm, headings=None, ctrl=None, timer=None, moving=No
         step=0,
         seed=seed,
     )
+
+
+# A tiny RL training config (a few hundred steps), for tests of training runs.
+TINY_RL = ["rl.episode_steps=100", "rl.buffer_size=2000", "rl.learning_starts=100", "rl.batch_size=16",
+        "rl.hidden=16", "rl.target_every=50", "rl.eps_steps=200", "rl.eval_every=1000000",
+        "rl.checkpoint_every=1000000", "rl.cases=[1, 3]", "rl.eval_reps=1", "rl.eval_steps=20",
+        "controller.timer_s=0.5", "rl.total_steps=260"]
+
+
+def tiny_rl(*extra: str):
+    return tiny_config(*TINY_RL, *extra)
+
+
+def same_run(a, b):
+    """Two training run directories hold the same run: weights, replay, curve, manifest checks."""
+    import json
+
+    import torch
+
+    from swarmwall.rl import checkpoint as ck
+
+    ca = ck.load(a / ck.CHECKPOINT_NAME, ck.CHECKPOINT_FORMAT)
+    cb = ck.load(b / ck.CHECKPOINT_NAME, ck.CHECKPOINT_FORMAT)
+    for part in ("net", "target"):
+        for k, v in ca[part].items():
+            assert torch.equal(v, cb[part][k]), (part, k)
+    for k, v in ca["replay"].items():
+        if isinstance(v, torch.Tensor):
+            assert torch.equal(v, cb["replay"][k]), k
+    assert (a / "learning_curve.csv").read_bytes() == (b / "learning_curve.csv").read_bytes()
+    ma, mb = (json.loads((d / "manifest.json").read_text()) for d in (a, b))
+    assert ma["learning_curve"] == mb["learning_curve"] and ma["final_eval"] == mb["final_eval"]
+    assert ma["check"] == mb["check"]

@@ -9,10 +9,11 @@ import pyarrow.parquet as pq
 import pytest
 
 import helpers
-from helpers import standin_policy, tiny_config
+from helpers import same_run, standin_policy, tiny_config, tiny_rl
 from swarmwall.experiments.executors import LocalExecutor, RayExecutor
 from swarmwall.experiments.plan import build_plan
 from swarmwall.experiments.runner import Runner
+from swarmwall.experiments.seed_runs import train_seeds
 
 ray = pytest.importorskip("ray")
 
@@ -46,3 +47,13 @@ def test_ray_matches_local(tmp_path, ray_local):
     # resuming a finished directory with the other executor runs nothing and changes nothing
     done, pending = Runner(remote, plan, policy=standin_policy).prepare()
     assert not pending and len(done) == len(files)
+
+
+def test_ray_executor_trains_the_same_runs(tmp_path, ray_local):
+    pytest.importorskip("torch")
+    cfg = tiny_rl("rl.total_steps=120")
+    remote = train_seeds(cfg, (0, 1), tmp_path / "ray", executor="ray")  # on the module's Ray instance
+    assert [(r["seed"], r["finished"]) for r in remote] == [(0, True), (1, True)]
+    train_seeds(cfg, (0, 1), tmp_path / "local", jobs=1)
+    for s in (0, 1):
+        same_run(tmp_path / "local" / f"seed-{s}", tmp_path / "ray" / f"seed-{s}")

@@ -8,19 +8,10 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from helpers import tiny_config  # noqa: E402
+from helpers import TINY_RL, same_run, tiny_rl  # noqa: E402
 from swarmwall.errors import UserError  # noqa: E402
 from swarmwall.experiments.seed_runs import parse_seeds, seed_dirs, train_seeds  # noqa: E402
 from swarmwall.rl import checkpoint as ck  # noqa: E402
-
-TINY = ["rl.episode_steps=100", "rl.buffer_size=2000", "rl.learning_starts=100", "rl.batch_size=16",
-        "rl.hidden=16", "rl.target_every=50", "rl.eps_steps=200", "rl.eval_every=1000000",
-        "rl.checkpoint_every=1000000", "rl.cases=[1, 3]", "rl.eval_reps=1", "rl.eval_steps=20",
-        "controller.timer_s=0.5", "rl.total_steps=260"]
-
-
-def tiny_rl(*extra: str):
-    return tiny_config(*TINY, *extra)
 
 
 def test_parse_seeds():
@@ -30,21 +21,6 @@ def test_parse_seeds():
     for bad in ("", "a", "3-1", "1-", "-1"):
         with pytest.raises(UserError):
             parse_seeds(bad)
-
-
-def _same_run(a, b):
-    ca = ck.load(a / ck.CHECKPOINT_NAME, ck.CHECKPOINT_FORMAT)
-    cb = ck.load(b / ck.CHECKPOINT_NAME, ck.CHECKPOINT_FORMAT)
-    for part in ("net", "target"):
-        for k, v in ca[part].items():
-            assert torch.equal(v, cb[part][k]), (part, k)
-    for k, v in ca["replay"].items():
-        if isinstance(v, torch.Tensor):
-            assert torch.equal(v, cb["replay"][k]), k
-    assert (a / "learning_curve.csv").read_bytes() == (b / "learning_curve.csv").read_bytes()
-    ma, mb = (json.loads((d / "manifest.json").read_text()) for d in (a, b))
-    assert ma["learning_curve"] == mb["learning_curve"] and ma["final_eval"] == mb["final_eval"]
-    assert ma["check"] == mb["check"]
 
 
 def test_seeds_train_resume_and_equal_uninterrupted_runs(tmp_path):
@@ -60,7 +36,7 @@ def test_seeds_train_resume_and_equal_uninterrupted_runs(tmp_path):
     done = train_seeds(cfg, (0, 1), tmp_path / "b", jobs=1)
     assert [(r["seed"], r["status"], r["steps"]) for r in done] == [(0, "new", 260), (1, "partial", 260)]
     for s in (0, 1):
-        _same_run(tmp_path / "a" / f"seed-{s}", tmp_path / "b" / f"seed-{s}")
+        same_run(tmp_path / "a" / f"seed-{s}", tmp_path / "b" / f"seed-{s}")
     # the seeds differ from each other, and rerunning skips finished seeds
     c0, c1 = (ck.load(tmp_path / "a" / f"seed-{s}" / ck.CHECKPOINT_NAME, ck.CHECKPOINT_FORMAT) for s in (0, 1))
     assert any(not torch.equal(v, c1["net"][k]) for k, v in c0["net"].items() if v.is_floating_point())
@@ -83,7 +59,7 @@ def test_train_seeds_command(tmp_path):
     runner = CliRunner()
     args = ["train", "--seeds", "3,4", "--out", str(tmp_path / "r"), "--jobs", "1", "--stop-after", "60",
             "--steps", "120"]
-    for s in TINY[:-1]:
+    for s in TINY_RL[:-1]:
         args += ["--set", s]
     r = runner.invoke(build_app(), args)
     assert r.exit_code == 0, r.output
@@ -94,17 +70,3 @@ def test_train_seeds_command(tmp_path):
     for bad, msg in ((["--seed", "1"], "drop --resume/--seed"), (["--executor", "slurm"], "local or ray")):
         r = runner.invoke(build_app(), args + bad)
         assert r.exit_code == 2 and msg in r.output, r.output
-
-
-def test_ray_executor_trains_the_same_runs(tmp_path):
-    ray = pytest.importorskip("ray")
-    cfg = tiny_rl("rl.total_steps=120")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    try:
-        remote = train_seeds(cfg, (0, 1), tmp_path / "ray", executor="ray")
-    finally:
-        ray.shutdown()
-    assert [(r["seed"], r["finished"]) for r in remote] == [(0, True), (1, True)]
-    train_seeds(cfg, (0, 1), tmp_path / "local", jobs=1)
-    for s in (0, 1):
-        _same_run(tmp_path / "local" / f"seed-{s}", tmp_path / "ray" / f"seed-{s}")
