@@ -45,12 +45,15 @@ VARIANTS = {
     "graded": (['rl.reward.kind="graded"'], "0-2", BUDGET_SHORT),
 }
 # Replications: the same world seed, disjoint replication ids; training worlds use ids >= 2^40.
-VALIDATION = {"world_seed": 1, "rep_start": 1000, "reps": 20, "steps": 1000, "timer_s": 3.0}
-EVALUATION = {"world_seed": 0, "rep_start": 0, "reps": 50, "steps": 1000, "timer_s": 3.0}
+# (20 and 50 replications until 2026-12-17: cut to 10 and 20 to fit the machine's time, before any
+# validation or evaluation had run; docs/rl-study.md)
+VALIDATION = {"world_seed": 1, "rep_start": 1000, "reps": 10, "steps": 1000, "timer_s": 3.0}
+EVALUATION = {"world_seed": 0, "rep_start": 0, "reps": 20, "steps": 1000, "timer_s": 3.0}
 CASES = (1, 2, 3, 4, 5)
 PRECISION = "fp32"  # the exact torch path: evaluations reproduce on any CPU with the same BLAS order
 COVERAGE_SLACK = 0.05  # a variant may cost at most 5 points of mean coverage against the SM
 FIGURE_SEED = 0
+SUMMARY = ROOT / "src" / "swarmwall" / "policies" / "seed_study.json"  # read by the reproduce report
 SELECTION_RULE = (
     "Among the four rewards at the common budget of 150,000 steps (the paper config's seeds 0-4 at "
     "150,000 steps, each variant's seeds 0-2), on the VALIDATION replications: keep the variants whose "
@@ -271,6 +274,22 @@ def write_doc(doc: Path, out: Path, plan: dict, validation: dict, selection: dic
     write_text(doc, text)
 
 
+def write_summary(path: Path, plan: dict, selection: dict, evaluation: dict, command: str) -> None:
+    """The evaluation table in the compact form ``swarmwall reproduce``'s report reads (its section
+    "RL across training seeds"): per variant the seeds, steps and the aggregates of COLUMNS."""
+    keep = ("iqm", "iqm_ci", "sm", "probability_of_improvement")
+    rows = {}
+    for name, res in evaluation.items():
+        base = name.split("-")[0]
+        steps = plan["short"] if name != base else plan["variants"][name][2]
+        rows[name] = {"seeds": sorted(int(s) for s in res["seeds"]), "steps": steps,
+                      "aggregates": {k: {f: res["aggregates"][k].get(f) for f in keep} for k, _, _, _ in COLUMNS}}
+    write_json(path, {"format": "swarmwall-seed-study", "version": 1, "document": "docs/rl-study.md",
+                      "command": command, "protocol": next(iter(evaluation.values()))["protocol"],
+                      "selected": selection["chosen"], "selection_rule": selection["rule"],
+                      "columns": [[k, label] for k, label, _, _ in COLUMNS], "variants": rows})
+
+
 def _rel(path: Path, doc: Path) -> str:
     try:
         return str(path.resolve().relative_to(doc.resolve().parent))
@@ -288,12 +307,15 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--jobs", type=int, default=None, help="training processes at once (default: the cores)")
     ap.add_argument("--doc", type=Path, default=ROOT / "docs" / "rl-study.md", help="document whose result "
                     "sections are rewritten (give a copy with --smoke)")
+    ap.add_argument("--summary", type=Path, default=None, help="the compact results the reproduce report "
+                    "shows (default: the package's policies/seed_study.json; OUT/seed_study.json with --smoke)")
     args = ap.parse_args(argv)
     plan = study_plan(args.smoke)
     order = ("train", "validate", "select", "evaluate", "report")
     stop = order.index(args.phase)
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
+    summary = args.summary or (out / "seed_study.json" if args.smoke else SUMMARY)
     record = {"plan": plan, "selection_rule": SELECTION_RULE, "cases": CASES, "precision": PRECISION,
               "coverage_slack": COVERAGE_SLACK}
     if (out / "plan.json").is_file():
@@ -327,6 +349,7 @@ def main(argv: list[str] | None = None) -> None:
         figures = phase_figures(plan, out, names)
         pending = [] if extend else [f"{n} ({plan['variants'][n][2]:,} steps)" for n in full]
         write_doc(args.doc, out, plan, validation, selection, evaluation, figures, command, pending)
+        write_summary(summary, plan, selection, evaluation, command)
         print(f"tables written to {args.doc}", flush=True)
 
 if __name__ == "__main__":

@@ -46,6 +46,17 @@ def test_study_smoke_end_to_end_and_resumable(tmp_path):
         assert f"| {name} |" in results and (out / "figures" / f"rl_vs_sm_{name}.png").stat().st_size > 0
     assert text[:text.index("## Results: validation")] == (ROOT / "docs" / "rl-study.md").read_text()[
         :text.index("## Results: validation")]
+    # the compact summary the reproduce report shows: a row per evaluated variant, the numbers of the table
+    from swarmwall.experiments.report import seed_study_lines
+
+    summary = json.loads((out / "seed_study.json").read_text())
+    assert summary["selected"] == selection["chosen"] and set(summary["variants"]) == {short, "individual", "model"}
+    lines = seed_study_lines(out / "seed_study.json")
+    assert lines[0] == "## RL across training seeds"
+    red = evaluation["aggregates"]["mixing_reduction_case3"]
+    row = next(line for line in lines if line.startswith("| individual |"))
+    assert f"{100 * red['iqm']:.1f} [{100 * red['iqm_ci'][0]:.1f}, {100 * red['iqm_ci'][1]:.1f}]" in row
+    assert seed_study_lines(tmp_path / "none.json") == []
     # a rerun recomputes nothing: same evaluation files, same selection, same tables
     before = {p: p.read_bytes() for p in (out / "evaluation").glob("*.json")}
     study.main(args)

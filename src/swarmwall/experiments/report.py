@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import base64
 import datetime as _dt
+import json
 import re
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -494,6 +496,7 @@ def render_markdown(rep: dict[str, Any], manifest: dict[str, Any], figures: list
             L.append(f"| {r['controller'].upper()} | {timer} | {r['step']} | {fmt_ci(r['coverage_a'])} | "
                      f"{fmt_ci(r['coverage_b'])} | {fmt_ci(r['mixing'])} |")
         L.append("")
+    L += seed_study_lines()
     if rep["timing"]:
         L += _timing_lines(rep)
     if figures:
@@ -501,6 +504,47 @@ def render_markdown(rep: dict[str, Any], manifest: dict[str, Any], figures: list
         for f in figures:
             L += [f"![{Path(f).stem}]({f})", ""]
     return "\n".join(L) + "\n"
+
+
+def _study(key: str, v: float) -> str:
+    """A study number as its table shows it: settling times in steps, the rest in %."""
+    return f"{v:.0f}" if key.startswith("settling") else f"{100.0 * v:.1f}"
+
+
+def seed_study_lines(path: Path | None = None) -> list[str]:
+    """The section "RL across training seeds": the seed and reward study's evaluation table
+    (docs/rl-study.md), from the summary its driver ships in swarmwall/policies/seed_study.json
+    (``path`` overrides it); nothing when there is none. The report's own RL cells are one policy;
+    this says how far one policy speaks for its training config."""
+    if path is None:
+        path = Path(str(resources.files("swarmwall") / "policies" / "seed_study.json"))
+    if not path.is_file():
+        return []
+    st = json.loads(path.read_text())
+    cols = dict(st["columns"])  # key -> label, in the study's column order
+    pr = st["protocol"]
+    L = ["## RL across training seeds", "",
+         f"From the seed and reward study ({st['document']}; `{st['command']}`), not from this run: every "
+         f"variant's seeds on replications {pr['rep_ids'][0]}-{pr['rep_ids'][-1]} of world seed {pr['world_seed']}, "
+         f"cases {', '.join(map(str, pr['cases']))}, {pr['steps']} steps, timer {pr['timer_s']:g} s, precision "
+         f"{pr['precision']}. Interquartile mean over seeds x cases [stratified bootstrap 95% CI]; P = the "
+         f"probability that RL improves on the SM. Selected by the study's validation rule: "
+         f"`{st['selected']}`.", "",
+         "| variant | seeds | steps | " + " | ".join(f"{label}" for label in cols.values()) + " |",
+         "|" + "---|" * (3 + len(cols))]
+    for name, row in st["variants"].items():
+        cells = []
+        for key in cols:
+            a = row["aggregates"][key]
+            lo, hi = a["iqm_ci"]
+            cells.append(f"{_study(key, a['iqm'])} [{_study(key, lo)}, {_study(key, hi)}], "
+                         f"P {a['probability_of_improvement']:.2f}")
+        L.append(f"| {name} | {len(row['seeds'])} | {row['steps']:,} | " + " | ".join(cells) + " |")
+    sm = next(iter(st["variants"].values()))["aggregates"]
+    L += ["", "SM on the same replications: " + ", ".join(
+        f"{label} {_study(key, sm[key]['sm'])}" for key, label in cols.items() if sm[key].get("sm") is not None)
+        + ".", ""]
+    return L
 
 
 def _timing_lines(rep: dict[str, Any]) -> list[str]:
