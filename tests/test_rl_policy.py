@@ -14,7 +14,13 @@ torch = pytest.importorskip("torch")
 
 from swarmwall.config import validate  # noqa: E402
 from swarmwall.rl.checkpoint import CheckpointError  # noqa: E402
-from swarmwall.rl.policy import GreedyPolicy, load_network, load_policy, shipped_policy_path  # noqa: E402
+from swarmwall.rl.policy import (  # noqa: E402
+    GreedyPolicy,
+    load_network,
+    load_policy,
+    shipped_policies,
+    shipped_policy_path,
+)
 from swarmwall.rl.train import evaluate_controller, reproduction_check  # noqa: E402
 
 MANIFEST = shipped_policy_path().parent / "manifest.json"
@@ -39,10 +45,13 @@ def test_shipped_policy_loads_with_its_manifest():
     assert act.shape == (2, 3) and set(np.unique(act)) <= {0, 1, 2, 3}
 
 
-def test_shipped_policy_reproduces_its_recorded_check_exactly():
-    # the manifest was recorded with the exact fp32 torch network, the path precision="fp32" selects
-    m = manifest()
-    got = reproduction_check(validate(m["config"]), load_policy(None, precision="fp32"))
+@pytest.mark.parametrize("name", sorted(shipped_policies()))
+def test_every_shipped_policy_reproduces_its_recorded_check_exactly(name):
+    # each manifest was recorded with the exact fp32 torch network, the path precision="fp32" selects
+    path = shipped_policies()[name]
+    m = json.loads((path.parent / "manifest.json").read_text())
+    assert m["command"] == "train" and {"config", "seed", "git_commit", "wall_time_s", "learning_curve"} <= set(m)
+    got = reproduction_check(validate(m["config"]), load_policy(name, precision="fp32"))
     want = m["check"]
     for key, value in want.items():
         assert got[key] == value, key

@@ -175,22 +175,18 @@ def test_task_reward_pays_each_completed_leg():
         reward(cfg, metrics, Readings.empty(1, 3, cfg.sensing.k), state)
 
 
-def test_shipped_crossing_trails_policy_reproduces_its_recorded_check():
-    pytest.importorskip("torch")
+def test_shipped_crossing_trails_policy_is_a_task_policy():
+    # that it reproduces its recorded check: tests/test_rl_policy.py, for every shipped policy
     import json
 
     from swarmwall.config import validate
-    from swarmwall.rl.policy import load_policy, shipped_policies
-    from swarmwall.rl.train import reproduction_check
+    from swarmwall.rl.policy import shipped_policies
 
     path = shipped_policies()["crossing-trails"]
     m = json.loads((path.parent / "manifest.json").read_text())
     cfg = validate(m["config"])
     assert cfg.task.kind == "forage" and cfg.rl.cases == [11] and cfg.rl.reward.kind == "task"
-    got = reproduction_check(cfg, load_policy("crossing-trails", precision="fp32"))
-    assert got["case"] == 11 and "trips_a_final" in got
-    for key, value in m["check"].items():
-        assert got[key] == value, key
+    assert m["check"]["case"] == 11 and "trips_a_final" in m["check"]
 
 
 @pytest.mark.parametrize("controller", ["sm", "crw"])
