@@ -29,7 +29,7 @@ from swarmwall.world.step import N_METRICS, _launch, _wide, advance_row, advance
 _CHUNK = 64
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, lists, best_d2, best_j,
                   nbr, dist, aoa, same, mov, valid):
     start, items, d2 = lists
