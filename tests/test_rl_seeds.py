@@ -46,6 +46,11 @@ def test_seeds_train_resume_and_equal_uninterrupted_runs(tmp_path):
     m = json.loads((tmp_path / "b" / "seed-0" / "manifest.json").read_text())
     assert m["seed"] == 0 and m["config"]["run"]["seed"] == 0 and m["finished"] and m["wall_time_s"] > 0
     assert m["git_commit"] and len(m["learning_curve"]) == 2
+    # a finished run kept without its checkpoint (a published policy and manifest) is not retrained
+    (tmp_path / "b" / "seed-1" / ck.CHECKPOINT_NAME).unlink()
+    kept = (tmp_path / "b" / "seed-1" / "policy.pt").read_bytes()
+    assert [r["status"] for r in train_seeds(cfg, (1,), tmp_path / "b", jobs=1)] == ["finished"]
+    assert (tmp_path / "b" / "seed-1" / "policy.pt").read_bytes() == kept
     # another config in the same directory is refused before anything trains
     with pytest.raises(UserError, match="another config"):
         train_seeds(tiny_rl("rl.lr=0.01"), (0, 1), tmp_path / "b", jobs=1)

@@ -75,10 +75,12 @@ def _same_run(a: Config, b: Config) -> bool:
 def seed_status(cfg: Config, out: Path) -> str:
     """"new", "partial" or "finished" for the run of ``cfg`` in ``out``; a UserError if ``out``
     holds a run of another config."""
-    from swarmwall.rl.checkpoint import CHECKPOINT_NAME
+    from swarmwall.rl.checkpoint import CHECKPOINT_NAME, POLICY_NAME
     from swarmwall.rl.run_dir import MANIFEST_NAME
 
-    if not (out / CHECKPOINT_NAME).is_file():
+    has_checkpoint = (out / CHECKPOINT_NAME).is_file()
+    # a finished run kept without its checkpoint (a published policy and its manifest) stays finished
+    if not has_checkpoint and not (out / POLICY_NAME).is_file():
         return "new"
     m = json.loads((out / MANIFEST_NAME).read_text()) if (out / MANIFEST_NAME).is_file() else None
     if m is not None:
@@ -86,7 +88,7 @@ def seed_status(cfg: Config, out: Path) -> str:
             raise UserError(f"{out} holds a run of another config; use another --out or delete it")
         if m["finished"] and m["total_steps"] == cfg.rl.total_steps:
             return "finished"
-    return "partial"
+    return "partial" if has_checkpoint else "new"
 
 
 def train_seed(cfg_data: dict, seed: int, out: str, stop_after: int | None = None, threads: int = 1) -> dict:
