@@ -290,6 +290,34 @@ def write_summary(path: Path, plan: dict, selection: dict, evaluation: dict, com
                       "columns": [[k, label] for k, label, _, _ in COLUMNS], "variants": rows})
 
 
+def publish(out: Path, dst: Path) -> int:
+    """Copy what the study has finished into ``dst`` (a directory in the repository): plan,
+    selection, summary, the validation and evaluation JSON, figures, and each finished run's
+    policy, manifest, learning curve and log, never a checkpoint. Returns how many runs."""
+    from swarmwall.experiments.seed_runs import seed_dirs as runs_of
+
+    dst.mkdir(parents=True, exist_ok=True)
+    for f in ("plan.json", "selection.json", "seed_study.json"):
+        if (out / f).is_file():
+            shutil.copy2(out / f, dst / f)
+    for sub in ("validation", "evaluation", "figures"):
+        if (out / sub).is_dir():
+            shutil.copytree(out / sub, dst / sub, dirs_exist_ok=True)
+    n = 0
+    for variant in sorted(d for d in (out / "train").iterdir() if d.is_dir()):
+        for run in runs_of(variant).values():
+            m = json.loads((run / "manifest.json").read_text()) if (run / "manifest.json").is_file() else {}
+            if not (m.get("finished") and m.get("steps") == m.get("total_steps") and (run / "policy.pt").is_file()):
+                continue
+            to = dst / "train" / variant.name / run.name
+            to.mkdir(parents=True, exist_ok=True)
+            for f in ("policy.pt", "manifest.json", "learning_curve.csv", "train.log"):
+                if (run / f).is_file():
+                    shutil.copy2(run / f, to / f)
+            n += 1
+    return n
+
+
 def _rel(path: Path, doc: Path) -> str:
     try:
         return str(path.resolve().relative_to(doc.resolve().parent))
@@ -301,8 +329,11 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True, help="study directory (resumable)")
     ap.add_argument("--smoke", action="store_true", help="the tiny configuration (minutes): checks the pipeline")
-    ap.add_argument("--phase", choices=("train", "validate", "select", "evaluate", "report"), default="report",
-                    help="stop after this phase (default: run all)")
+    ap.add_argument("--phase", choices=("train", "validate", "select", "evaluate", "report", "publish"),
+                    default="report", help="stop after this phase (default: run all); publish = run nothing, "
+                    "only copy what is finished to --publish")
+    ap.add_argument("--publish", type=Path, default=None, help="copy the finished outputs here at the end "
+                    "(docs/results/rl-study: everything but the checkpoints)")
     ap.add_argument("--executor", choices=("local", "ray"), default="local")
     ap.add_argument("--jobs", type=int, default=None, help="training processes at once (default: the cores)")
     ap.add_argument("--doc", type=Path, default=ROOT / "docs" / "rl-study.md", help="document whose result "
@@ -311,6 +342,11 @@ def main(argv: list[str] | None = None) -> None:
                     "shows (default: the package's policies/seed_study.json; OUT/seed_study.json with --smoke)")
     args = ap.parse_args(argv)
     plan = study_plan(args.smoke)
+    if args.phase == "publish":
+        if args.publish is None:
+            sys.exit("error: --phase publish needs --publish DIR")
+        print(f"published {publish(args.out, args.publish)} finished runs to {args.publish}")
+        return
     order = ("train", "validate", "select", "evaluate", "report")
     stop = order.index(args.phase)
     out = args.out
@@ -351,6 +387,8 @@ def main(argv: list[str] | None = None) -> None:
         write_doc(args.doc, out, plan, validation, selection, evaluation, figures, command, pending)
         write_summary(summary, plan, selection, evaluation, command)
         print(f"tables written to {args.doc}", flush=True)
+    if args.publish is not None:
+        print(f"published {publish(out, args.publish)} finished runs to {args.publish}", flush=True)
 
 if __name__ == "__main__":
     main()

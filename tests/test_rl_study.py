@@ -57,6 +57,12 @@ def test_study_smoke_end_to_end_and_resumable(tmp_path):
     row = next(line for line in lines if line.startswith("| individual |"))
     assert f"{100 * red['iqm']:.1f} [{100 * red['iqm_ci'][0]:.1f}, {100 * red['iqm_ci'][1]:.1f}]" in row
     assert seed_study_lines(tmp_path / "none.json") == []
+    # publishing copies everything finished but the checkpoints
+    pub = tmp_path / "pub"
+    assert study.publish(out, pub) == 6  # model, model-0.2k and individual, two seeds each
+    assert not list(pub.rglob("checkpoint.pt")) and (pub / "selection.json").is_file()
+    assert (pub / "train" / "model" / "seed-1" / "policy.pt").read_bytes() == (
+        out / "train" / "model" / "seed-1" / "policy.pt").read_bytes()
     # a rerun recomputes nothing: same evaluation files, same selection, same tables
     before = {p: p.read_bytes() for p in (out / "evaluation").glob("*.json")}
     study.main(args)
