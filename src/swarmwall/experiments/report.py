@@ -530,7 +530,7 @@ def seed_study_lines(path: Path | None = None) -> list[str]:
          f"{pr['precision']}. Interquartile mean over seeds x cases [stratified bootstrap 95% CI]; P = the "
          f"probability that RL improves on the SM. Selected by the study's validation rule: "
          f"`{st['selected']}`.", "",
-         "| variant | seeds | steps | " + " | ".join(f"{label}" for label in cols.values()) + " |",
+         "| variant | seeds | steps | " + " | ".join(cols.values()) + " |",
          "|" + "---|" * (3 + len(cols))]
     for name, row in st["variants"].items():
         cells = []
