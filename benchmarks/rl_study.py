@@ -252,17 +252,19 @@ def replace_section(text: str, key: str, body: str) -> str:
     return text[:a] + "\n" + body.strip() + "\n" + text[b:]
 
 
+def validation_section(out: Path, plan: dict, validation: dict, selection: dict, command: str) -> str:
+    v_any = next(iter(validation.values()))
+    return (f"Produced by `{command}` (outputs in `{out}`). Validation replications: {protocol_line(v_any)}.\n\n"
+            + aggregate_table(validation, plan)
+            + f"\n\n**Selected: `{selection['chosen']}`** by the rule above (coverage kept: "
+            f"{', '.join(selection['coverage_kept']) or 'none'}; tied: {', '.join(selection['tied'])})."
+            + (f" {selection['note']}." if selection["note"] else ""))
+
+
 def write_doc(doc: Path, out: Path, plan: dict, validation: dict, selection: dict, evaluation: dict,
               figures: dict[str, Path], command: str, pending: list[str]) -> None:
-    text = doc.read_text()
-    v_any = next(iter(validation.values()))
+    text = replace_section(doc.read_text(), "validation", validation_section(out, plan, validation, selection, command))
     e_any = next(iter(evaluation.values()))
-    text = replace_section(text, "validation", (
-        f"Produced by `{command}` (outputs in `{out}`). Validation replications: {protocol_line(v_any)}.\n\n"
-        + aggregate_table(validation, plan)
-        + f"\n\n**Selected: `{selection['chosen']}`** by the rule above "
-        f"(coverage kept: {', '.join(selection['coverage_kept']) or 'none'}; tied: {', '.join(selection['tied'])})."
-        + (f" {selection['note']}." if selection["note"] else "")))
     seeds = "\n\n".join(f"`{name}`:\n\n{seed_table(res)}" for name, res in evaluation.items())
     figs = "\n".join(f"- `{name}`: ![{name}]({_rel(path, doc)})" for name, path in figures.items())
     text = replace_section(text, "evaluation", (
@@ -346,6 +348,16 @@ def main(argv: list[str] | None = None) -> None:
         if args.publish is None:
             sys.exit("error: --phase publish needs --publish DIR")
         print(f"published {publish(args.out, args.publish)} finished runs to {args.publish}")
+        short = [short_name(plan, n) for n in plan["variants"]]
+        sel = args.out / "selection.json"
+        if sel.is_file() and all((args.out / "validation" / f"{n}.json").is_file() for n in short):
+            # the validation section as soon as the selection is fixed, before the evaluation ends
+            validation = {n: json.loads((args.out / "validation" / f"{n}.json").read_text()) for n in short}
+            body = validation_section(args.out, plan, validation, json.loads(sel.read_text()),
+                                      f"python benchmarks/rl_study.py --out {args.out}")
+            text = replace_section(args.doc.read_text(), "validation", body)
+            write_text(args.doc, text)
+            print(f"validation section written to {args.doc}")
         return
     order = ("train", "validate", "select", "evaluate", "report")
     stop = order.index(args.phase)
