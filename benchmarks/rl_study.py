@@ -94,6 +94,12 @@ def short_name(plan: dict, name: str) -> str:
     return name if plan["variants"][name][2] == plan["short"] else f"{name}-{plan['short'] / 1000:g}k"
 
 
+def variant_steps(plan: dict, name: str) -> int:
+    """Training steps behind a result directory name: a variant's own budget, or the common one
+    for a ``NAME-150k`` copy."""
+    return plan["variants"][name][2] if name in plan["variants"] else plan["short"]
+
+
 # --- 1. train ---------------------------------------------------------------------------------------
 
 def phase_train(plan: dict, out: Path, executor: str, jobs: int | None, extend: bool) -> None:
@@ -217,8 +223,7 @@ def aggregate_table(results: dict[str, dict], plan: dict) -> str:
         + " | - |")
     for name, res in results.items():
         agg = res["aggregates"]
-        base = name.split("-")[0]
-        steps = plan["short"] if name != base else plan["variants"][name][2]
+        steps = variant_steps(plan, name)
         poi = " / ".join(f"{agg[k]['probability_of_improvement']:.2f}" for k, _, _, _ in COLUMNS)
         lines.append(f"| {name} | {len(res['seeds'])} | {steps:,} | "
                      + " | ".join(_ci(agg[k], s, nd) for k, _, s, nd in COLUMNS) + f" | {poi} |")
@@ -282,9 +287,7 @@ def write_summary(path: Path, plan: dict, selection: dict, evaluation: dict, com
     keep = ("iqm", "iqm_ci", "sm", "probability_of_improvement")
     rows = {}
     for name, res in evaluation.items():
-        base = name.split("-")[0]
-        steps = plan["short"] if name != base else plan["variants"][name][2]
-        rows[name] = {"seeds": sorted(int(s) for s in res["seeds"]), "steps": steps,
+        rows[name] = {"seeds": sorted(int(s) for s in res["seeds"]), "steps": variant_steps(plan, name),
                       "aggregates": {k: {f: res["aggregates"][k].get(f) for f in keep} for k, _, _, _ in COLUMNS}}
     write_json(path, {"format": "swarmwall-seed-study", "version": 1, "document": "docs/rl-study.md",
                       "command": command, "protocol": next(iter(evaluation.values()))["protocol"],
