@@ -300,6 +300,7 @@ def publish(out: Path, dst: Path) -> int:
     selection, summary, the validation and evaluation JSON, figures, and each finished run's
     policy, manifest, learning curve and log, never a checkpoint. Returns how many runs."""
     from swarmwall.experiments.seed_runs import seed_dirs as runs_of
+    from swarmwall.rl.checkpoint import POLICY_FORMAT, load
 
     dst.mkdir(parents=True, exist_ok=True)
     for f in ("plan.json", "selection.json", "seed_study.json"):
@@ -313,6 +314,10 @@ def publish(out: Path, dst: Path) -> int:
         for run in runs_of(variant).values():
             m = json.loads((run / "manifest.json").read_text()) if (run / "manifest.json").is_file() else {}
             if not (m.get("finished") and m.get("steps") == m.get("total_steps") and (run / "policy.pt").is_file()):
+                continue
+            # a finished run being extended keeps its old manifest while its checkpoints rewrite the
+            # policy and curves: finished only if the policy is the manifest's
+            if load(run / "policy.pt", POLICY_FORMAT)["steps"] != m["steps"]:
                 continue
             to = dst / "train" / variant.name / run.name
             to.mkdir(parents=True, exist_ok=True)
@@ -398,6 +403,8 @@ def main(argv: list[str] | None = None) -> None:
         if stop < 4:
             continue
         figures = phase_figures(plan, out, names)
+        if args.publish is not None:  # the document links the copies it publishes, not the scratch files
+            figures = {n: args.publish / "figures" / p.name for n, p in figures.items()}
         pending = [] if extend else [f"{n} ({plan['variants'][n][2]:,} steps)" for n in full]
         write_doc(args.doc, out, plan, validation, selection, evaluation, figures, command, pending)
         write_summary(summary, plan, selection, evaluation, command)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -63,6 +64,17 @@ def test_study_smoke_end_to_end_and_resumable(tmp_path):
     assert not list(pub.rglob("checkpoint.pt")) and (pub / "selection.json").is_file()
     assert (pub / "train" / "model" / "seed-1" / "policy.pt").read_bytes() == (
         out / "train" / "model" / "seed-1" / "policy.pt").read_bytes()
+    # a finished run being extended (its checkpoints rewrite the policy, its manifest is still the
+    # old one) is not published: the copy would pair a policy with another run's manifest
+    run = out / "train" / "individual" / "seed-0"
+    kept = run.with_name("kept")
+    run.rename(kept)
+    shutil.copytree(kept, run)
+    shutil.copy2(out / "train" / "model" / "seed-1" / "policy.pt", run / "policy.pt")
+    assert study.publish(out, tmp_path / "pub2") == 5
+    assert not (tmp_path / "pub2" / "train" / "individual" / "seed-0").exists()
+    shutil.rmtree(run)
+    kept.rename(run)
     # a rerun recomputes nothing: same evaluation files, same selection, same tables
     before = {p: p.read_bytes() for p in (out / "evaluation").glob("*.json")}
     study.main(args)
