@@ -67,14 +67,11 @@ def test_study_smoke_end_to_end_and_resumable(tmp_path):
     # a finished run being extended (its checkpoints rewrite the policy, its manifest is still the
     # old one) is not published: the copy would pair a policy with another run's manifest
     run = out / "train" / "individual" / "seed-0"
-    kept = run.with_name("kept")
-    run.rename(kept)
-    shutil.copytree(kept, run)
+    own = (run / "policy.pt").read_bytes()
     shutil.copy2(out / "train" / "model" / "seed-1" / "policy.pt", run / "policy.pt")
     assert study.publish(out, tmp_path / "pub2") == 5
     assert not (tmp_path / "pub2" / "train" / "individual" / "seed-0").exists()
-    shutil.rmtree(run)
-    kept.rename(run)
+    (run / "policy.pt").write_bytes(own)
     # a rerun recomputes nothing: same evaluation files, same selection, same tables
     before = {p: p.read_bytes() for p in (out / "evaluation").glob("*.json")}
     study.main(args)
