@@ -276,7 +276,7 @@ def write_doc(doc: Path, out: Path, plan: dict, validation: dict, selection: dic
         f"Evaluation replications: {protocol_line(e_any)}. Every variant, never only the selected one.\n\n"
         + aggregate_table(evaluation, plan) + "\n\nPer seed (evaluation replications):\n\n" + seeds
         + f"\n\nFigures (seed {FIGURE_SEED} of each variant, like docs/figures/rl_vs_sm.png):\n\n" + figs
-        + (f"\n\nStill training (this table gains their rows when they finish): {', '.join(pending)}."
+        + (f"\n\nNot trained to their budget yet (this table gains their rows when they are): {', '.join(pending)}."
            if pending else "")))
     write_text(doc, text)
 
