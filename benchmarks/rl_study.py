@@ -352,11 +352,11 @@ def main(argv: list[str] | None = None) -> None:
                     "shows (default: the package's policies/seed_study.json; OUT/seed_study.json with --smoke)")
     args = ap.parse_args(argv)
     plan = study_plan(args.smoke)
+    short = [short_name(plan, n) for n in plan["variants"]]
     if args.phase == "publish":
         if args.publish is None:
             sys.exit("error: --phase publish needs --publish DIR")
         print(f"published {publish(args.out, args.publish)} finished runs to {args.publish}")
-        short = [short_name(plan, n) for n in plan["variants"]]
         sel = args.out / "selection.json"
         if sel.is_file() and all((args.out / "validation" / f"{n}.json").is_file() for n in short):
             # the validation section as soon as the selection is fixed, before the evaluation ends
@@ -380,7 +380,6 @@ def main(argv: list[str] | None = None) -> None:
     else:
         write_json(out / "plan.json", record)
     command = "python benchmarks/rl_study.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    short = [short_name(plan, n) for n in plan["variants"]]
     full = [n for n in plan["variants"] if short_name(plan, n) != n]
     # The common budget first, to the end (report included), then the longer runs: a study cut
     # short still has its selection and its equal-budget table.
