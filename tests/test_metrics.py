@@ -23,8 +23,11 @@ ARENA = 100.0
 HYP = settings(max_examples=80, deadline=None)
 
 # A coarse grid makes duplicates and collinear triples common; free floats cover general position.
+# No subnormals: no robot stands 1e-308 m from a wall, and GEOS, the reference, is wrong there (the
+# triangles (0,0) (0,.05) (.05,0) and (0,.1) (.05,0) (2.2e-308,.05) share only an edge, yet shapely
+# gives their intersection the second one's area).
 grid = st.integers(0, 200).map(lambda v: v / 20.0)
-free = st.floats(0.0, 10.0, allow_nan=False, allow_infinity=False)
+free = st.floats(0.0, 10.0, allow_nan=False, allow_infinity=False, allow_subnormal=False)
 coord = st.one_of(grid, free)
 point = st.tuples(coord, coord)
 point_sets = st.lists(point, min_size=0, max_size=40)
