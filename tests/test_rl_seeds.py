@@ -75,3 +75,26 @@ def test_train_seeds_command(tmp_path):
     for bad, msg in ((["--seed", "1"], "drop --resume/--seed"), (["--executor", "slurm"], "local or ray")):
         r = runner.invoke(build_app(), args + bad)
         assert r.exit_code == 2 and msg in r.output, r.output
+
+
+def test_a_run_being_extended_never_shows_its_old_finished_manifest(tmp_path):
+    """While a finished run is continued to a longer budget, its checkpoints rewrite policy.pt: the
+    manifest of the shorter run must not stay next to them saying "finished"."""
+    from swarmwall.rl.run_dir import load_resume, train_run
+
+    out = tmp_path / "run"
+    out.mkdir()
+    short = train_run(tiny_rl("rl.total_steps=120"), out, stop_after=None)
+    assert short["finished"] and short["steps"] == 120
+    cfg, ckpt = load_resume(out, 260)
+    seen = []
+
+    def look(pr) -> None:
+        seen.append(json.loads((out / "manifest.json").read_text()))
+
+    done = train_run(cfg, out, resume=ckpt, on_progress=look)
+    assert seen and all(not m["finished"] and m["in_progress"] and m["steps"] == 120 and m["total_steps"] == 260
+                        for m in seen)
+    assert seen[0]["command"] == "train" and seen[0]["config"]["rl"]["total_steps"] == 260
+    m = json.loads((out / "manifest.json").read_text())
+    assert done["finished"] and m["finished"] and m["steps"] == 260 and "in_progress" not in m

@@ -102,6 +102,18 @@ def manifest(cfg: Config, res: dict) -> dict:
     }
 
 
+def in_progress_manifest(cfg: Config, start: int) -> dict:
+    """manifest.json of a run while it trains (rewritten by ``manifest`` when training stops): its
+    config, and that policy.pt and the curves are those of its latest checkpoint."""
+    return {
+        "command": "train", "config": cfg.to_dict(), "seed": cfg.run.seed, "git_commit": git_commit(),
+        "versions": versions(), "steps": start, "total_steps": cfg.rl.total_steps, "finished": False,
+        "in_progress": True,
+        "note": f"training from step {start} to {cfg.rl.total_steps}: policy.pt, learning_curve.csv and eval.csv "
+                "are those of the latest checkpoint; this manifest is rewritten when training stops",
+    }
+
+
 def train_run(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | None = None,
               on_progress: Callable[[TrainingProgress], None] | None = None,
               log: Callable[[str], None] = lambda s: None) -> dict:
@@ -111,6 +123,10 @@ def train_run(cfg: Config, out: Path, resume: dict | None = None, stop_after: in
     of this call's training time, the final evaluation excluded) added (not stored)."""
     start = int(resume["counters"]["step"]) if resume is not None else 0
     start_wall = float(resume["counters"]["wall_s"]) if resume is not None else 0.0
+    if start < cfg.rl.total_steps and stop_after != 0:
+        # From the first checkpoint on, policy.pt and the curves move past what an earlier manifest (say, of
+        # the finished shorter run being extended) describes, and a reader must not take them for it.
+        write_json(out / MANIFEST_NAME, in_progress_manifest(cfg, start))
     res = train(cfg, out, resume=resume, stop_after=stop_after, on_progress=on_progress, log=log)
     if res["curve"]:
         curve_figure(res["curve"], res["evals"], out / "learning_curve.png")
