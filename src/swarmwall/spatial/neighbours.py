@@ -156,11 +156,13 @@ def build_wide(pos, b, p, skin, ref):
     g = _list_grid(pos, b, rc2)
     counts = np.empty(n, np.int64)
     empty = np.empty(0, np.int64)
-    for i in prange(n):
+    for i_ in prange(n):
+        i = np.int64(i_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
         counts[i] = _scan_block(pos, b, i, g, rc2, empty, -1)
     start = _offsets(counts)
     items = np.empty(start[n], np.int64)
-    for i in prange(n):
+    for i_ in prange(n):
+        i = np.int64(i_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
         _scan_block(pos, b, i, g, rc2, items, start[i])
         ref[i, 0] = pos[b, i, 0]
         ref[i, 1] = pos[b, i, 1]

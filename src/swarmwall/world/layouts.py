@@ -215,7 +215,8 @@ def _place_one(b, rep, seed, kinds, params, counts, first, swarm, pos, heading, 
 
 @njit(parallel=True, cache=True)
 def _place_all(reps, seed, kinds, params, counts, first, swarm, pos, heading, arena, radius, verts, sides, failed):
-    for b in prange(reps.shape[0]):
+    for b_ in prange(reps.shape[0]):
+        b = np.int64(b_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
         failed[b] = _place_one(b, reps[b], seed, kinds, params, counts, first, swarm, pos, heading, arena,
                                radius, verts, sides)
 

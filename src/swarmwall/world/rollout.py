@@ -97,7 +97,8 @@ def rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer
     nb, n = heading.shape
     k = p.k
     actions, m = _buffers(nb, n)
-    for b in prange(nb):
+    for b_ in prange(nb):
+        b = np.int64(b_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
         rep = reps[b]
         best_d2 = np.empty(k)
         best_j = np.empty(k, np.int64)

@@ -203,7 +203,8 @@ def sense_row(b, rep, seed, step, pos, heading, swarm, moving, p, nbr, dist, aoa
 @njit(parallel=True, cache=True)
 def sense_kernel(reps, seed, step, pos, heading, swarm, moving, p, nbr, dist, aoa, same, mov, valid):
     """Readings for all replications; outputs are (B, N, K) arrays (see ``Readings``)."""
-    for b in prange(pos.shape[0]):
+    for b_ in prange(pos.shape[0]):
+        b = np.int64(b_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
         sense_row(b, reps[b], seed, step, pos, heading, swarm, moving, p, nbr, dist, aoa, same, mov, valid)
 
 
@@ -214,7 +215,8 @@ def sense_kernel_wide(reps, seed, step, pos, heading, swarm, moving, p, nbr, dis
     k = nbr.shape[2]
     for b in range(pos.shape[0]):
         g = sense_grid(pos, b, p)
-        for i in prange(pos.shape[1]):
+        for i_ in prange(pos.shape[1]):
+            i = np.int64(i_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
             best_d2 = np.empty(k)
             best_j = np.empty(k, np.int64)
             sense_robot(b, i, reps[b], seed, step, pos, heading, swarm, moving, p, g, best_d2, best_j,

@@ -286,7 +286,8 @@ def advance_kernel(cid, reps, seed, step, pos, heading, vel, ctrl, timer, moving
     """Advance every row one step in place, one thread per row. ``actions`` (B, N) int8 is read by
     RL only; ``metrics`` (B, N_METRICS) receives the step's metrics (the extra ones only when
     ``extra``)."""
-    for b in prange(heading.shape[0]):
+    for b_ in prange(heading.shape[0]):
+        b = np.int64(b_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
         advance_row(cid, b, reps[b], seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm, target,
                     trips, nbr, dist, aoa, same, mov, valid, actions, p, extra, metrics)
 
@@ -312,7 +313,8 @@ def advance_row_wide(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, mo
     vel0 = vel[b].copy()
     prev = pos[b].copy()
     moving0 = moving[b].copy()
-    for i in prange(n):
+    for i_ in prange(n):
+        i = np.int64(i_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
         _decide_robot(cid, b, i, rep, seed, step, pos, heading, vel, vel0, ctrl, timer, moving, still, swarm,
                       target, actions, nbr, dist, aoa, same, mov, valid, p)
     _physics_row(b, pos, heading, vel, p, prev)
@@ -328,7 +330,8 @@ def advance_row_wide(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, mo
         dtf, dmin = gap_setup(pos, b, swarm, g)
         bests = np.full(GAP_CHUNKS, np.inf)
         # one parallel region for all scans (each robot, then the gap chunks): fewer barriers
-        for t in prange(n + GAP_CHUNKS):
+        for t_ in prange(n + GAP_CHUNKS):
+            t = np.int64(t_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
             if t < n:
                 best_d2 = np.empty(p.knn)
                 best_j = np.empty(p.knn, np.int64)
@@ -346,7 +349,8 @@ def advance_row_wide(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, mo
 def metrics_kernel(pos, ctrl, swarm, moving, trips, p, metrics):
     """The metrics of a state without stepping it (the initial state, for instance)."""
     nb, n = ctrl.shape
-    for b in prange(nb):
+    for b_ in prange(nb):
+        b = np.int64(b_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
         knn_frac, clusters, contacts, gap = _extras_serial(b, pos, swarm, p, True)
         _metrics_row(b, pos, pos[b], False, ctrl, swarm, p, True, knn_frac, clusters, contacts, gap, metrics)
         if p.task_kind != TASK_NONE:
