@@ -94,8 +94,18 @@ def _broken(data, how):
 
 @pytest.mark.parametrize("how", ["shapes", "dtype", "no counters", "bad step", "negative step",
                                  "config not json", "config invalid", "weights"])
-def test_resume_on_a_bad_checkpoint_gives_one_line(tmp_path, good_checkpoint, how):
+def test_resume_on_a_bad_checkpoint_gives_one_line(tmp_path, good_checkpoint, how, monkeypatch):
     good = good_checkpoint
+    # the kernels index by the shapes they are given: no damaged world may reach them
+    real_reset = train_mod.Session.reset
+    good_pos, good_timer = good["world"]["pos"].numpy(), good["world"]["timer"].numpy()
+
+    def checked_reset(self, state=None):
+        assert state is None or (state.pos.shape == good_pos.shape and state.pos.dtype == good_pos.dtype
+                                 and state.timer.dtype == good_timer.dtype), "damaged world simulated"
+        return real_reset(self, state)
+
+    monkeypatch.setattr(train_mod.Session, "reset", checked_reset)
     bad_dir = tmp_path / "bad"
     bad_dir.mkdir()
     ck.save(bad_dir / ck.CHECKPOINT_NAME, _broken(good, how))

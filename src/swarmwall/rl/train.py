@@ -391,12 +391,8 @@ class TrainState:
         dtype, since the kernels trust them."""
         fresh = self._arrays()
         try:
-            self._unpack(ckpt)
-            for name, arr in self._arrays().items():
-                want = fresh[name]
-                if arr.shape != want.shape or arr.dtype != want.dtype:
-                    raise ValueError(f"{name} is {arr.dtype}{list(arr.shape)}, the config needs "
-                                     f"{want.dtype}{list(want.shape)}")
+            self._unpack(ckpt, fresh)
+            _check_arrays(self._arrays(), fresh)
             if (len(self.cases) != self.session.state.batch or not 0 <= self.ep_t < cfg.rl.episode_steps
                     or not 0 <= self.step <= cfg.rl.total_steps):
                 raise ValueError("its counters do not match its config")
@@ -412,7 +408,10 @@ class TrainState:
         out["ep_stats"] = self.stats.sums
         return out
 
-    def _unpack(self, ckpt: dict) -> None:
+    def _unpack(self, ckpt: dict, fresh: dict[str, np.ndarray]) -> None:
+        world = state_from_tensors(ckpt["world"])
+        # before the session's kernels first run on them: they index by the shapes they are given
+        _check_arrays({f"world.{f}": getattr(world, f) for f in _STATE_ARRAYS}, fresh)
         self.net.load_state_dict(ckpt["net"])
         self.target.load_state_dict(ckpt["target"])
         self.target_folded = self.fused_update = self.clip_adam = self.acting = None  # rebuilt on use
@@ -423,12 +422,20 @@ class TrainState:
         c = ckpt["counters"]
         self.step, self.episode, self.ep_t, self.wall_s = int(c["step"]), int(c["episode"]), int(c["ep_t"]), \
             float(c["wall_s"])
-        self.session.reset(state_from_tensors(ckpt["world"]))
+        self.session.reset(world)
         self.cases = [int(x) for x in ckpt["cases"]]
         self.open = OpenTransitions.unpack(ckpt["pending"])
         self.stats = EpisodeStats(ckpt["ep_stats"].numpy().copy())
         self.curve = json.loads(ckpt["curve"])
         self.evals = json.loads(ckpt["evals"])
+
+
+def _check_arrays(arrays: dict[str, np.ndarray], fresh: dict[str, np.ndarray]) -> None:
+    """ValueError unless every array has the shape and dtype of the fresh run's array of its name."""
+    for name, arr in arrays.items():
+        want = fresh[name]
+        if arr.shape != want.shape or arr.dtype != want.dtype:
+            raise ValueError(f"{name} is {arr.dtype}{list(arr.shape)}, the config needs {want.dtype}{list(want.shape)}")
 
 
 def training_config(cfg: Config) -> Config:
