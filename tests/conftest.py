@@ -31,3 +31,20 @@ def no_simulation(monkeypatch):
         monkeypatch.setattr(sim, name, boom)
     for name in ("sense", "advance", "step", "state_metrics"):
         monkeypatch.setattr(kernels, name, boom)
+
+
+def pytest_configure(config):
+    """With pytest-xdist, warm numba's cache before the workers start (tests/warm_kernels.py says
+    why): its two parts at once, one per process. A part that fails only costs the compile it would
+    have saved; the tests that need its kernels compile them and report any error themselves."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
+        return
+    script = Path(__file__).with_name("warm_kernels.py")
+    parts = [subprocess.Popen([sys.executable, str(script), part], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL) for part in ("core", "rest")]
+    for proc in parts:
+        proc.wait()

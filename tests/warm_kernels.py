@@ -1,0 +1,40 @@
+"""Compile (or load from numba's disk cache) the kernels most tests share: ``python warm_kernels.py PART``.
+
+``conftest.pytest_configure`` runs both parts at once, in two processes, before pytest-xdist starts
+its workers. Without it every worker compiles the same kernels at the same time on its first test
+(a cache entry only helps a process that looks for it after it was written), which on a fresh clone
+doubles the largest compile of the suite. With warm caches each part only loads them (seconds).
+
+- ``core``: the SM's multi-step rollout and the per-step kernels a session starts with;
+- ``rest``: a few training steps (the fused policy and update, the per-step RL path) and the
+  robot-parallel kernels of one wide world.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+import swarmwall  # noqa: E402, F401  (the package's thread policy before torch is imported)
+from helpers import tiny_config, tiny_rl  # noqa: E402
+from swarmwall.simulation import run  # noqa: E402
+
+
+def core() -> None:
+    run(tiny_config("run.steps=2"))
+
+
+def rest() -> None:
+    from swarmwall.rl.train import train
+    from swarmwall.world.step import WIDE_MIN
+
+    with tempfile.TemporaryDirectory() as out:
+        train(tiny_rl("rl.learning_starts=20", "rl.batch_size=8"), Path(out), stop_after=30, final_eval=False)
+    run(tiny_config("run.steps=2", "run.reps=1", "world.arena=40.0", robots=WIDE_MIN // 2))
+
+
+if __name__ == "__main__":
+    {"core": core, "rest": rest}[sys.argv[1]]()
