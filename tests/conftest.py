@@ -47,4 +47,7 @@ def pytest_configure(config):
     parts = [subprocess.Popen([sys.executable, str(script), part], stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL) for part in ("core", "rest")]
     for proc in parts:
-        proc.wait()
+        try:
+            proc.wait(timeout=1200)
+        except subprocess.TimeoutExpired:  # never hold the suite up: its tests compile what is missing
+            proc.kill()
