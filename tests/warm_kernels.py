@@ -6,8 +6,8 @@ its workers. Without it every worker compiles the same kernels at the same time 
 doubles the largest compile of the suite. With warm caches each part only loads them (seconds).
 
 - ``core``: the SM's multi-step rollout and the per-step kernels a session starts with;
-- ``rest``: a few training steps (the fused policy and update, the per-step RL path) and the
-  robot-parallel kernels of one wide world.
+- ``rest``: the robot-parallel kernels of one wide world, then a few training steps (the fused
+  policy and update, the per-step RL path).
 """
 
 from __future__ import annotations
@@ -31,9 +31,10 @@ def rest() -> None:
     from swarmwall.rl.train import train
     from swarmwall.world.step import WIDE_MIN
 
+    # the wide world first: by the time training needs the per-row kernels, ``core`` has cached them
+    run(tiny_config("run.steps=2", "run.reps=1", "world.arena=40.0", robots=WIDE_MIN // 2))
     with tempfile.TemporaryDirectory() as out:
         train(tiny_rl("rl.learning_starts=20", "rl.batch_size=8"), Path(out), stop_after=30, final_eval=False)
-    run(tiny_config("run.steps=2", "run.reps=1", "world.arena=40.0", robots=WIDE_MIN // 2))
 
 
 if __name__ == "__main__":
