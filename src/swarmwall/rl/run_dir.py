@@ -82,13 +82,17 @@ def load_resume(run: Path, steps: int | None = None) -> tuple[Config, dict]:
     return cfg, ckpt
 
 
+def _identity(cfg: Config, steps: int) -> dict:
+    """What every manifest of a run says first: the run, the code, and how far it is."""
+    return {"command": "train", "config": cfg.to_dict(), "seed": cfg.run.seed, "git_commit": git_commit(),
+            "versions": versions(), "steps": steps, "total_steps": cfg.rl.total_steps}
+
+
 def manifest(cfg: Config, res: dict) -> dict:
     """manifest.json of a run: config, seed, commit, steps, wall time, both curves, final evaluation
     and the reproduction check."""
     return {
-        "command": "train", "config": cfg.to_dict(), "seed": cfg.run.seed, "git_commit": git_commit(),
-        "versions": versions(), "steps": res["step"], "total_steps": cfg.rl.total_steps,
-        "finished": res["finished"], "wall_time_s": round(res["wall_s"], 1),
+        **_identity(cfg, res["step"]), "finished": res["finished"], "wall_time_s": round(res["wall_s"], 1),
         "steps_per_s": round(res["step"] / max(res["wall_s"], 1e-9), 1),
         "steps_per_s_note": "training steps per second of training wall time (periodic evaluations included)",
         "learning_curve_file": "learning_curve.csv", "eval_curve_file": "eval.csv",
@@ -106,9 +110,7 @@ def in_progress_manifest(cfg: Config, start: int) -> dict:
     """manifest.json of a run while it trains (rewritten by ``manifest`` when training stops): its
     config, and that policy.pt and the curves are those of its latest checkpoint."""
     return {
-        "command": "train", "config": cfg.to_dict(), "seed": cfg.run.seed, "git_commit": git_commit(),
-        "versions": versions(), "steps": start, "total_steps": cfg.rl.total_steps, "finished": False,
-        "in_progress": True,
+        **_identity(cfg, start), "finished": False, "in_progress": True,
         "note": f"training from step {start} to {cfg.rl.total_steps}: policy.pt, learning_curve.csv and eval.csv "
                 "are those of the latest checkpoint; this manifest is rewritten when training stops",
     }

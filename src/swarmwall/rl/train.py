@@ -391,8 +391,8 @@ class TrainState:
         dtype, since the kernels trust them."""
         fresh = self._arrays()
         try:
-            self._unpack(ckpt, fresh)
-            _check_arrays(self._arrays(), fresh)
+            self._unpack(ckpt, fresh)  # checks the world's arrays before the kernels see them
+            _check_arrays({k: v for k, v in self._arrays().items() if not k.startswith("world.")}, fresh)
             if (len(self.cases) != self.session.state.batch or not 0 <= self.ep_t < cfg.rl.episode_steps
                     or not 0 <= self.step <= cfg.rl.total_steps):
                 raise ValueError("its counters do not match its config")
