@@ -15,6 +15,7 @@ from swarmwall.rl.fused import FusedPolicy  # noqa: E402
 from swarmwall.rl.policy import GreedyPolicy, load_network, make_policy  # noqa: E402
 
 OBS = Path(__file__).resolve().parent / "fixtures" / "rl_observations.npz"
+FP32 = ("fp32", "table")  # the fused precisions that are fp32 arithmetic throughout
 
 
 @pytest.fixture(scope="module")
@@ -42,12 +43,13 @@ def random_obs(n: int, k: int = 7, seed: int = 0, garbage: bool = False):
     return tok, mask
 
 
-def test_q_values_match_the_network_for_0_to_7_neighbours(net):
+@pytest.mark.parametrize("precision", FP32)
+def test_q_values_match_the_network_for_0_to_7_neighbours(net, precision):
     tok, mask = random_obs(3000)
     counts = mask.sum(axis=1)
     assert set(np.unique(counts)) == set(range(8))
     ref = network_q(net, tok, mask)
-    q = FusedPolicy(net, "fp32").q_values(tok, mask)
+    q = FusedPolicy(net, precision).q_values(tok, mask)
     assert q.dtype == np.float32 and q.shape == ref.shape
     np.testing.assert_allclose(q, ref, rtol=0, atol=1e-4)
     # nobody sensed: the head's bias exactly
@@ -58,15 +60,16 @@ def test_q_values_match_the_network_for_0_to_7_neighbours(net):
 def test_padded_slots_are_never_seen(net):
     tok, mask = random_obs(500, seed=1)
     noisy, _ = random_obs(500, seed=1, garbage=True)
-    for prec in ("fp32", "bf16"):
+    for prec in fused.FUSED_PRECISIONS:
         pol = FusedPolicy(net, prec)
         np.testing.assert_array_equal(pol.q_values(tok, mask), pol.q_values(noisy, mask))
 
 
-def test_permutation_invariance(net):
+@pytest.mark.parametrize("precision", FP32)
+def test_permutation_invariance(net, precision):
     tok, mask = random_obs(500, seed=2)
     perm = np.random.default_rng(3).permutation(7)
-    pol = FusedPolicy(net, "fp32")
+    pol = FusedPolicy(net, precision)
     # up to float rounding: another token order is another summation order (Q-values reach ~50
     # here, where one fp32 ulp is 4e-6; on an AVX2-only CPU the difference reached 1.1e-5)
     np.testing.assert_allclose(pol.q_values(tok[:, perm], mask[:, perm]), pol.q_values(tok, mask), rtol=1e-6,
@@ -82,9 +85,10 @@ def test_any_leading_shape_and_fewer_slots(net):
     assert pol(tok[:0], mask[:0]).shape == (0,)
 
 
-def test_more_slots_than_lanes_fall_back_to_the_torch_network(net):
+@pytest.mark.parametrize("precision", FP32)
+def test_more_slots_than_lanes_fall_back_to_the_torch_network(net, precision):
     tok, mask = random_obs(200, k=fused.LANES + 3, seed=5)
-    np.testing.assert_allclose(FusedPolicy(net, "fp32").q_values(tok, mask), network_q(net, tok, mask),
+    np.testing.assert_allclose(FusedPolicy(net, precision).q_values(tok, mask), network_q(net, tok, mask),
                                rtol=0, atol=1e-4)
 
 
@@ -93,9 +97,10 @@ def test_recorded_rollout_observations_give_the_networks_actions(net):
     tok, mask = data["tokens"], data["mask"]
     assert len(tok) >= 10_000 and set(np.unique(data["case"])) == {1, 2, 3, 4, 5}
     ref = network_q(net, tok, mask)
-    q = FusedPolicy(net, "fp32").q_values(tok, mask)
-    np.testing.assert_allclose(q, ref, rtol=0, atol=1e-4)
-    np.testing.assert_array_equal(q.argmax(axis=1), ref.argmax(axis=1))
+    for precision in FP32:
+        q = FusedPolicy(net, precision).q_values(tok, mask)
+        np.testing.assert_allclose(q, ref, rtol=0, atol=1e-4)
+        np.testing.assert_array_equal(q.argmax(axis=1), ref.argmax(axis=1))
     np.testing.assert_array_equal(GreedyPolicy(net)(tok, mask), ref.argmax(axis=1))
     # bfloat16 Q/K: >= 99.9% the same actions; the others are near-ties of the fp32 network
     b16 = FusedPolicy(net, "bf16")(tok, mask)
@@ -112,16 +117,18 @@ def test_precision_selection(net):
     assert isinstance(auto, FusedPolicy) and auto.backend == "fused"
     assert auto.precision == ("bf16" if fused.has_amx() else "fp32") == fused.default_precision()
     assert make_policy(net, "bf16").precision == "bf16"
+    assert make_policy(net, "table").precision == "table"
     with pytest.raises(ValueError, match="precision"):
         make_policy(net, "fp16")
 
 
-def test_absent_key_lanes_never_poison_a_robot(net):
+@pytest.mark.parametrize("precision", FP32)
+def test_absent_key_lanes_never_poison_a_robot(net, precision):
     # a robot with many strongly-attended neighbours, then robots with fewer: the key lanes the
     # later robots do not use still hold the first robot's keys in the kernel's buffers
     tok, mask = random_obs(400, seed=6)
     tok[::2] *= 40.0  # large tokens -> large scores
     mask[::2] = True
-    q = FusedPolicy(net, "fp32").q_values(tok, mask)
+    q = FusedPolicy(net, precision).q_values(tok, mask)  # "table": these tokens are off its grid
     assert np.isfinite(q).all()
     np.testing.assert_allclose(q[1::2], network_q(net, tok[1::2], mask[1::2]), rtol=0, atol=1e-4)

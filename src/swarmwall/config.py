@@ -168,9 +168,10 @@ class ControllerConfig(_Section):
     # with dt >= 1e-4 s the timer is at most 3.6e7 steps, an int64 for the kernels
     timer_s: float = Field(3.0, ge=0, le=3600, description="walling timer, s")
     policy: str | None = Field(None, description="RL policy checkpoint; None = the shipped policy")
-    precision: Literal["auto", "fp32", "bf16"] = Field(
+    precision: Literal["auto", "fp32", "bf16", "table"] = Field(
         "auto", description="RL policy arithmetic: auto = the fused kernels with a bfloat16 Q/K projection on "
-        "CPUs with AMX, fp32 elsewhere; fp32 = the exact fp32 torch network; bf16 = fused, bfloat16 Q/K")
+        "CPUs with AMX, fp32 elsewhere; fp32 = the exact fp32 torch network; bf16 = fused, bfloat16 Q/K; "
+        "table = fused fp32, the Q/K projection from a piecewise-affine table (rl.fused_table)")
 
 
 class RunConfig(_Section):

@@ -146,6 +146,13 @@ def rl_benchmarks(sim_steps: int = 20, train_steps: int = 1000, echo: Callable[[
     say(f"RL ({pol.backend}, {pol.precision}), case 3, timer 0 s, 100 reps x 60 robots: "
         f"{res['robot_steps_per_s'] / 1e3:.0f} k robot-steps/s; policy alone {res['decisions_per_s'] / 1e3:.0f} "
         "k decisions/s")
+    if pol.precision != "table":  # the GEMM-free projection, side by side in the same run
+        table = load_policy(None, "table")
+        t_sim, _ = simulate_rate(table, sim_steps)
+        res["table"] = {"robot_steps_per_s": t_sim["robot_steps_per_s"], "policy_share_of_simulate":
+                        t_sim["policy_share"], "decisions_per_s": decision_rate(table, tok[-n:], mask[-n:])}
+        say(f"  --precision table: {res['table']['robot_steps_per_s'] / 1e3:.0f} k robot-steps/s; policy alone "
+            f"{res['table']['decisions_per_s'] / 1e3:.0f} k decisions/s")
     if train_steps > 0:
         res["train_steps_per_s"] = train_rate(train_steps)
         say(f"  training, paper config: {res['train_steps_per_s']:.0f} steps/s")

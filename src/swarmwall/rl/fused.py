@@ -31,10 +31,12 @@ from numba import prange
 
 from swarmwall import runtime
 from swarmwall.rl import require_torch
+from swarmwall.rl.fused_table import build_table
+from swarmwall.rl.fused_table import project as project_table
 
 torch = require_torch()
 
-FUSED_PRECISIONS = ("fp32", "bf16")
+FUSED_PRECISIONS = ("fp32", "bf16", "table")
 # Reassociation lets LLVM vectorise the dot products (another summation order, as any BLAS has).
 _FAST = {"reassoc", "contract"}
 
@@ -265,8 +267,9 @@ class FusedPolicy:
     """argmax_a Q(obs, a) of a ``QNetwork`` in eval mode through the fused kernels.
 
     Call with tokens (B, N, K, 3) float32 and mask (B, N, K) bool (any leading shape); returns int8
-    actions of the leading shape, like ``policy.GreedyPolicy``. ``precision``: "fp32" or "bf16"
-    (the Q/K projection's inputs and outputs in bfloat16), default ``default_precision()``.
+    actions of the leading shape, like ``policy.GreedyPolicy``. ``precision``: "fp32", "bf16"
+    (the Q/K projection's inputs and outputs in bfloat16) or "table" (the Q/K projection in fp32
+    from the piecewise-affine table of ``rl.fused_table``, no GEMM), default ``default_precision()``.
     Observations of more than LANES neighbour slots go through the folded torch network
     (``policy.GreedyPolicy``) in the same precision.
     """
@@ -291,6 +294,7 @@ class FusedPolicy:
         self._a_t = np.ascontiguousarray(f["a"].transpose(2, 0, 1).reshape(f["a"].shape[2], -1))
         w = torch.from_numpy(f["w_qk"])
         self._w_qk = w.to(torch.bfloat16) if self.precision == "bf16" else w
+        self._table = None  # built on first use: training refolds every update and never asks
 
     def q_values(self, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """Q-values (..., A) float32."""
@@ -301,7 +305,7 @@ class FusedPolicy:
         if k > LANES:
             from swarmwall.rl.policy import GreedyPolicy
 
-            return GreedyPolicy(self.net, self.precision).q_values(tok, msk)
+            return GreedyPolicy(self.net, "bf16" if self.precision == "bf16" else "fp32").q_values(tok, msk)
         x = tok.reshape(-1, k, 3)
         m = msk.reshape(-1, k)
         offsets = np.zeros(m.shape[0] + 1, np.int64)
@@ -312,20 +316,31 @@ class FusedPolicy:
         bf16 = self.precision == "bf16"
         h16 = np.empty((v if bf16 else 0, self._hid), np.uint16)
         _embed_present(x, m, offsets, f["w_e"], f["b_e"], h, h.view(np.uint32), h16)
-        empty32 = np.empty((0, 2 * self._hid), np.float32)
-        empty16 = np.empty((0, 2 * self._hid), np.uint16)
-        with runtime.torch_threads():
-            if v == 0:
-                qk32, qk16 = np.zeros((1, 2 * self._hid), np.float32), empty16
-            elif bf16:
-                prod = torch.from_numpy(h16.view(np.int16)).view(torch.bfloat16) @ self._w_qk
-                qk32, qk16 = empty32, prod.view(torch.int16).numpy().view(np.uint16)
-            else:
-                qk32, qk16 = (torch.from_numpy(h) @ self._w_qk).numpy(), empty16
+        if self.precision == "table" and v > 0:
+            if self._table is None:
+                self._table = build_table(f)
+            t = self._table
+            qk32, qk16 = np.empty((v, 2 * self._hid), np.float32), np.empty((0, 2 * self._hid), np.uint16)
+            project_table(x, m, offsets, f["w_e"], f["b_e"], f["w_qk"], t["table"], t["cross_ptr"],
+                          t["cross_idx"], t["grid"], qk32)
+        else:
+            qk32, qk16 = self._gemm(h, h16, v)
         out = np.empty((m.shape[0], f["b_head"].shape[0]), np.float32)
         _attend(offsets, h, qk32, qk16, f["b_q"], self._a_t, f["c"], f["b_head"], self._heads, out,
                 64 * numba.get_num_threads())
         return out.reshape(*lead, out.shape[1])
+
+    def _gemm(self, h: np.ndarray, h16: np.ndarray, v: int) -> tuple[np.ndarray, np.ndarray]:
+        """The Q/K projection of the embedded tokens through torch: (fp32 (V, 2H), bf16 bits)."""
+        empty32 = np.empty((0, 2 * self._hid), np.float32)
+        empty16 = np.empty((0, 2 * self._hid), np.uint16)
+        with runtime.torch_threads():
+            if v == 0:
+                return np.zeros((1, 2 * self._hid), np.float32), empty16
+            if self.precision == "bf16":
+                prod = torch.from_numpy(h16.view(np.int16)).view(torch.bfloat16) @ self._w_qk
+                return empty32, prod.view(torch.int16).numpy().view(np.uint16)
+            return (torch.from_numpy(h) @ self._w_qk).numpy(), empty16
 
     def __call__(self, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
         return self.q_values(tokens, mask).argmax(axis=-1).astype(np.int8)

@@ -3,8 +3,8 @@
 ``load_policy(None)`` loads the policy shipped in ``swarmwall/policies/``; a path may name a policy
 file, a training checkpoint, or a run directory holding either. Its ``precision`` picks the
 arithmetic: "fp32" is this module's ``GreedyPolicy``, the exact fp32 torch network (folded) that the
-recorded results were made with; "bf16" and "auto" (the default: bf16 where the CPU has AMX, fp32
-elsewhere) are ``rl.fused.FusedPolicy``. Both kinds carry ``precision`` and ``backend`` ("torch" or
+recorded results were made with; "bf16", "table" and "auto" (the default: bf16 where the CPU has
+AMX, fp32 elsewhere) are ``rl.fused.FusedPolicy``. Both kinds carry ``precision`` and ``backend`` ("torch" or
 "fused") for the manifests.
 """
 
@@ -37,7 +37,7 @@ from swarmwall.rl.network import QNetwork  # noqa: E402
 # tens of MB while keeping each matmul large enough to run at full speed.
 CHUNK = 8192
 PRECISIONS = ("fp32", "bf16")  # of GreedyPolicy
-LOAD_PRECISIONS = ("auto", "fp32", "bf16")  # of load_policy / controller.precision
+LOAD_PRECISIONS = ("auto", "fp32", "bf16", "table")  # of load_policy / controller.precision
 # Torch intra-op threads of a policy call: see swarmwall.runtime.
 POLICY_THREADS = runtime.POLICY_THREADS
 

@@ -1,0 +1,107 @@
+"""The Q/K projection of the fused policy without the GEMM: a table of the piecewise-affine map.
+
+A token is x = (u, v, s): u = distance / range, v = bearing / pi, s the same-swarm bit (0 or 1).
+Its embedding is h = ReLU(z), z = u w_e[0] + v w_e[1] + s w_e[2] + b_e (BatchNorm folded in), and
+the projection is qk = h @ w_qk = sum over hidden units m with z_m > 0 of z_m w_qk[m] (2H values).
+For a fixed s each z_m is affine in (u, v), so qk is exactly affine in (u, v) wherever no unit
+changes sign: inside each cell of the 128 lines z_m = 0. On a grid over (u, v) the units whose line
+misses a cell (with a margin) are active or inactive over all of it, and their part of qk is one
+affine map per cell, tabulated as three rows: ``qk = u T[0] + v T[1] + T[2] + the crossing units``,
+where the few units whose line crosses the cell are added one by one, as the GEMM would. So a token
+costs 3 + c rows of 2H (c ~ 2-6 crossing units) instead of H = 128: the same function, summed in
+another order (float rounding differs, as between any two BLAS libraries). Tokens outside the grid
+or with a bit other than 0 or 1 take the direct sum over all units.
+
+The table is built from the folded arrays (``fused.fold_arrays``) in well under a second, so it
+serves inference (a policy loaded once), not training's acting step, which refolds every update.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numba import prange
+
+# The grid over (u, v): u in [0, 1.25) (a noisy distance can exceed the range a little), v in
+# [-1, 1]; cells of 1/32 x 1/32. Finer cells mean fewer crossing units but a larger table (this
+# one: 2 x 40 x 64 cells x 3 rows x 256 float32 = 15.7 MB).
+U_LO, U_HI, V_LO, V_HI = 0.0, 1.25, -1.0, 1.0
+CELLS_U, CELLS_V = 40, 64
+# A unit counts as crossing a cell when its z is within this margin of 0 anywhere on the cell
+# (relative to the size of z's terms): far above float32 rounding, so a unit taken as constant in
+# sign over a cell never changes sign on a token that the cell index puts there.
+_MARGIN = 1e-4
+
+
+def build_table(f: dict[str, np.ndarray], cells_u: int = CELLS_U, cells_v: int = CELLS_V) -> dict[str, np.ndarray]:
+    """The table of the folded arrays ``f`` (w_e (3, H), b_e (H,), w_qk (H, 2H)).
+
+    Returns ``table`` (2, cells_u, cells_v, 3, 2H) float32, the rows u, v, 1 of the affine part of
+    each cell for bit 0 and 1; ``cross_ptr`` (2 * cells_u * cells_v + 1,) int64 and ``cross_idx``
+    int32, the units crossing cell (s, i, j) at cross_idx[cross_ptr[c]:cross_ptr[c + 1]] with
+    c = (s * cells_u + i) * cells_v + j; ``grid`` (4,) float32: u_lo, v_lo, 1/du, 1/dv.
+    """
+    w_e = f["w_e"].astype(np.float64)
+    b_e = f["b_e"].astype(np.float64)
+    w_qk = f["w_qk"].astype(np.float64)
+    us = np.linspace(U_LO, U_HI, cells_u + 1)
+    vs = np.linspace(V_LO, V_HI, cells_v + 1)
+    table = np.empty((2, cells_u, cells_v, 3, w_qk.shape[1]), np.float32)
+    crossing = []
+    for s in (0, 1):
+        off = b_e + s * w_e[2]  # (H,)
+        z = us[None, :, None] * w_e[0][:, None, None] + vs[None, None, :] * w_e[1][:, None, None] + off[:, None, None]
+        corners = np.stack([z[:, :-1, :-1], z[:, 1:, :-1], z[:, :-1, 1:], z[:, 1:, 1:]])  # (4, H, cu, cv)
+        scale = np.abs(w_e[0]) * max(abs(U_LO), abs(U_HI)) + np.abs(w_e[1]) * max(abs(V_LO), abs(V_HI)) + np.abs(off)
+        margin = (_MARGIN * scale + 1e-30)[:, None, None]
+        lo, hi = corners.min(axis=0), corners.max(axis=0)
+        active = lo > margin  # (H, cu, cv): z > 0 on the whole cell
+        crossing.append(~active & (hi >= -margin))
+        coef = np.stack([w_e[0], w_e[1], off], axis=1)  # (H, 3): z_m = coef_m . (u, v, 1)
+        rows = (coef[:, :, None] * w_qk[:, None, :]).reshape(len(off), -1)  # (H, 3 * 2H)
+        table[s] = (active.reshape(len(off), -1).T.astype(np.float64) @ rows).reshape(table.shape[1:])
+    cross = np.stack(crossing).transpose(0, 2, 3, 1).reshape(-1, w_e.shape[1])  # (cells, H)
+    cross_ptr = np.zeros(cross.shape[0] + 1, np.int64)
+    np.cumsum(cross.sum(axis=1), out=cross_ptr[1:])
+    cross_idx = np.nonzero(cross)[1].astype(np.int32)  # row-major: each cell's units in order
+    grid = np.array([U_LO, V_LO, cells_u / (U_HI - U_LO), cells_v / (V_HI - V_LO)], np.float32)
+    return {"table": table, "cross_ptr": cross_ptr, "cross_idx": cross_idx, "grid": grid}
+
+
+@numba.njit(parallel=True, cache=True, fastmath={"reassoc", "contract"})
+def project(x, m, offsets, w_e, b_e, w_qk, table, cross_ptr, cross_idx, grid, qk):
+    """qk (V, 2H) = ReLU(embedding) @ w_qk of the present tokens of x (M, K, 3) (mask m (M, K)),
+    robot r's at rows offsets[r]..offsets[r + 1], as ``fused._embed_present`` orders them."""
+    mm, k = m.shape
+    hid = w_e.shape[1]
+    cu, cv = table.shape[1], table.shape[2]
+    for r in prange(mm):
+        row = offsets[r]
+        for j in range(k):
+            if not m[r, j]:
+                continue
+            x0, x1, x2 = x[r, j, 0], x[r, j, 1], x[r, j, 2]
+            fu = (x0 - grid[0]) * grid[2]
+            fv = (x1 - grid[1]) * grid[3]
+            s = 0 if x2 == 0.0 else (1 if x2 == 1.0 else -1)
+            if s >= 0 and fu >= 0.0 and fu < cu and fv >= 0.0 and fv < cv:
+                iu, iv = int(fu), int(fv)
+                for c in range(qk.shape[1]):
+                    qk[row, c] = x0 * table[s, iu, iv, 0, c] + x1 * table[s, iu, iv, 1, c] + table[s, iu, iv, 2, c]
+                cell = (s * cu + iu) * cv + iv
+                for p in range(cross_ptr[cell], cross_ptr[cell + 1]):
+                    _add_unit(qk, row, cross_idx[p], x0, x1, x2, w_e, b_e, w_qk)
+            else:  # off the grid, a bit other than 0 or 1, or NaN: every unit
+                qk[row] = 0.0
+                for u in range(hid):
+                    _add_unit(qk, row, u, x0, x1, x2, w_e, b_e, w_qk)
+            row += 1
+
+
+@numba.njit(cache=True, inline="always", fastmath={"reassoc", "contract"})
+def _add_unit(qk, row, u, x0, x1, x2, w_e, b_e, w_qk):
+    """qk[row] += ReLU(z_u) w_qk[u], z_u computed as ``fused._embed_present`` computes it."""
+    z = x0 * w_e[0, u] + x1 * w_e[1, u] + x2 * w_e[2, u] + b_e[u]
+    if z > 0.0:
+        for c in range(w_qk.shape[1]):
+            qk[row, c] += z * w_qk[u, c]
