@@ -284,6 +284,7 @@ class FusedPolicy:
         self.net = net.eval()
         self._heads = int(net.heads)
         self._hid = int(net.hidden)
+        self._buffers: dict[str, np.ndarray] = {}
         self.refold()
 
     def refold(self) -> None:
@@ -312,7 +313,7 @@ class FusedPolicy:
         np.cumsum(m.sum(axis=1), out=offsets[1:])
         v = int(offsets[-1])
         f = self._f
-        h = np.empty((v, self._hid), np.float32)
+        h = self._scratch("h", v, self._hid)
         bf16 = self.precision == "bf16"
         h16 = np.empty((v if bf16 else 0, self._hid), np.uint16)
         _embed_present(x, m, offsets, f["w_e"], f["b_e"], h, h.view(np.uint32), h16)
@@ -320,7 +321,7 @@ class FusedPolicy:
             if self._table is None:
                 self._table = build_table(f)
             t = self._table
-            qk32, qk16 = np.empty((v, 2 * self._hid), np.float32), np.empty((0, 2 * self._hid), np.uint16)
+            qk32, qk16 = self._scratch("qk", v, 2 * self._hid), np.empty((0, 2 * self._hid), np.uint16)
             project_table(x, m, offsets, f["w_e"], f["b_e"], f["w_qk"], t["table"], t["cross_ptr"],
                           t["cross_idx"], t["grid"], qk32)
         else:
@@ -329,6 +330,18 @@ class FusedPolicy:
         _attend(offsets, h, qk32, qk16, f["b_q"], self._a_t, f["c"], f["b_head"], self._heads, out,
                 64 * numba.get_num_threads())
         return out.reshape(*lead, out.shape[1])
+
+    def _scratch(self, name: str, rows: int, cols: int) -> np.ndarray:
+        """A (rows, cols) float32 work array, reused across calls by the table path: a fresh one of
+        a whole batch's size (tens of MB) costs its page faults on every call. The GEMM paths keep
+        fresh arrays as before (MKL's result may depend on its input's alignment, and training's
+        exact resume runs through the fp32 GEMM)."""
+        if self.precision != "table":
+            return np.empty((rows, cols), np.float32)
+        buf = self._buffers.get(name)
+        if buf is None or buf.shape[0] < rows:
+            buf = self._buffers[name] = np.empty((max(rows, 1), cols), np.float32)
+        return buf[:rows]
 
     def _gemm(self, h: np.ndarray, h16: np.ndarray, v: int) -> tuple[np.ndarray, np.ndarray]:
         """The Q/K projection of the embedded tokens through torch: (fp32 (V, 2H), bf16 bits)."""
