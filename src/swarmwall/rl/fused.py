@@ -17,7 +17,8 @@ The Q/K projection is the only large product, (V tokens, 128) x (128, 256): it r
 with one thread (``precision="bf16"``: bfloat16 inputs and outputs on the AMX units, whose
 results the kernel widens to fp32; ``"fp32"``: an fp32 GEMM), so torch's OpenMP pool never wakes.
 ``default_precision()`` is bf16 where the CPU has AMX and fp32 elsewhere, detected once
-(``has_amx``).
+(``has_amx``). ``precision="table"`` replaces the GEMM by the exact piecewise-affine table of
+``rl.fused_table`` (fp32, opt-in).
 """
 
 from __future__ import annotations
