@@ -7,7 +7,7 @@ doubles the largest compile of the suite. With warm caches each part only loads 
 
 - ``core``: the SM's multi-step rollout and the per-step kernels a session starts with;
 - ``rest``: the robot-parallel kernels of one wide world, then a few training steps (the fused
-  policy and update, the per-step RL path).
+  policy and update, the per-step RL path), then the fused policy's table path.
 """
 
 from __future__ import annotations
@@ -28,6 +28,9 @@ def core() -> None:
 
 
 def rest() -> None:
+    import numpy as np
+
+    from swarmwall.rl.policy import load_policy
     from swarmwall.rl.train import train
     from swarmwall.world.step import WIDE_MIN
 
@@ -35,6 +38,8 @@ def rest() -> None:
     run(tiny_config("run.steps=2", "run.reps=1", "world.arena=40.0", robots=WIDE_MIN // 2))
     with tempfile.TemporaryDirectory() as out:
         train(tiny_rl("rl.learning_starts=20", "rl.batch_size=8"), Path(out), stop_after=30, final_eval=False)
+    # last: the table path shares the fused kernels training has just compiled, and adds its own
+    load_policy(None, "table")(np.zeros((1, 7, 3), np.float32), np.ones((1, 7), bool))
 
 
 if __name__ == "__main__":
