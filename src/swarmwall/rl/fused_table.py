@@ -8,9 +8,10 @@ changes sign: inside each cell of the 128 lines z_m = 0. On a grid over (u, v) t
 misses a cell (with a margin) are active or inactive over all of it, and their part of qk is one
 affine map per cell, tabulated as three rows: ``qk = u T[0] + v T[1] + T[2] + the crossing units``,
 where the few units whose line crosses the cell are added one by one, as the GEMM would. So a token
-costs 3 + c rows of 2H (c ~ 2-6 crossing units) instead of H = 128: the same function, summed in
-another order (float rounding differs, as between any two BLAS libraries). Tokens outside the grid
-or with a bit other than 0 or 1 take the direct sum over all units.
+costs 3 + c rows of 2H (c crossing units: 1.9 a cell on average for the shipped policy, 11 at
+most) instead of H = 128: the same function, summed in another order (float rounding differs, as
+between any two BLAS libraries). Tokens outside the grid or with a bit other than 0 or 1 take the
+direct sum over all units.
 
 The table is built from the folded arrays (``fused.fold_arrays``) in well under a second, so it
 serves inference (a policy loaded once), not training's acting step, which refolds every update.
