@@ -98,3 +98,85 @@ def test_a_run_being_extended_never_shows_its_old_finished_manifest(tmp_path):
     assert seen[0]["command"] == "train" and seen[0]["config"]["rl"]["total_steps"] == 260
     m = json.loads((out / "manifest.json").read_text())
     assert done["finished"] and m["finished"] and m["steps"] == 260 and "in_progress" not in m
+
+
+def test_a_directory_in_training_is_refused(tmp_path):
+    """Two trainers on one directory would overwrite each other's checkpoints: the second stops at once."""
+    from typer.testing import CliRunner
+
+    from swarmwall.cli import build_app
+    from swarmwall.experiments.seed_runs import seed_dir
+    from swarmwall.io import LOCK_NAME, dir_lock
+
+    cfg = tiny_rl()
+    with dir_lock(seed_dir(tmp_path / "r", 1), "training"):
+        with pytest.raises(UserError, match=r"seed-1 is in use: another process \(pid \d+\) is training there"):
+            train_seeds(cfg, (0, 1), tmp_path / "r", jobs=1)
+        assert not (seed_dir(tmp_path / "r", 0) / ck.CHECKPOINT_NAME).exists()  # nothing trained
+        with dir_lock(tmp_path / "one", "training"):
+            r = CliRunner().invoke(build_app(), ["train", "--out", str(tmp_path / "one"), *sum(
+                (["--set", s] for s in TINY_RL), [])])
+            assert r.exit_code == 2 and "is in use" in r.output, r.output
+    # a lock file left behind (its holder gone) is no one's output: the directory counts as empty
+    assert [p.name for p in (tmp_path / "one").iterdir()] == [LOCK_NAME]
+    r = CliRunner().invoke(build_app(), ["train", "--out", str(tmp_path / "one"), "--stop-after", "20", *sum(
+        (["--set", s] for s in TINY_RL), [])])
+    assert r.exit_code == 0, r.output
+    assert [r["status"] for r in train_seeds(cfg, (1,), tmp_path / "r", jobs=1, stop_after=20)] == ["new"]
+
+
+def test_stopping_train_seeds_stops_its_workers(tmp_path):
+    """SIGTERM to `train --seeds` (the parent only, as a job scheduler may send it) must not leave
+    its pool's workers training on unseen: each checkpoints, writes its manifest and exits."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from helpers import TINY_ROBOTS
+    from swarmwall.experiments.seed_runs import seed_dir
+    from swarmwall.io import LOCK_NAME, dir_lock
+
+    root = tmp_path / "r"
+    cmd = [sys.executable, "-c", "from swarmwall.cli import main; main()", "train", "--seeds", "0-1", "--jobs", "2",
+           "--out", str(root), "--steps", "1000000"]
+    sets = [f"world.robots_a={TINY_ROBOTS}", f"world.robots_b={TINY_ROBOTS}", *TINY_RL[:-1], "rl.checkpoint_every=50"]
+    for s in sets:
+        cmd += ["--set", s]
+    parent = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    dirs = [seed_dir(root, s) for s in (0, 1)]
+    workers: set[int] = set()
+    try:
+        deadline = time.monotonic() + 240  # two fresh interpreters import torch and numba first
+        while not all((d / ck.CHECKPOINT_NAME).is_file() for d in dirs):
+            assert parent.poll() is None and time.monotonic() < deadline, parent.stderr.read().decode()
+            time.sleep(0.2)
+        workers = {int((d / LOCK_NAME).read_text()) for d in dirs}
+        assert parent.pid not in workers and len(workers) == 2
+        parent.terminate()
+        parent.wait(30)
+        deadline = time.monotonic() + 120
+        for d in dirs:  # each worker lets go of its directory once its manifest is written
+            while True:
+                try:
+                    with dir_lock(d, "checking"):
+                        break
+                except UserError:
+                    assert time.monotonic() < deadline, f"{d}: still training after its parent was stopped"
+                    time.sleep(0.5)
+    finally:
+        for pid in workers | {parent.pid}:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+    steps = []
+    for d in dirs:
+        m = json.loads((d / "manifest.json").read_text())
+        steps.append(ck.load(d / ck.CHECKPOINT_NAME, ck.CHECKPOINT_FORMAT)["counters"]["step"])
+        assert not m["finished"] and 0 < m["steps"] == steps[-1] < 1_000_000
+    at_0 = steps[0]
+    again = train_seeds(tiny_rl("rl.checkpoint_every=50", "rl.total_steps=1000000"), (0,), root, jobs=1,
+                        stop_after=10)
+    assert [(r["status"], r["steps"]) for r in again] == [("partial", at_0 + 10)]

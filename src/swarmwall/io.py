@@ -12,16 +12,18 @@ import os
 import platform
 import subprocess
 import tempfile
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from swarmwall import __version__
-from swarmwall.errors import ExperimentError
+from swarmwall.errors import ExperimentError, UserError
 
 MANIFEST = "manifest.json"
+LOCK_NAME = ".lock"
 
 
 def _publish(tmp: str, path: Path) -> None:
@@ -49,6 +51,41 @@ def _atomic(path: Path, write: Callable[[str], None], suffix: str = ".tmp") -> N
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     _atomic(path, lambda tmp: Path(tmp).write_bytes(data))
+
+
+@contextmanager
+def dir_lock(path: Path, what: str) -> Iterator[None]:
+    """Hold directory ``path``'s lock (its LOCK_NAME file) while the block runs: another process
+    that asks for it gets a UserError at once, naming the holder's pid, instead of writing the same
+    files. The lock is the kernel's (flock), so it dies with its holder however the holder dies;
+    where flock is missing (Windows) nothing is locked."""
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        f = open(path / LOCK_NAME, "a+")  # noqa: SIM115 (closed below, after the block)
+    except OSError as err:
+        raise UserError(f"cannot write to {path}: {err.strerror or err}") from None
+    with f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            holder = f.read().strip() or "?"
+            raise UserError(f"{path} is in use: another process (pid {holder}) is {what} there; wait for it "
+                            "or stop it, then rerun") from None
+        f.seek(0)
+        f.truncate()
+        f.write(f"{os.getpid()}\n")
+        f.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def write_text(path: Path, text: str) -> None:

@@ -12,6 +12,7 @@ import typer
 
 from swarmwall.config import Config, load_config
 from swarmwall.errors import SwarmwallError, UserError
+from swarmwall.io import LOCK_NAME
 
 EXIT_USAGE = 2
 
@@ -114,7 +115,7 @@ def claim_output_dir(path: Path, command: str, force: bool) -> Path:
     or written by the same command is used; one written by another command, or holding anything
     else, is refused unless ``force``; a ``reproduce`` or ``sweep`` directory is never written by
     another command, even with ``force``."""
-    if path.is_dir() and any(path.iterdir()):
+    if path.is_dir() and any(p.name != LOCK_NAME for p in path.iterdir()):
         owner = output_owner(path)
         if owner == "damaged" and command in PROTECTED:
             owner = command  # its own runner verifies and repairs it

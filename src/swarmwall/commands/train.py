@@ -86,6 +86,24 @@ def _train_seeds(cfg, seeds: str, out: Path, executor: str, jobs, stop_after, ad
 
 
 def _train_one(out, resume, steps, stop_after, seed, timer, quiet, force, config, set_) -> None:
+    from swarmwall.io import dir_lock
+
+    if resume is None and out is None:
+        raise UserError("give --out DIR (or --resume DIR)")
+    if resume is not None and (config is not None or set_ or seed is not None or timer is not None):
+        raise UserError("--resume continues with the checkpoint's config; drop --config/--set/--seed/--timer")
+    if resume is not None and not resume.exists():
+        raise UserError(f"--resume {resume}: no such file or directory")
+    out = out or (resume if resume.is_dir() else resume.parent)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"{out} exists and is not a directory")
+    # held from before the checkpoint is read until the manifest is written: a second trainer on the
+    # same directory would overwrite this one's checkpoints with its own
+    with dir_lock(out, "training"):
+        _train_locked(out, resume, steps, stop_after, seed, timer, quiet, force, config, set_)
+
+
+def _train_locked(out, resume, steps, stop_after, seed, timer, quiet, force, config, set_) -> None:
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -93,14 +111,9 @@ def _train_one(out, resume, steps, stop_after, seed, timer, quiet, force, config
     from swarmwall.rl.checkpoint import CHECKPOINT_NAME, CheckpointError
     from swarmwall.rl.run_dir import load_resume, train_run
 
-    if resume is None and out is None:
-        raise UserError("give --out DIR (or --resume DIR)")
     ckpt = None
     if resume is not None:
-        if config is not None or set_ or seed is not None or timer is not None:
-            raise UserError("--resume continues with the checkpoint's config; drop --config/--set/--seed/--timer")
         cfg, ckpt = load_resume(resume, steps)
-        out = out or (resume if resume.is_dir() else resume.parent)
     else:
         cfg = build_config(config, set_, rl__total_steps=steps, run__seed=seed, controller__timer_s=timer)
         if (out / CHECKPOINT_NAME).exists():

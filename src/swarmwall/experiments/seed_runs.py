@@ -9,6 +9,11 @@ executor ran it, so the local pool and Ray give identical files.
 Executors: ``local`` runs one process per seed at a time, at most ``jobs`` (default: the cores)
 at once, each with one numba and one torch thread (a 60-robot world and a 64-sample update are far
 too small to split, docs/rl.md); ``ray`` submits one task of one CPU per seed.
+
+A seed directory is locked (``io.dir_lock``) while it trains, so a second command on the same
+directory stops with an error instead of writing the same checkpoint; a local worker whose parent
+dies (SIGTERM or SIGKILL to ``train --seeds``) stops its seed, checkpointed, rather than training on
+unseen.
 """
 
 from __future__ import annotations
@@ -16,6 +21,9 @@ from __future__ import annotations
 import json
 import os
 import re
+import signal
+import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
@@ -24,6 +32,7 @@ from pathlib import Path
 from swarmwall import runtime
 from swarmwall.config import Config, validate
 from swarmwall.errors import UserError
+from swarmwall.io import dir_lock
 
 SEED_DIR = "seed-{}"
 _SEED_DIR_RE = re.compile(r"^seed-(\d+)$")
@@ -95,14 +104,19 @@ def train_seed(cfg_data: dict, seed: int, out: str, stop_after: int | None = Non
     """Train (or resume, or skip if finished) seed ``seed`` of the config ``cfg_data`` (a dict, so
     it crosses process boundaries as plain data) in ``out``; returns a summary: seed, status before,
     steps, finished, wall_time_s, steps_per_s (this session). The body of a worker process or task."""
-    from swarmwall.rl.run_dir import load_resume, train_run
-
     runtime.set_threads(numba=threads, torch=threads)
     cfg = seed_config(validate(cfg_data), seed)
     path = Path(out)
     path.mkdir(parents=True, exist_ok=True)
+    with dir_lock(path, "training"):
+        return _train_locked(cfg, path, stop_after)
+
+
+def _train_locked(cfg: Config, path: Path, stop_after: int | None) -> dict:
+    from swarmwall.rl.run_dir import load_resume, train_run
+
     status = seed_status(cfg, path)
-    summary = {"seed": seed, "dir": str(path), "status": status}
+    summary = {"seed": cfg.run.seed, "dir": str(path), "status": status}
     if status == "finished":
         m = json.loads((path / "manifest.json").read_text())
         return {**summary, "steps": m["steps"], "finished": True, "wall_time_s": m["wall_time_s"],
@@ -141,9 +155,9 @@ def train_many(runs: list[tuple[Config, Path]], executor: str = "local", jobs: i
                on_done: Callable[[dict], None] = lambda s: None) -> list[dict]:
     """Train several runs (config with its seed, directory) at once, e.g. the seeds of several
     configs in one pool; returns the summaries in the order of ``runs``."""
-    for cfg, out in runs:  # a config mismatch stops the command before anything trains
-        Path(out).mkdir(parents=True, exist_ok=True)
-        seed_status(cfg, Path(out))
+    for cfg, out in runs:  # a config mismatch or a busy directory stops the command before anything trains
+        with dir_lock(Path(out), "training"):
+            seed_status(cfg, Path(out))
     tasks = [(cfg.to_dict(), cfg.run.seed, str(out), stop_after) for cfg, out in runs]
     if executor == "ray":
         results = _run_ray(tasks, address, on_done)
@@ -165,12 +179,25 @@ def _run_local(tasks: list[tuple], jobs: int | None, on_done) -> list[dict]:
         return results
     # spawn: a fresh interpreter per worker (forking a process that holds torch's and numba's thread
     # pools is unsafe)
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=_stop_with_parent) as pool:
         futures = [pool.submit(train_seed, *task) for task in tasks]
         for f in as_completed(futures):
             results.append(f.result())
             on_done(results[-1])
     return results
+
+
+def _stop_with_parent() -> None:
+    """In a pool worker: SIGTERM itself once the process that started it is gone. The pool does not
+    notice its parent's death while a task runs, and train() turns SIGTERM into a checkpointed stop."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, name="stop-with-parent", daemon=True).start()
 
 
 def _run_ray(tasks: list[tuple], address: str | None, on_done) -> list[dict]:
