@@ -20,6 +20,7 @@ from typer.testing import CliRunner
 from helpers import standin_policy, tiny_config
 from swarmwall.cli import build_app
 from swarmwall.config import load_config
+from swarmwall.errors import UserError
 from swarmwall.experiments import runner as runner_mod
 from swarmwall.experiments.chunks import simulate_chunk
 from swarmwall.experiments.executors import LocalExecutor
@@ -265,7 +266,7 @@ def test_two_runs_into_one_directory_are_refused(tmp_path):
     plan = tiny_plan(controllers=("crw",), cases=(1,), reps=2, steps=5)
     first = Runner(tmp_path, plan)
     with first.lock():
-        with pytest.raises(ExperimentError, match="another run is writing"):
+        with pytest.raises(UserError, match=r"is in use: another process \(pid \d+\) is writing results there"):
             Runner(tmp_path, plan).run(LocalExecutor())
     assert Runner(tmp_path, plan).run(LocalExecutor())["complete"]
 

@@ -26,7 +26,6 @@ from swarmwall.io import MANIFEST, read_manifest
 FORMAT = 1
 CELLS = "cells"
 SNAPSHOT = "snapshot.npz"
-LOCK = ".lock"
 
 
 _CHUNK_FILE = re.compile(r"r\d{5,}-\d{5,}\.(parquet|json)")

@@ -38,8 +38,8 @@ from swarmwall.experiments.plan import (
     plan_digest,
 )
 from swarmwall.experiments.policy_id import PolicyLoader, default_policy_loader, policy_fingerprint, policy_info
-from swarmwall.experiments.results import CELLS, FORMAT, LOCK, MANIFEST, SNAPSHOT, OutputDir, runner_file
-from swarmwall.io import atomic_write_bytes, git_commit, versions, write_json
+from swarmwall.experiments.results import CELLS, FORMAT, MANIFEST, SNAPSHOT, OutputDir, runner_file
+from swarmwall.io import atomic_write_bytes, dir_lock, git_commit, versions, write_json
 from swarmwall.simulation import Policy
 
 
@@ -246,27 +246,7 @@ class Runner:
     def lock(self):
         """An exclusive lock on DIR for the whole run: two runs into one directory would each
         redo the other's chunks (harmless, the files are identical, but twice the work)."""
-        import contextlib
-        import fcntl
-
-        @contextlib.contextmanager
-        def held():
-            try:
-                self.dir.root.mkdir(parents=True, exist_ok=True)
-                f = open(self.dir.root / LOCK, "a+")  # held open for the whole run
-            except OSError as err:
-                raise _write_failed(err, self.dir.root, 0) from None
-            try:
-                try:
-                    fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                except BlockingIOError:
-                    raise ExperimentError(f"another run is writing to {self.dir.root} (it holds {LOCK}); "
-                                          "wait for it or choose another --out") from None
-                yield
-            finally:
-                f.close()
-
-        return held()
+        return dir_lock(self.dir.root, "writing results")
 
     def _run(self, executor: Executor, progress: ChunkProgress) -> dict[str, Any]:
         self._clock = (time.perf_counter(), cpu_seconds())
