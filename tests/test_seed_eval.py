@@ -80,3 +80,24 @@ def test_evaluate_command_on_a_seeds_dir(seeds_dir, tmp_path):
     assert (tmp_path / "evaluate_seeds.csv").read_text().startswith("controller,seed,case,score,value")
     r = CliRunner().invoke(build_app(), args + ["--case", "3"])
     assert r.exit_code == 2 and "--cases" in r.output
+
+
+def test_seeds_trained_for_different_lengths_are_named(seeds_dir, tmp_path):
+    """Aggregates over a half-trained seed and finished ones are not what they seem: say so."""
+    import shutil
+
+    from typer.testing import CliRunner
+
+    from swarmwall.cli import build_app
+
+    mixed = tmp_path / "mixed"
+    shutil.copytree(seeds_dir, mixed)
+    cfg = tiny_config(*SETS, "run.seed=1")
+    save(mixed / "seed-1" / POLICY_NAME, policy_payload(cfg, init_network(cfg), 1500))
+    args = ["evaluate", "--policy", str(mixed), "--cases", "3", "--reps", "1", "--out", str(tmp_path / "o")]
+    for s in ["world.robots_a=6", "world.robots_b=6", *SETS]:
+        args += ["--set", s]
+    r = CliRunner().invoke(build_app(), args)
+    assert r.exit_code == 0, r.output
+    assert "different numbers of steps (seed 0: 0 steps, seed 1: 1,500 steps)" in " ".join(r.output.split())
+    assert json.loads((tmp_path / "o" / "evaluate_seeds.json").read_text())["training_steps"] == {"0": 0, "1": 1500}

@@ -176,6 +176,11 @@ def _evaluate_seeds(cfg: Config, runs: dict, cases: tuple[int, ...], rep_ids: np
     res = evaluate_seeds(cfg, runs, cases, rep_ids, progress=lambda s: console.print(s, highlight=False))
     typer.echo("")
     Console().print(seeds_table(res))
+    steps = res["training_steps"]
+    if len(set(steps.values())) > 1:  # say so: a half-trained seed pulls the aggregates down unseen
+        console.print("warning: the seeds' policies were trained for different numbers of steps ("
+                      + ", ".join(f"seed {s}: {_steps(n)} steps" for s, n in sorted(steps.items()))
+                      + "); the across-seed aggregates mix them", highlight=False)
     console.print(f"{len(runs)} seeds x {len(cases)} cases in {time.perf_counter() - t0:.0f} s")
     if out is not None:
         write_csv(out / "evaluate_seeds.csv", score_rows(res), ["controller", "seed", "case", "score", "value"])
@@ -194,6 +199,10 @@ AGGREGATE_LABELS = {
 }
 
 
+def _steps(n: int | None) -> str:
+    return "?" if n is None else f"{n:,}"
+
+
 def seeds_table(res: dict):
     """The console table of ``evaluate_seeds``: one column per seed, then the IQM [95% CI], the
     SM and the probability that RL improves on it."""
@@ -209,6 +218,9 @@ def seeds_table(res: dict):
         table.add_column(f"seed {s}", justify="right")
     for col in ("IQM [95% CI]", "SM", "P(RL better)"):
         table.add_column(col, justify="right")
+    if "training_steps" in res:
+        table.add_row("training steps", *[_steps(res["training_steps"][s]) for s in seeds],
+                      "", "", "")
     for name, agg in res["aggregates"].items():
         label, scale, nd = AGGREGATE_LABELS[name]
         score = {"settling_case1": "settling", "mixing_reduction_case3": "mixing_reduction",

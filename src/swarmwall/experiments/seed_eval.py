@@ -64,14 +64,15 @@ def evaluate_seeds(cfg: Config, policies: dict[int, Path], cases: tuple[int, ...
     """Per-seed scores and across-seed aggregates of the policies ``policies`` (seed -> run dir or
     policy file) on the replications ``rep_ids`` of ``cases`` (config: timer, world seed, steps,
     precision). Returns {"protocol", "sm": case -> scores, "seeds": seed -> case -> scores,
-    "aggregates": name -> summary}."""
+    "training_steps": seed -> steps its policy was trained, "aggregates": name -> summary}."""
     from swarmwall import runtime
-    from swarmwall.rl.policy import load_policy
+    from swarmwall.rl.policy import load_network, make_policy
     from swarmwall.simulation import Session
 
     rep_ids = np.asarray(rep_ids, np.int64)
     sm, per_seed = {}, {s: {} for s in policies}
-    loaded = {s: load_policy(p, cfg.controller.precision) for s, p in policies.items()}
+    nets = {s: load_network(p) for s, p in policies.items()}
+    loaded = {s: make_policy(net, cfg.controller.precision) for s, (net, _) in nets.items()}
     for case in cases:
         c = cfg.replace(**{"run.case": case, "controller.name": "sm"})
         sm[case] = rollout_scores(c, Session(c, rep_ids, extra=False).run())
@@ -89,6 +90,7 @@ def evaluate_seeds(cfg: Config, policies: dict[int, Path], cases: tuple[int, ...
     pol = next(iter(loaded.values()), None)
     backend = {"precision_used": getattr(pol, "precision", None), "backend": getattr(pol, "backend", None)}
     return {"protocol": {**protocol(cfg, cases, rep_ids), **backend}, "sm": sm, "seeds": per_seed,
+            "training_steps": {s: meta.get("steps") for s, (_, meta) in nets.items()},
             "aggregates": aggregates(sm, per_seed, cases, n_boot, cfg.run.seed)}
 
 
