@@ -95,15 +95,17 @@ def _train_one(out, resume, steps, stop_after, seed, timer, quiet, force, config
     if resume is not None and not resume.exists():
         raise UserError(f"--resume {resume}: no such file or directory")
     out = out or (resume if resume.is_dir() else resume.parent)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"{out} exists and is not a directory")
+    cfg = None if resume is not None else build_config(config, set_, rl__total_steps=steps, run__seed=seed,
+                                                       controller__timer_s=timer)
+    claim_output_dir(out, "train", force or resume is not None)  # before the lock writes its file there
     # held from before the checkpoint is read until the manifest is written: a second trainer on the
     # same directory would overwrite this one's checkpoints with its own
     with dir_lock(out, "training"):
-        _train_locked(out, resume, steps, stop_after, seed, timer, quiet, force, config, set_)
+        _train_locked(out, cfg, resume, steps, stop_after, quiet)
 
 
-def _train_locked(out, resume, steps, stop_after, seed, timer, quiet, force, config, set_) -> None:
+def _train_locked(out, cfg, resume, steps, stop_after, quiet) -> None:
+    """Train ``cfg`` into ``out``, or (``cfg`` None) continue the run of ``resume`` for ``steps``."""
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -114,12 +116,9 @@ def _train_locked(out, resume, steps, stop_after, seed, timer, quiet, force, con
     ckpt = None
     if resume is not None:
         cfg, ckpt = load_resume(resume, steps)
-    else:
-        cfg = build_config(config, set_, rl__total_steps=steps, run__seed=seed, controller__timer_s=timer)
-        if (out / CHECKPOINT_NAME).exists():
-            raise UserError(f"{out} already holds a training run; continue it with --resume {out}")
+    elif (out / CHECKPOINT_NAME).exists():
+        raise UserError(f"{out} already holds a training run; continue it with --resume {out}")
     budget.check_training(cfg)
-    claim_output_dir(out, "train", force or resume is not None)
     console = Console(stderr=True)
     start = int(ckpt["counters"]["step"]) if ckpt is not None else 0
     with Progress(TextColumn("[bold]train"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
