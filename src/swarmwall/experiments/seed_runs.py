@@ -107,8 +107,7 @@ def train_seed(cfg_data: dict, seed: int, out: str, stop_after: int | None = Non
     runtime.set_threads(numba=threads, torch=threads)
     cfg = seed_config(validate(cfg_data), seed)
     path = Path(out)
-    path.mkdir(parents=True, exist_ok=True)
-    with dir_lock(path, "training"):
+    with dir_lock(path, "training"):  # creates the directory
         return _train_locked(cfg, path, stop_after)
 
 
