@@ -7,6 +7,7 @@ files hold; the results layout is ``experiments.store``.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import platform
@@ -146,8 +147,11 @@ def write_manifest(root: Path, manifest: dict[str, Any]) -> None:
     write_json(Path(root) / MANIFEST, manifest)
 
 
+@functools.cache
 def git_commit() -> str | None:
-    """The commit of the source tree this package runs from, if it is a git checkout."""
+    """The commit of the source tree this package runs from, if it is a git checkout: the one of
+    this process's first call, so that a manifest written at the end of an hours-long run names the
+    code the run imported, not a commit made in the checkout while it ran."""
     here = Path(__file__).resolve().parent
     try:
         out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True,
