@@ -132,3 +132,17 @@ def test_absent_key_lanes_never_poison_a_robot(net, precision):
     q = FusedPolicy(net, precision).q_values(tok, mask)  # "table": these tokens are off its grid
     assert np.isfinite(q).all()
     np.testing.assert_allclose(q[1::2], network_q(net, tok[1::2], mask[1::2]), rtol=0, atol=1e-4)
+
+
+@pytest.mark.parametrize("precision", fused.FUSED_PRECISIONS)
+def test_a_batch_gives_the_same_values_in_blocks_or_in_one(net, precision, monkeypatch):
+    """The GEMM paths project and attend BLOCK_ROBOTS robots at a time; every robot's Q-values
+    are those of the whole batch in one block, bit for bit, at block edges and with empty robots."""
+    pol = FusedPolicy(net, precision)
+    for n in (0, 1, fused.BLOCK_ROBOTS - 1, fused.BLOCK_ROBOTS, fused.BLOCK_ROBOTS + 1, 3 * fused.BLOCK_ROBOTS + 7):
+        tok, mask = random_obs(n, seed=n)
+        mask[: n // 3] = False  # robots that sense nobody, a whole block of them for the largest n
+        blocked = pol.q_values(tok, mask)
+        with monkeypatch.context() as mp:
+            mp.setattr(fused, "BLOCK_ROBOTS", max(n, 1))
+            assert np.array_equal(pol.q_values(tok, mask), blocked), n

@@ -112,6 +112,7 @@ def _embed_present(x, m, offsets, w_e, b_e, h, h_bits, out_bf16):
 
 # Lanes of the per-robot key vectors: K <= 8 sensed neighbours fit one 8-wide vector.
 LANES = 8
+BLOCK_ROBOTS = 128  # robots per Q/K GEMM block: <= 7 * 128 = 896 tokens, an output of <= 0.9 MB
 _LOG2E = np.float32(1.4426950408889634)
 _LN2_HI = np.float32(0.693359375)
 _LN2_LO = np.float32(-2.12194440e-4)
@@ -318,18 +319,30 @@ class FusedPolicy:
         bf16 = self.precision == "bf16"
         h16 = np.empty((v if bf16 else 0, self._hid), np.uint16)
         _embed_present(x, m, offsets, f["w_e"], f["b_e"], h, h.view(np.uint32), h16)
-        if self.precision == "table" and v > 0:
+        table = self.precision == "table" and v > 0
+        if table:
             if self._table is None:
                 self._table = build_table(f)
             t = self._table
             qk32, qk16 = self._scratch("qk", v, 2 * self._hid), np.empty((0, 2 * self._hid), np.uint16)
             project_table(x, m, offsets, f["w_e"], f["b_e"], f["w_qk"], t["table"], t["cross_ptr"],
                           t["cross_idx"], t["grid"], qk32)
+            blocks = [(0, m.shape[0])]
         else:
-            qk32, qk16 = self._gemm(h, h16, v)
+            # Project and attend a block of robots at a time: one GEMM over every token of a large
+            # batch writes tens of MB that are read back from memory, at about half the FLOP rate of
+            # GEMMs whose output stays in cache (docs/benchmarks.md). Each row of a GEMM is the same
+            # whatever rows are beside it, so the blocks give the one large GEMM's values.
+            n = m.shape[0]
+            blocks = [(r0, min(r0 + BLOCK_ROBOTS, n)) for r0 in range(0, max(n, 1), BLOCK_ROBOTS)]
         out = np.empty((m.shape[0], f["b_head"].shape[0]), np.float32)
-        _attend(offsets, h, qk32, qk16, f["b_q"], self._a_t, f["c"], f["b_head"], self._heads, out,
-                64 * numba.get_num_threads())
+        for r0, r1 in blocks:
+            t0, t1 = int(offsets[r0]), int(offsets[r1])
+            hb, ob = h[t0:t1], offsets[r0:r1 + 1] - t0
+            if not table:
+                qk32, qk16 = self._gemm(hb, h16[t0:t1] if bf16 else h16, t1 - t0)
+            _attend(ob, hb, qk32, qk16, f["b_q"], self._a_t, f["c"], f["b_head"], self._heads, out[r0:r1],
+                    64 * numba.get_num_threads())
         return out.reshape(*lead, out.shape[1])
 
     def _scratch(self, name: str, rows: int, cols: int) -> np.ndarray:
