@@ -218,9 +218,7 @@ def seeds_table(res: dict):
         table.add_column(f"seed {s}", justify="right")
     for col in ("IQM [95% CI]", "SM", "P(RL better)"):
         table.add_column(col, justify="right")
-    if "training_steps" in res:
-        table.add_row("training steps", *[_steps(res["training_steps"][s]) for s in seeds],
-                      "", "", "")
+    table.add_row("training steps", *[_steps(res["training_steps"][s]) for s in seeds], "", "", "")
     for name, agg in res["aggregates"].items():
         label, scale, nd = AGGREGATE_LABELS[name]
         score = {"settling_case1": "settling", "mixing_reduction_case3": "mixing_reduction",

@@ -327,16 +327,16 @@ class FusedPolicy:
             qk32, qk16 = self._scratch("qk", v, 2 * self._hid), np.empty((0, 2 * self._hid), np.uint16)
             project_table(x, m, offsets, f["w_e"], f["b_e"], f["w_qk"], t["table"], t["cross_ptr"],
                           t["cross_idx"], t["grid"], qk32)
-            blocks = [(0, m.shape[0])]
-        else:
-            # Project and attend a block of robots at a time: one GEMM over every token of a large
-            # batch writes tens of MB that are read back from memory, at about half the FLOP rate of
-            # GEMMs whose output stays in cache (docs/benchmarks.md). Each row of a GEMM is the same
-            # whatever rows are beside it, so the blocks give the one large GEMM's values.
-            n = m.shape[0]
-            blocks = [(r0, min(r0 + BLOCK_ROBOTS, n)) for r0 in range(0, max(n, 1), BLOCK_ROBOTS)]
-        out = np.empty((m.shape[0], f["b_head"].shape[0]), np.float32)
-        for r0, r1 in blocks:
+        # The GEMM paths project and attend a block of robots at a time: one GEMM over every token
+        # of a large batch writes tens of MB that are read back from memory, at about half the FLOP
+        # rate of GEMMs whose output stays in cache (docs/benchmarks.md). Each row of a GEMM is the
+        # same whatever rows are beside it, so the blocks give the one large GEMM's values. The
+        # table path has projected the whole batch above: one block.
+        n = m.shape[0]
+        rows = max(n, 1) if table else BLOCK_ROBOTS
+        out = np.empty((n, f["b_head"].shape[0]), np.float32)
+        for r0 in range(0, max(n, 1), rows):
+            r1 = min(r0 + rows, n)
             t0, t1 = int(offsets[r0]), int(offsets[r1])
             hb, ob = h[t0:t1], offsets[r0:r1 + 1] - t0
             if not table:
