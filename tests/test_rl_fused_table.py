@@ -1,4 +1,5 @@
-"""The tabulated Q/K projection (rl/fused_table.py) equals the product it replaces, h @ w_qk, on
+"""The tabulated projection (rl/fused_table.py) equals the product it replaces, h @ w (the Q/K
+projection and the folded value terms), on
 the tokens where a table could go wrong: cell edges, the grid's border, units exactly at zero,
 bits other than 0 and 1, non-finite inputs; and the cells' lists of crossing units are complete."""
 
@@ -21,16 +22,17 @@ def folded():
 
 
 def project(f, t, tok):
-    """(table projection, float64 reference h @ w_qk) of tokens (V, 3), one robot per token."""
-    x = np.ascontiguousarray(tok[:, None, :], np.float32)
+    """(table projection, float64 reference h @ w) of tokens (V, 3)."""
+    tok = np.ascontiguousarray(tok, np.float32)
+    x = tok[:, None, :]
     m = np.ones((len(tok), 1), bool)
     offsets = np.arange(len(tok) + 1, dtype=np.int64)
     h = np.empty((len(tok), f["w_e"].shape[1]), np.float32)
     _embed_present(x, m, offsets, f["w_e"], f["b_e"], h, h.view(np.uint32), np.empty((0, h.shape[1]), np.uint16))
-    qk = np.full((len(tok), f["w_qk"].shape[1]), np.nan, np.float32)
-    ft.project(x, m, offsets, f["w_e"], f["b_e"], f["w_qk"], t["table"], t["cross_ptr"], t["cross_idx"], t["grid"], qk)
+    out = np.full((len(tok), t["w"].shape[1]), np.nan, np.float32)
+    ft.project(tok, f["w_e"], f["b_e"], t["w"], t["table"], t["cross_ptr"], t["cross_idx"], t["grid"], out)
     with np.errstate(invalid="ignore"):  # the NaN and inf tokens
-        return qk, h.astype(np.float64) @ f["w_qk"].astype(np.float64)
+        return out, h.astype(np.float64) @ t["w"].astype(np.float64)
 
 
 def assert_close(qk, ref):

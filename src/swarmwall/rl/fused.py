@@ -17,8 +17,8 @@ The Q/K projection is the only large product, (V tokens, 128) x (128, 256): it r
 with one thread (``precision="bf16"``: bfloat16 inputs and outputs on the AMX units, whose
 results the kernel widens to fp32; ``"fp32"``: an fp32 GEMM), so torch's OpenMP pool never wakes.
 ``default_precision()`` is bf16 where the CPU has AMX and fp32 elsewhere, detected once
-(``has_amx``). ``precision="table"`` replaces the GEMM by the exact piecewise-affine table of
-``rl.fused_table`` (fp32, opt-in).
+(``has_amx``). ``precision="table"`` replaces the embedding, the GEMM and the value terms by the
+exact piecewise-affine table of ``rl.fused_table`` (fp32, opt-in).
 """
 
 from __future__ import annotations
@@ -31,9 +31,8 @@ import numpy as np
 from numba import prange
 
 from swarmwall import runtime
-from swarmwall.rl import require_torch
-from swarmwall.rl.fused_table import build_table
-from swarmwall.rl.fused_table import project as project_table
+from swarmwall.rl import fused_table, require_torch
+from swarmwall.rl.lanes import LANES, head_scores, softmax_pool
 
 torch = require_torch()
 
@@ -110,60 +109,7 @@ def _embed_present(x, m, offsets, w_e, b_e, h, h_bits, out_bf16):
             row += 1
 
 
-# Lanes of the per-robot key vectors: K <= 8 sensed neighbours fit one 8-wide vector.
-LANES = 8
 BLOCK_ROBOTS = 128  # robots per Q/K GEMM block: <= 7 * 128 = 896 tokens, an output of <= 0.9 MB
-_LOG2E = np.float32(1.4426950408889634)
-_LN2_HI = np.float32(0.693359375)
-_LN2_LO = np.float32(-2.12194440e-4)
-
-
-@numba.njit(cache=True, fastmath=_FAST, inline="always")
-def _exp_lanes(x, k_bits, scale):
-    """exp of x (L,) float32 in place, for x <= 0 (softmax arguments): Cody-Waite range
-    reduction and the degree-6 polynomial of the Cephes expf (relative error ~1e-7), written so
-    that it vectorises (libm's exp does not); 2^k is built in k_bits (int32) and read through its
-    float32 view ``scale``. Arguments are clamped to [-87, 0]: the lanes of absent keys hold stale
-    scores of any size, which the caller multiplies by 0 (an overflowed 2^k would make that NaN)."""
-    for j in range(x.shape[0]):
-        v = min(max(x[j], np.float32(-87.0)), np.float32(0.0))
-        kf = np.floor(v * _LOG2E + np.float32(0.5))
-        f = v - kf * _LN2_HI - kf * _LN2_LO
-        y = np.float32(1.9875691500e-4)
-        y = y * f + np.float32(1.3981999507e-3)
-        y = y * f + np.float32(8.3334519073e-3)
-        y = y * f + np.float32(4.1665795894e-2)
-        y = y * f + np.float32(1.6666665459e-1)
-        y = y * f + np.float32(5.0000001201e-1)
-        x[j] = y * f * f + f + np.float32(1.0)
-        k_bits[j] = (np.int32(kf) + np.int32(127)) << 23
-    for j in range(x.shape[0]):
-        x[j] *= scale[j]
-
-
-@numba.njit(cache=True, fastmath=_FAST, inline="always")
-def _softmax_pool(e, cnt, lane, inv, beta, k_bits, scale):
-    """beta[j] = inv * sum_i softmax(e[i, :cnt])[j] over the rows i < cnt of the scores e
-    (LANES + 1, LANES), overwritten; lanes >= cnt get 0. k_bits, scale: _exp_lanes' buffers of
-    e.size elements."""
-    for i in range(cnt):
-        best = np.float32(-3.0e38)
-        for j in range(cnt):
-            best = max(best, e[i, j])
-        for j in range(LANES):
-            e[i, j] -= best
-    flat = e.reshape(-1)
-    _exp_lanes(flat[:cnt * LANES], k_bits, scale)
-    for j in range(LANES):
-        beta[j] = 0.0
-    for i in range(cnt):
-        tot = np.float32(0.0)
-        for j in range(LANES):
-            e[i, j] *= lane[j]
-            tot += e[i, j]
-        w = inv / tot
-        for j in range(LANES):
-            beta[j] += e[i, j] * w
 
 
 @numba.njit(parallel=True, cache=True, fastmath=_FAST)
@@ -222,36 +168,8 @@ def _attend_robot(r, offsets, h, qk32, qk16, b_q, a_t, c, b_head, heads, q_out,
         lane[j] = np.float32(1.0) if j < cnt else np.float32(0.0)
     inv = np.float32(1.0) / np.float32(cnt)
     for n in range(heads):
-        for i in range(0, cnt, 2):
-            # scores of queries i and i + 1 (a padding row when i + 1 == cnt) against all key lanes,
-            # in scalars so that they stay in registers (two independent FMA chains)
-            a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = np.float32(0.0)
-            b0 = b1 = b2 = b3 = b4 = b5 = b6 = b7 = np.float32(0.0)
-            for f in range(n * d, (n + 1) * d):
-                qa = q[i, f]
-                qb = q[i + 1, f]
-                k0, k1, k2, k3 = kt[f, 0], kt[f, 1], kt[f, 2], kt[f, 3]
-                k4, k5, k6, k7 = kt[f, 4], kt[f, 5], kt[f, 6], kt[f, 7]
-                a0 += qa * k0
-                a1 += qa * k1
-                a2 += qa * k2
-                a3 += qa * k3
-                a4 += qa * k4
-                a5 += qa * k5
-                a6 += qa * k6
-                a7 += qa * k7
-                b0 += qb * k0
-                b1 += qb * k1
-                b2 += qb * k2
-                b3 += qb * k3
-                b4 += qb * k4
-                b5 += qb * k5
-                b6 += qb * k6
-                b7 += qb * k7
-            e[i, 0], e[i, 1], e[i, 2], e[i, 3], e[i, 4], e[i, 5], e[i, 6], e[i, 7] = a0, a1, a2, a3, a4, a5, a6, a7
-            e[i + 1, 0], e[i + 1, 1], e[i + 1, 2], e[i + 1, 3] = b0, b1, b2, b3
-            e[i + 1, 4], e[i + 1, 5], e[i + 1, 6], e[i + 1, 7] = b4, b5, b6, b7
-        _softmax_pool(e, cnt, lane, inv, beta, k_bits, scale)
+        head_scores(q, kt, cnt, n * d, (n + 1) * d, e)
+        softmax_pool(e, cnt, lane, inv, beta, k_bits, scale)
         for u in range(hid):
             g[n * hid + u] = 0.0
         for j in range(cnt):
@@ -270,8 +188,8 @@ class FusedPolicy:
 
     Call with tokens (B, N, K, 3) float32 and mask (B, N, K) bool (any leading shape); returns int8
     actions of the leading shape, like ``policy.GreedyPolicy``. ``precision``: "fp32", "bf16"
-    (the Q/K projection's inputs and outputs in bfloat16) or "table" (the Q/K projection in fp32
-    from the piecewise-affine table of ``rl.fused_table``, no GEMM), default ``default_precision()``.
+    (the Q/K projection's inputs and outputs in bfloat16) or "table" (fp32, each token's query, key
+    and value terms from the piecewise-affine table of ``rl.fused_table``, no GEMM), default ``default_precision()``.
     Observations of more than LANES neighbour slots go through the folded torch network
     (``policy.GreedyPolicy``) in the same precision.
     """
@@ -286,7 +204,6 @@ class FusedPolicy:
         self.net = net.eval()
         self._heads = int(net.heads)
         self._hid = int(net.hidden)
-        self._buffers: dict[str, np.ndarray] = {}
         self.refold()
 
     def refold(self) -> None:
@@ -311,51 +228,36 @@ class FusedPolicy:
             return GreedyPolicy(self.net, "bf16" if self.precision == "bf16" else "fp32").q_values(tok, msk)
         x = tok.reshape(-1, k, 3)
         m = msk.reshape(-1, k)
-        offsets = np.zeros(m.shape[0] + 1, np.int64)
+        f = self._f
+        n = m.shape[0]
+        out = np.empty((n, f["b_head"].shape[0]), np.float32)
+        if self.precision == "table":
+            if self._table is None:
+                self._table = fused_table.build_table(f)
+            t = self._table
+            fused_table.attend(x, m, f["w_e"], f["b_e"], t["w"], t["table"], t["cross_ptr"], t["cross_idx"],
+                               t["grid"], f["b_q"], f["c"], f["b_head"], self._heads, out,
+                               64 * numba.get_num_threads())
+            return out.reshape(*lead, out.shape[1])
+        offsets = np.zeros(n + 1, np.int64)
         np.cumsum(m.sum(axis=1), out=offsets[1:])
         v = int(offsets[-1])
-        f = self._f
-        h = self._scratch("h", v, self._hid)
+        h = np.empty((v, self._hid), np.float32)
         bf16 = self.precision == "bf16"
         h16 = np.empty((v if bf16 else 0, self._hid), np.uint16)
         _embed_present(x, m, offsets, f["w_e"], f["b_e"], h, h.view(np.uint32), h16)
-        table = self.precision == "table" and v > 0
-        if table:
-            if self._table is None:
-                self._table = build_table(f)
-            t = self._table
-            qk32, qk16 = self._scratch("qk", v, 2 * self._hid), np.empty((0, 2 * self._hid), np.uint16)
-            project_table(x, m, offsets, f["w_e"], f["b_e"], f["w_qk"], t["table"], t["cross_ptr"],
-                          t["cross_idx"], t["grid"], qk32)
-        # The GEMM paths project and attend a block of robots at a time: one GEMM over every token
-        # of a large batch writes tens of MB that are read back from memory, at about half the FLOP
-        # rate of GEMMs whose output stays in cache (docs/benchmarks.md). Each row of a GEMM is the
-        # same whatever rows are beside it, so the blocks give the one large GEMM's values. The
-        # table path has projected the whole batch above: one block.
-        n = m.shape[0]
-        rows = max(n, 1) if table else BLOCK_ROBOTS
-        out = np.empty((n, f["b_head"].shape[0]), np.float32)
-        for r0 in range(0, max(n, 1), rows):
-            r1 = min(r0 + rows, n)
+        # Project and attend a block of robots at a time: one GEMM over every token of a large
+        # batch writes tens of MB that are read back from memory, at about half the FLOP rate of
+        # GEMMs whose output stays in cache (docs/benchmarks.md). Each row of a GEMM is the same
+        # whatever rows are beside it, so the blocks give the one large GEMM's values.
+        for r0 in range(0, max(n, 1), BLOCK_ROBOTS):
+            r1 = min(r0 + BLOCK_ROBOTS, n)
             t0, t1 = int(offsets[r0]), int(offsets[r1])
             hb, ob = h[t0:t1], offsets[r0:r1 + 1] - t0
-            if not table:
-                qk32, qk16 = self._gemm(hb, h16[t0:t1] if bf16 else h16, t1 - t0)
+            qk32, qk16 = self._gemm(hb, h16[t0:t1] if bf16 else h16, t1 - t0)
             _attend(ob, hb, qk32, qk16, f["b_q"], self._a_t, f["c"], f["b_head"], self._heads, out[r0:r1],
                     64 * numba.get_num_threads())
         return out.reshape(*lead, out.shape[1])
-
-    def _scratch(self, name: str, rows: int, cols: int) -> np.ndarray:
-        """A (rows, cols) float32 work array, reused across calls by the table path: a fresh one of
-        a whole batch's size (tens of MB) costs its page faults on every call. The GEMM paths keep
-        fresh arrays as before (MKL's result may depend on its input's alignment, and training's
-        exact resume runs through the fp32 GEMM)."""
-        if self.precision != "table":
-            return np.empty((rows, cols), np.float32)
-        buf = self._buffers.get(name)
-        if buf is None or buf.shape[0] < rows:
-            buf = self._buffers[name] = np.empty((max(rows, 1), cols), np.float32)
-        return buf[:rows]
 
     def _gemm(self, h: np.ndarray, h16: np.ndarray, v: int) -> tuple[np.ndarray, np.ndarray]:
         """The Q/K projection of the embedded tokens through torch: (fp32 (V, 2H), bf16 bits)."""

@@ -1,4 +1,5 @@
-"""The Q/K projection of the fused policy without the GEMM: a table of the piecewise-affine map.
+"""The fused policy without the GEMM: a table of the piecewise-affine map from a token to its
+query, key and value terms, and the attention kernel that reads it.
 
 A token is x = (u, v, s): u = distance / range, v = bearing / pi, s the same-swarm bit (0 or 1).
 Its embedding is h = ReLU(z), z = u w_e[0] + v w_e[1] + s w_e[2] + b_e (BatchNorm folded in), and
@@ -13,6 +14,12 @@ most) instead of H = 128: the same function, summed in another order (float roun
 between any two BLAS libraries). Tokens outside the grid or with a bit other than 0 or 1 take the
 direct sum over all units.
 
+The same holds for every other linear map of h, so the table also carries each token's part of the
+Q-values, h @ a_n for every head n (the value, output and head projections folded into (H, A)), and
+a robot's Q-values are b_head + c + sum over heads and tokens of beta * (h @ a_n): 2H + heads x A
+columns per token, and no hidden vector h is ever formed (``attend``: one kernel per batch, each
+robot's tokens projected into buffers that stay in L1).
+
 The table is built from the folded arrays (``fused.fold_arrays``) in well under a second, so it
 serves inference (a policy loaded once), not training's acting step, which refolds every update.
 """
@@ -23,9 +30,11 @@ import numba
 import numpy as np
 from numba import prange
 
+from swarmwall.rl.lanes import LANES, head_scores, softmax_pool
+
 # The grid over (u, v): u in [0, 1.25) (a noisy distance can exceed the range a little), v in
 # [-1, 1]; cells of 1/32 x 1/32. Finer cells mean fewer crossing units but a larger table (this
-# one: 2 x 40 x 64 cells x 3 rows x 256 float32 = 15.7 MB).
+# one: 2 x 40 x 64 cells x 3 rows x 272 float32 = 16.7 MB).
 U_LO, U_HI, V_LO, V_HI = 0.0, 1.25, -1.0, 1.0
 CELLS_U, CELLS_V = 40, 64
 # A unit counts as crossing a cell when its z is within this margin of 0 anywhere on the cell
@@ -34,20 +43,30 @@ CELLS_U, CELLS_V = 40, 64
 _MARGIN = 1e-4
 
 
-def build_table(f: dict[str, np.ndarray], cells_u: int = CELLS_U, cells_v: int = CELLS_V) -> dict[str, np.ndarray]:
-    """The table of the folded arrays ``f`` (w_e (3, H), b_e (H,), w_qk (H, 2H)).
+def table_weights(f: dict[str, np.ndarray]) -> np.ndarray:
+    """w (H, 2H + heads * A) float32: the maps of h that the table tabulates, w_qk's query and key
+    columns, then head n's a_n (H, A) in columns 2H + n*A..2H + (n + 1)*A."""
+    a = f["a"]  # (heads, H, A)
+    return np.ascontiguousarray(np.concatenate([f["w_qk"], a.transpose(1, 0, 2).reshape(a.shape[1], -1)], axis=1))
 
-    Returns ``table`` (2, cells_u, cells_v, 3, 2H) float32, the rows u, v, 1 of the affine part of
-    each cell for bit 0 and 1; ``cross_ptr`` (2 * cells_u * cells_v + 1,) int64 and ``cross_idx``
-    int32, the units crossing cell (s, i, j) at cross_idx[cross_ptr[c]:cross_ptr[c + 1]] with
-    c = (s * cells_u + i) * cells_v + j; ``grid`` (4,) float32: u_lo, v_lo, 1/du, 1/dv.
+
+def build_table(f: dict[str, np.ndarray], cells_u: int = CELLS_U, cells_v: int = CELLS_V) -> dict[str, np.ndarray]:
+    """The table of the folded arrays ``f`` (``fused.fold_arrays``: w_e (3, H), b_e (H,), w_qk
+    (H, 2H), a (heads, H, A)).
+
+    Returns ``w`` = ``table_weights(f)`` (H, W); ``table`` (2, cells_u, cells_v, 3, W) float32, the
+    rows u, v, 1 of the affine part of each cell for bit 0 and 1; ``cross_ptr``
+    (2 * cells_u * cells_v + 1,) int64 and ``cross_idx`` int32, the units crossing cell (s, i, j) at
+    cross_idx[cross_ptr[c]:cross_ptr[c + 1]] with c = (s * cells_u + i) * cells_v + j; ``grid`` (4,)
+    float32: u_lo, v_lo, 1/du, 1/dv.
     """
     w_e = f["w_e"].astype(np.float64)
     b_e = f["b_e"].astype(np.float64)
-    w_qk = f["w_qk"].astype(np.float64)
+    w = table_weights(f)
+    w64 = w.astype(np.float64)
     us = np.linspace(U_LO, U_HI, cells_u + 1)
     vs = np.linspace(V_LO, V_HI, cells_v + 1)
-    table = np.empty((2, cells_u, cells_v, 3, w_qk.shape[1]), np.float32)
+    table = np.empty((2, cells_u, cells_v, 3, w64.shape[1]), np.float32)
     crossing = []
     for s in (0, 1):
         off = b_e + s * w_e[2]  # (H,)
@@ -59,50 +78,106 @@ def build_table(f: dict[str, np.ndarray], cells_u: int = CELLS_U, cells_v: int =
         active = lo > margin  # (H, cu, cv): z > 0 on the whole cell
         crossing.append(~active & (hi >= -margin))
         coef = np.stack([w_e[0], w_e[1], off], axis=1)  # (H, 3): z_m = coef_m . (u, v, 1)
-        rows = (coef[:, :, None] * w_qk[:, None, :]).reshape(len(off), -1)  # (H, 3 * 2H)
+        rows = (coef[:, :, None] * w64[:, None, :]).reshape(len(off), -1)  # (H, 3 * W)
         table[s] = (active.reshape(len(off), -1).T.astype(np.float64) @ rows).reshape(table.shape[1:])
     cross = np.stack(crossing).transpose(0, 2, 3, 1).reshape(-1, w_e.shape[1])  # (cells, H)
     cross_ptr = np.zeros(cross.shape[0] + 1, np.int64)
     np.cumsum(cross.sum(axis=1), out=cross_ptr[1:])
     cross_idx = np.nonzero(cross)[1].astype(np.int32)  # row-major: each cell's units in order
     grid = np.array([U_LO, V_LO, cells_u / (U_HI - U_LO), cells_v / (V_HI - V_LO)], np.float32)
-    return {"table": table, "cross_ptr": cross_ptr, "cross_idx": cross_idx, "grid": grid}
-
-
-@numba.njit(parallel=True, cache=True, fastmath={"reassoc", "contract"})
-def project(x, m, offsets, w_e, b_e, w_qk, table, cross_ptr, cross_idx, grid, qk):
-    """qk (V, 2H) = ReLU(embedding) @ w_qk of the present tokens of x (M, K, 3) (mask m (M, K)),
-    robot r's at rows offsets[r]..offsets[r + 1], as ``fused._embed_present`` orders them."""
-    mm, k = m.shape
-    hid = w_e.shape[1]
-    cu, cv = table.shape[1], table.shape[2]
-    for r in prange(mm):
-        row = offsets[r]
-        for j in range(k):
-            if not m[r, j]:
-                continue
-            x0, x1, x2 = x[r, j, 0], x[r, j, 1], x[r, j, 2]
-            fu = (x0 - grid[0]) * grid[2]
-            fv = (x1 - grid[1]) * grid[3]
-            s = 0 if x2 == 0.0 else (1 if x2 == 1.0 else -1)
-            if s >= 0 and fu >= 0.0 and fu < cu and fv >= 0.0 and fv < cv:
-                iu, iv = int(fu), int(fv)
-                for c in range(qk.shape[1]):
-                    qk[row, c] = x0 * table[s, iu, iv, 0, c] + x1 * table[s, iu, iv, 1, c] + table[s, iu, iv, 2, c]
-                cell = (s * cu + iu) * cv + iv
-                for p in range(cross_ptr[cell], cross_ptr[cell + 1]):
-                    _add_unit(qk, row, cross_idx[p], x0, x1, x2, w_e, b_e, w_qk)
-            else:  # off the grid, a bit other than 0 or 1, or NaN: every unit
-                qk[row] = 0.0
-                for u in range(hid):
-                    _add_unit(qk, row, u, x0, x1, x2, w_e, b_e, w_qk)
-            row += 1
+    return {"w": w, "table": table, "cross_ptr": cross_ptr, "cross_idx": cross_idx, "grid": grid}
 
 
 @numba.njit(cache=True, inline="always", fastmath={"reassoc", "contract"})
-def _add_unit(qk, row, u, x0, x1, x2, w_e, b_e, w_qk):
-    """qk[row] += ReLU(z_u) w_qk[u], z_u computed as ``fused._embed_present`` computes it."""
+def _project_token(x0, x1, x2, w_e, b_e, w, table, cross_ptr, cross_idx, grid, out):
+    """out (W,) = ReLU(embedding of the token (x0, x1, x2)) @ w, from the table."""
+    cu, cv = table.shape[1], table.shape[2]
+    fu = (x0 - grid[0]) * grid[2]
+    fv = (x1 - grid[1]) * grid[3]
+    s = 0 if x2 == 0.0 else (1 if x2 == 1.0 else -1)
+    if s >= 0 and fu >= 0.0 and fu < cu and fv >= 0.0 and fv < cv:
+        iu, iv = int(fu), int(fv)
+        for c in range(out.shape[0]):
+            out[c] = x0 * table[s, iu, iv, 0, c] + x1 * table[s, iu, iv, 1, c] + table[s, iu, iv, 2, c]
+        cell = (s * cu + iu) * cv + iv
+        for p in range(cross_ptr[cell], cross_ptr[cell + 1]):
+            _add_unit(out, cross_idx[p], x0, x1, x2, w_e, b_e, w)
+    else:  # off the grid, a bit other than 0 or 1, or NaN: every unit
+        out[:] = 0.0
+        for u in range(w_e.shape[1]):
+            _add_unit(out, u, x0, x1, x2, w_e, b_e, w)
+
+
+@numba.njit(cache=True, inline="always", fastmath={"reassoc", "contract"})
+def _add_unit(out, u, x0, x1, x2, w_e, b_e, w):
+    """out += ReLU(z_u) w[u], z_u computed as ``fused._embed_present`` computes it."""
     z = x0 * w_e[0, u] + x1 * w_e[1, u] + x2 * w_e[2, u] + b_e[u]
     if z > 0.0:
-        for c in range(w_qk.shape[1]):
-            qk[row, c] += z * w_qk[u, c]
+        for c in range(w.shape[1]):
+            out[c] += z * w[u, c]
+
+
+@numba.njit(parallel=True, cache=True, fastmath={"reassoc", "contract"})
+def project(tok, w_e, b_e, w, table, cross_ptr, cross_idx, grid, out):
+    """out (V, W) = ReLU(embedding of tok (V, 3)) @ w, row by row from the table (what ``attend``
+    computes per token; for tests and diagnostics)."""
+    for r in prange(tok.shape[0]):
+        _project_token(tok[r, 0], tok[r, 1], tok[r, 2], w_e, b_e, w, table, cross_ptr, cross_idx, grid, out[r])
+
+
+@numba.njit(parallel=True, cache=True, fastmath={"reassoc", "contract"})
+def attend(x, m, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head, heads, q_out, n_chunks):
+    """Q-values q_out (M, A) of the tokens x (M, K, 3) with mask m (M, K), K <= LANES: per robot,
+    its present tokens' rows of the table (``build_table``; b_q (H,) the scaled query bias, c (A,)
+    the bias paid when anyone is sensed, b_head (A,) the head's bias), then the scores, softmax
+    and pool of ``rl.lanes`` per head, and the pooled value terms."""
+    mm, k = m.shape
+    hid = b_q.shape[0]
+    n_act = b_head.shape[0]
+    d = hid // heads
+    n_chunks = max(1, min(mm, n_chunks))
+    for ch in prange(n_chunks):
+        row = np.empty(w.shape[1], np.float32)
+        q = np.zeros((LANES + 1, hid), np.float32)  # + 1: the padding query of an odd count
+        kt = np.zeros((hid, LANES), np.float32)  # keys, transposed: feature x token
+        va = np.empty((LANES, heads * n_act), np.float32)
+        e = np.empty((LANES + 1, LANES), np.float32)
+        k_bits = np.empty((LANES + 1) * LANES, np.int32)
+        scale = k_bits.view(np.float32)
+        lane = np.empty(LANES, np.float32)
+        beta = np.empty(LANES, np.float32)
+        acc = np.empty(n_act, np.float32)
+        for r in range(ch * mm // n_chunks, (ch + 1) * mm // n_chunks):
+            cnt = 0
+            for j in range(k):
+                if not m[r, j]:
+                    continue
+                _project_token(x[r, j, 0], x[r, j, 1], x[r, j, 2], w_e, b_e, w, table, cross_ptr, cross_idx,
+                               grid, row)
+                for u in range(hid):
+                    q[cnt, u] = row[u] + b_q[u]
+                for u in range(hid):
+                    kt[u, cnt] = row[hid + u]
+                for t in range(heads * n_act):
+                    va[cnt, t] = row[2 * hid + t]
+                cnt += 1
+            for t in range(n_act):
+                q_out[r, t] = b_head[t]
+            if cnt == 0:
+                continue
+            for u in range(hid):  # a previous robot's keys in the absent lanes could be NaN
+                for j in range(cnt, LANES):
+                    kt[u, j] = 0.0
+            for j in range(LANES):
+                lane[j] = np.float32(1.0) if j < cnt else np.float32(0.0)
+            inv = np.float32(1.0) / np.float32(cnt)
+            for t in range(n_act):
+                acc[t] = c[t]
+            for n in range(heads):
+                head_scores(q, kt, cnt, n * d, (n + 1) * d, e)
+                softmax_pool(e, cnt, lane, inv, beta, k_bits, scale)
+                for j in range(cnt):
+                    for t in range(n_act):
+                        acc[t] += beta[j] * va[j, n * n_act + t]
+            for t in range(n_act):
+                q_out[r, t] += acc[t]

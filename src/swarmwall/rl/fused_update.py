@@ -13,7 +13,7 @@ computed in fewer and larger operations:
 - everything after the pool is linear in the pooled token sums g (heads x 128 per robot), and the
   loss reads one Q-value per robot (its action), so the value, output and head projections and
   their gradients reduce to rank-4 products (``_dense``), about 0.1 MFLOP instead of ~13;
-- the per-robot attention (c x c scores per head, softmax with ``fused._exp_lanes``' vectorised
+- the per-robot attention (c x c scores per head, softmax with ``lanes.exp_lanes``' vectorised
   exp, pool) and its backward, the embedding
   and BatchNorm and their backward are numba kernels (serial: one training world is one core's
   work, and a parallel launch on a loaded machine waits for a second core).
@@ -30,7 +30,7 @@ import numba
 import numpy as np
 
 from swarmwall.rl import require_torch
-from swarmwall.rl.fused import _exp_lanes
+from swarmwall.rl.lanes import exp_lanes
 from swarmwall.rl.network import QNetwork
 
 torch = require_torch()
@@ -188,7 +188,7 @@ def _attend_forward(offsets, h, qk, heads, att, g):
                     best = max(best, s)
                 for j in range(cnt):
                     e[i * cnt + j] -= best
-            _exp_lanes(e[:c2], k_bits, scale)
+            exp_lanes(e[:c2], k_bits, scale)
             for i in range(cnt):
                 tot = np.float32(0.0)
                 for j in range(cnt):
