@@ -115,7 +115,7 @@ def test_precision_selection(net):
     assert isinstance(make_policy(net, "fp32"), GreedyPolicy)
     auto = make_policy(net, "auto")
     assert isinstance(auto, FusedPolicy) and auto.backend == "fused"
-    assert auto.precision == ("bf16" if fused.has_amx() else "fp32") == fused.default_precision()
+    assert auto.precision == ("bf16" if fused.has_amx() else "table") == fused.default_precision()
     assert make_policy(net, "bf16").precision == "bf16"
     assert make_policy(net, "table").precision == "table"
     with pytest.raises(ValueError, match="precision"):

@@ -170,7 +170,7 @@ class ControllerConfig(_Section):
     policy: str | None = Field(None, description="RL policy checkpoint; None = the shipped policy")
     precision: Literal["auto", "fp32", "bf16", "table"] = Field(
         "auto", description="RL policy arithmetic: auto = the fused kernels with a bfloat16 Q/K projection on "
-        "CPUs with AMX, fp32 elsewhere; fp32 = the exact fp32 torch network; bf16 = fused, bfloat16 Q/K; "
+        "CPUs with AMX, the table elsewhere; fp32 = the exact fp32 torch network; bf16 = fused, bfloat16 Q/K; "
         "table = fused fp32, the tokens' query, key and value terms from a piecewise-affine table (rl.fused_table)")
 
 

@@ -21,9 +21,9 @@ SetOpt = Annotated[list[str] | None, typer.Option("--set", "-s", help="override,
 PolicyOpt = Annotated[str | None, typer.Option(
     help="RL policy: a shipped NAME (default: paper), a policy or checkpoint file, or a run dir")]
 PrecisionOpt = Annotated[str | None, typer.Option(
-    help="RL policy arithmetic: auto (default: fused kernels, bfloat16 Q/K on CPUs with AMX), fp32 (the exact "
-         "fp32 torch network, for exact comparisons), bf16, or table (fused fp32 with each token's query, "
-         "key and value terms read from a piecewise-affine table instead of a GEMM)")]
+    help="RL policy arithmetic: auto (default: fused kernels, bfloat16 Q/K on CPUs with AMX, the table "
+         "elsewhere), fp32 (the exact fp32 torch network, for exact comparisons), bf16, or table (fused fp32 "
+         "with each token's query, key and value terms read from a piecewise-affine table instead of a GEMM)")]
 
 
 def fail(message: str) -> None:

@@ -16,9 +16,11 @@ and restructured without changing the function:
 The Q/K projection is the only large product, (V tokens, 128) x (128, 256): it runs through torch
 with one thread (``precision="bf16"``: bfloat16 inputs and outputs on the AMX units, whose
 results the kernel widens to fp32; ``"fp32"``: an fp32 GEMM), so torch's OpenMP pool never wakes.
-``default_precision()`` is bf16 where the CPU has AMX and fp32 elsewhere, detected once
-(``has_amx``). ``precision="table"`` replaces the embedding, the GEMM and the value terms by the
-exact piecewise-affine table of ``rl.fused_table`` (fp32, opt-in).
+``precision="table"`` replaces the embedding, the GEMM and the value terms by the exact
+piecewise-affine table of ``rl.fused_table`` (fp32 arithmetic, no GEMM). ``default_precision()`` is
+bf16 where the CPU has AMX and the table elsewhere, detected once (``has_amx``); docs/benchmarks.md
+has the paired comparisons behind both defaults (the table's at paper scale; bf16's so far a
+small ``evaluate`` check).
 """
 
 from __future__ import annotations
@@ -55,8 +57,8 @@ def has_amx() -> bool:
 
 
 def default_precision() -> str:
-    """bf16 where the CPU has AMX, fp32 elsewhere."""
-    return "bf16" if has_amx() else "fp32"
+    """bf16 where the CPU has AMX, the table (fp32 arithmetic) elsewhere."""
+    return "bf16" if has_amx() else "table"
 
 
 def fold_arrays(net) -> dict[str, np.ndarray]:

@@ -9,7 +9,7 @@ changes sign: inside each cell of the 128 lines z_m = 0. On a grid over (u, v) t
 misses a cell (with a margin) are active or inactive over all of it, and their part of qk is one
 affine map per cell, tabulated as three rows: ``qk = u T[0] + v T[1] + T[2] + the crossing units``,
 where the few units whose line crosses the cell are added one by one, as the GEMM would. So a token
-costs 3 + c rows of 2H (c crossing units: 1.9 a cell on average for the shipped policy, 11 at
+costs 3 + c rows of 2H (c crossing units: 3.8 a cell on average for the shipped policy, 18 at
 most) instead of H = 128: the same function, summed in another order (float rounding differs, as
 between any two BLAS libraries). Tokens outside the grid or with a bit other than 0 or 1 take the
 direct sum over all units.
@@ -33,10 +33,12 @@ from numba import prange
 from swarmwall.rl.lanes import LANES, head_scores, softmax_pool
 
 # The grid over (u, v): u in [0, 1.25) (a noisy distance can exceed the range a little), v in
-# [-1, 1]; cells of 1/32 x 1/32. Finer cells mean fewer crossing units but a larger table (this
-# one: 2 x 40 x 64 cells x 3 rows x 272 float32 = 16.7 MB).
+# [-1, 1]; cells of 1/16 x 1/16. Finer cells mean fewer crossing units but a larger table, read
+# from further down the cache hierarchy: this one (2 x 20 x 32 cells x 3 rows x 272 float32 =
+# 4.2 MB, 3.8 crossing units a cell) answered more decisions/s than cells of 1/32 (16.7 MB, 1.9
+# crossing units) or 1/64 (docs/benchmarks.md).
 U_LO, U_HI, V_LO, V_HI = 0.0, 1.25, -1.0, 1.0
-CELLS_U, CELLS_V = 40, 64
+CELLS_U, CELLS_V = 20, 32
 # A unit counts as crossing a cell when its z is within this margin of 0 anywhere on the cell
 # (relative to the size of z's terms): far above float32 rounding, so a unit taken as constant in
 # sign over a cell never changes sign on a token that the cell index puts there.

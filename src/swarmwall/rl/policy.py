@@ -4,7 +4,7 @@
 file, a training checkpoint, or a run directory holding either. Its ``precision`` picks the
 arithmetic: "fp32" is this module's ``GreedyPolicy``, the exact fp32 torch network (folded) that the
 recorded results were made with; "bf16", "table" and "auto" (the default: bf16 where the CPU has
-AMX, fp32 elsewhere) are ``rl.fused.FusedPolicy``. Both kinds carry ``precision`` and ``backend`` ("torch" or
+AMX, the fp32 table elsewhere) are ``rl.fused.FusedPolicy``. Both kinds carry ``precision`` and ``backend`` ("torch" or
 "fused") for the manifests.
 """
 
