@@ -196,16 +196,24 @@ class Session:
 
         The one place a whole-rollout kernel plugs in: for controllers without a policy, one call of
         ``world.rollout.run_block`` (all ``n`` steps in one kernel call, bit-identical to stepping);
-        it leaves ``state``, ``readings`` and the last metric row as ``n`` calls of :meth:`step` would.
+        with a policy that has a ``run_block`` of its own (the table policy: ``FusedPolicy.run_block``),
+        one call of that, unless it declines (None); else ``n`` steps. It leaves ``state``,
+        ``readings`` and the last metric row as ``n`` calls of :meth:`step` would.
         """
-        if self.spec.needs_policy:
-            for j in range(n):
-                out[:, j] = self._advance(None)
-            return
         t0 = time.perf_counter()
         readings = Readings.empty(self.batch, self.state.n_robots, self.params.k)
-        self.state = run_block(self.state, self.params, self.spec.id, n, out, self._cols, extra=self.extra,
-                               readings_out=readings)
+        if self.spec.needs_policy:
+            block = getattr(self.policy, "run_block", None)
+            nxt = None if block is None else block(self.state, self.params, self.spec.id, n, out, self._cols,
+                                                   self.extra, readings)
+            if nxt is None:
+                for j in range(n):
+                    out[:, j] = self._advance(None)
+                return
+        else:
+            nxt = run_block(self.state, self.params, self.spec.id, n, out, self._cols, extra=self.extra,
+                            readings_out=readings)
+        self.state = nxt
         self.readings = readings
         self.seconds["advance"] += time.perf_counter() - t0
         self._row = out[:, -1].copy()

@@ -49,15 +49,22 @@ def inference_config(steps: int) -> Config:
 
 def simulate_rate(policy: Callable, steps: int, keep: int = 0) -> tuple[dict, Recorder]:
     """robot_steps_per_s of ``simulation.run`` on the inference workload with ``policy`` (after a
-    2-step warm-up), the policy's share of the time, and the Recorder (``keep`` calls observed)."""
+    2-step warm-up), the path ``simulate`` takes (one kernel call for a policy with ``run_block``);
+    then, stepping with the policy wrapped in a Recorder (which has no ``run_block``), the policy's
+    share of the time and that path's robot_steps_per_s; and the Recorder (``keep`` calls observed)."""
     cfg = inference_config(steps)
-    run(inference_config(2), policy=policy)
     rec = Recorder(policy, keep)
+    run(inference_config(2), policy=policy)
+    run(inference_config(2), policy=Recorder(policy))
+    robot_steps = cfg.run.reps * cfg.n_robots * steps
+    t0 = time.perf_counter()
+    run(cfg, policy=policy)
+    wall = time.perf_counter() - t0
     t0 = time.perf_counter()
     run(cfg, policy=rec)
-    wall = time.perf_counter() - t0
-    return {"robot_steps_per_s": cfg.run.reps * cfg.n_robots * steps / wall,
-            "policy_share": rec.seconds / wall}, rec
+    stepping = time.perf_counter() - t0
+    return {"robot_steps_per_s": robot_steps / wall, "robot_steps_per_s_stepping": robot_steps / stepping,
+            "policy_share": rec.seconds / stepping}, rec
 
 
 def decision_rate(policy: Callable, tokens: np.ndarray, mask: np.ndarray, repeats: int = 5) -> float:
@@ -141,7 +148,9 @@ def rl_benchmarks(sim_steps: int = 20, train_steps: int = 1000, echo: Callable[[
     tok, mask = rec.observations()
     n = inference_config(1).run.reps * inference_config(1).n_robots
     res = {"policy_precision": pol.precision, "policy_backend": pol.backend,
-           "robot_steps_per_s": sim["robot_steps_per_s"], "policy_share_of_simulate": sim["policy_share"],
+           "robot_steps_per_s": sim["robot_steps_per_s"],
+           "robot_steps_per_s_stepping": sim["robot_steps_per_s_stepping"],
+           "policy_share_of_simulate_stepping": sim["policy_share"],
            "decisions_per_s": decision_rate(pol, tok[-n:], mask[-n:])}
     say(f"RL ({pol.backend}, {pol.precision}), case 3, timer 0 s, 100 reps x 60 robots: "
         f"{res['robot_steps_per_s'] / 1e3:.0f} k robot-steps/s; policy alone {res['decisions_per_s'] / 1e3:.0f} "
@@ -149,7 +158,7 @@ def rl_benchmarks(sim_steps: int = 20, train_steps: int = 1000, echo: Callable[[
     if pol.precision != "table":  # the GEMM-free projection, side by side in the same run
         table = load_policy(None, "table")
         t_sim, _ = simulate_rate(table, sim_steps)
-        res["table"] = {"robot_steps_per_s": t_sim["robot_steps_per_s"], "policy_share_of_simulate":
+        res["table"] = {"robot_steps_per_s": t_sim["robot_steps_per_s"], "policy_share_of_simulate_stepping":
                         t_sim["policy_share"], "decisions_per_s": decision_rate(table, tok[-n:], mask[-n:])}
         say(f"  --precision table: {res['table']['robot_steps_per_s'] / 1e3:.0f} k robot-steps/s; policy alone "
             f"{res['table']['decisions_per_s'] / 1e3:.0f} k decisions/s")

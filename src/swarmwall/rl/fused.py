@@ -35,6 +35,8 @@ from numba import prange
 from swarmwall import runtime
 from swarmwall.rl import fused_table, require_torch
 from swarmwall.rl.lanes import LANES, head_scores, softmax_pool
+from swarmwall.rl.table_rollout import table_rollout_kernel
+from swarmwall.world.rollout import run_block, wide_rows
 
 torch = require_torch()
 
@@ -234,9 +236,7 @@ class FusedPolicy:
         n = m.shape[0]
         out = np.empty((n, f["b_head"].shape[0]), np.float32)
         if self.precision == "table":
-            if self._table is None:
-                self._table = fused_table.build_table(f)
-            t = self._table
+            t = self._tabulated()
             fused_table.attend(x, m, f["w_e"], f["b_e"], t["w"], t["table"], t["cross_ptr"], t["cross_idx"],
                                t["grid"], f["b_q"], f["c"], f["b_head"], self._heads, out,
                                64 * numba.get_num_threads())
@@ -260,6 +260,25 @@ class FusedPolicy:
             _attend(ob, hb, qk32, qk16, f["b_q"], self._a_t, f["c"], f["b_head"], self._heads, out[r0:r1],
                     64 * numba.get_num_threads())
         return out.reshape(*lead, out.shape[1])
+
+    def _tabulated(self) -> dict[str, np.ndarray]:
+        if self._table is None:
+            self._table = fused_table.build_table(self._f)
+        return self._table
+
+    def run_block(self, state, p, controller_id: int, steps: int, metrics_out: np.ndarray, cols: np.ndarray,
+                  extra: bool, readings_out):
+        """``steps`` RL steps of ``state`` deciding inside one kernel call (``rl.table_rollout``): the
+        ``world.rollout.run_block`` of this policy, bit-identical to stepping with it. None where it
+        cannot (another precision than "table", more than LANES neighbour slots, rows of many
+        robots): then the caller steps."""
+        if self.precision != "table" or p.k > LANES or wide_rows(state, p):
+            return None
+        f, t = self._f, self._tabulated()
+        return run_block(state, p, controller_id, steps, metrics_out, cols, extra=extra, readings_out=readings_out,
+                         policy_kernel=table_rollout_kernel,
+                         policy_args=(f["w_e"], f["b_e"], t["w"], t["table"], t["cross_ptr"], t["cross_idx"],
+                                      t["grid"], f["b_q"], f["c"], f["b_head"], np.int64(self._heads)))
 
     def _gemm(self, h: np.ndarray, h16: np.ndarray, v: int) -> tuple[np.ndarray, np.ndarray]:
         """The Q/K projection of the embedded tokens through torch: (fp32 (V, 2H), bf16 bits)."""

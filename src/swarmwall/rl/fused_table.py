@@ -127,59 +127,71 @@ def project(tok, w_e, b_e, w, table, cross_ptr, cross_idx, grid, out):
         _project_token(tok[r, 0], tok[r, 1], tok[r, 2], w_e, b_e, w, table, cross_ptr, cross_idx, grid, out[r])
 
 
-@numba.njit(parallel=True, cache=True, fastmath={"reassoc", "contract"})
-def attend(x, m, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head, heads, q_out, n_chunks):
-    """Q-values q_out (M, A) of the tokens x (M, K, 3) with mask m (M, K), K <= LANES: per robot,
-    its present tokens' rows of the table (``build_table``; b_q (H,) the scaled query bias, c (A,)
-    the bias paid when anyone is sensed, b_head (A,) the head's bias), then the scores, softmax
-    and pool of ``rl.lanes`` per head, and the pooled value terms."""
-    mm, k = m.shape
+@numba.njit(cache=True)
+def robot_buffers(width, hid, heads, n_act):
+    """One thread's scratch for ``robot_q`` (tokens of <= LANES neighbours, table rows of ``width``)."""
+    return (np.empty(width, np.float32),
+            np.zeros((LANES + 1, hid), np.float32),  # queries; + 1: the padding query of an odd count
+            np.zeros((hid, LANES), np.float32),  # keys, transposed: feature x token
+            np.empty((LANES, heads * n_act), np.float32),  # value terms
+            np.empty((LANES + 1, LANES), np.float32),  # scores
+            np.empty((LANES + 1) * LANES, np.int32),  # exp_lanes' 2^k bits
+            np.empty(LANES, np.float32), np.empty(LANES, np.float32), np.empty(n_act, np.float32))
+
+
+@numba.njit(cache=True, inline="always", fastmath={"reassoc", "contract"})
+def robot_q(x, m, r, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head, heads, q_out, buf):
+    """q_out[r] (A,): the Q-values of robot r's tokens x[r] (K, 3) with mask m[r] (K,), K <= LANES,
+    from the table (``build_table``; b_q (H,) the scaled query bias, c (A,) the bias paid when anyone
+    is sensed, b_head (A,) the head's bias): its present tokens' rows, then per head the scores,
+    softmax and pool of ``rl.lanes``, and the pooled value terms. ``buf``: ``robot_buffers``."""
+    row, q, kt, va, e, k_bits, lane, beta, acc = buf
+    scale = k_bits.view(np.float32)
+    k = m.shape[1]
     hid = b_q.shape[0]
     n_act = b_head.shape[0]
     d = hid // heads
+    cnt = 0
+    for j in range(k):
+        if not m[r, j]:
+            continue
+        _project_token(x[r, j, 0], x[r, j, 1], x[r, j, 2], w_e, b_e, w, table, cross_ptr, cross_idx, grid, row)
+        for u in range(hid):
+            q[cnt, u] = row[u] + b_q[u]
+        for u in range(hid):
+            kt[u, cnt] = row[hid + u]
+        for t in range(heads * n_act):
+            va[cnt, t] = row[2 * hid + t]
+        cnt += 1
+    for t in range(n_act):
+        q_out[r, t] = b_head[t]
+    if cnt == 0:
+        return
+    for u in range(hid):  # a previous robot's keys in the absent lanes could be NaN
+        for j in range(cnt, LANES):
+            kt[u, j] = 0.0
+    for j in range(LANES):
+        lane[j] = np.float32(1.0) if j < cnt else np.float32(0.0)
+    inv = np.float32(1.0) / np.float32(cnt)
+    for t in range(n_act):
+        acc[t] = c[t]
+    for n in range(heads):
+        head_scores(q, kt, cnt, n * d, (n + 1) * d, e)
+        softmax_pool(e, cnt, lane, inv, beta, k_bits, scale)
+        for j in range(cnt):
+            for t in range(n_act):
+                acc[t] += beta[j] * va[j, n * n_act + t]
+    for t in range(n_act):
+        q_out[r, t] += acc[t]
+
+
+@numba.njit(parallel=True, cache=True, fastmath={"reassoc", "contract"})
+def attend(x, m, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head, heads, q_out, n_chunks):
+    """Q-values q_out (M, A) of the tokens x (M, K, 3) with mask m (M, K), K <= LANES: ``robot_q``
+    of every robot, in ``n_chunks`` chunks of robots over the threads."""
+    mm = m.shape[0]
     n_chunks = max(1, min(mm, n_chunks))
     for ch in prange(n_chunks):
-        row = np.empty(w.shape[1], np.float32)
-        q = np.zeros((LANES + 1, hid), np.float32)  # + 1: the padding query of an odd count
-        kt = np.zeros((hid, LANES), np.float32)  # keys, transposed: feature x token
-        va = np.empty((LANES, heads * n_act), np.float32)
-        e = np.empty((LANES + 1, LANES), np.float32)
-        k_bits = np.empty((LANES + 1) * LANES, np.int32)
-        scale = k_bits.view(np.float32)
-        lane = np.empty(LANES, np.float32)
-        beta = np.empty(LANES, np.float32)
-        acc = np.empty(n_act, np.float32)
+        buf = robot_buffers(w.shape[1], b_q.shape[0], heads, b_head.shape[0])
         for r in range(ch * mm // n_chunks, (ch + 1) * mm // n_chunks):
-            cnt = 0
-            for j in range(k):
-                if not m[r, j]:
-                    continue
-                _project_token(x[r, j, 0], x[r, j, 1], x[r, j, 2], w_e, b_e, w, table, cross_ptr, cross_idx,
-                               grid, row)
-                for u in range(hid):
-                    q[cnt, u] = row[u] + b_q[u]
-                for u in range(hid):
-                    kt[u, cnt] = row[hid + u]
-                for t in range(heads * n_act):
-                    va[cnt, t] = row[2 * hid + t]
-                cnt += 1
-            for t in range(n_act):
-                q_out[r, t] = b_head[t]
-            if cnt == 0:
-                continue
-            for u in range(hid):  # a previous robot's keys in the absent lanes could be NaN
-                for j in range(cnt, LANES):
-                    kt[u, j] = 0.0
-            for j in range(LANES):
-                lane[j] = np.float32(1.0) if j < cnt else np.float32(0.0)
-            inv = np.float32(1.0) / np.float32(cnt)
-            for t in range(n_act):
-                acc[t] = c[t]
-            for n in range(heads):
-                head_scores(q, kt, cnt, n * d, (n + 1) * d, e)
-                softmax_pool(e, cnt, lane, inv, beta, k_bits, scale)
-                for j in range(cnt):
-                    for t in range(n_act):
-                        acc[t] += beta[j] * va[j, n * n_act + t]
-            for t in range(n_act):
-                q_out[r, t] += acc[t]
+            robot_q(x, m, r, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head, heads, q_out, buf)

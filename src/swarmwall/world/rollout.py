@@ -23,14 +23,15 @@ from swarmwall.world.obstacles import blocked
 from swarmwall.world.params import KernelParams
 from swarmwall.world.sensing import emit_readings, select_robot, sense_grid, sense_row
 from swarmwall.world.state import Readings, WorldState
-from swarmwall.world.step import N_METRICS, _launch, _wide, advance_row, advance_row_wide
+from swarmwall.world.step import N_METRICS, _launch, advance_row, advance_row_wide
+from swarmwall.world.step import _wide as wide_rows
 
 # Robots per parallel task in the wide kernels' sensing (amortises the scratch allocation).
 _CHUNK = 64
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, lists, best_d2, best_j,
+def sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, lists, best_d2, best_j,
                   nbr, dist, aoa, same, mov, valid):
     start, items, d2 = lists
     r2 = p.uwb_range * p.uwb_range
@@ -39,6 +40,19 @@ def _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, lists, 
         cnt = _visible_from_list(pos, b, i, start, items, d2, r2, p, best_d2, best_j)
     emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, best_d2, best_j, cnt,
                   nbr, dist, aoa, same, mov, valid)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def sense_row_listed(b, rep, seed, step, pos, heading, swarm, moving, p, lists, ref, best_d2, best_j,
+                     nbr, dist, aoa, same, mov, valid):
+    """Readings of every robot of row ``b`` from its candidate lists, rebuilt first (from the
+    positions now, into ``ref``) when a robot may have crossed their skin; returns the lists."""
+    if neighbours.needs_rebuild(pos, b, ref, neighbours.SKIN):
+        lists = neighbours.build(pos, b, p, neighbours.SKIN, ref)
+    for i in range(pos.shape[1]):
+        sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, lists, best_d2, best_j,
+                     nbr, dist, aoa, same, mov, valid)
+    return lists
 
 
 @njit(cache=True, error_model="numpy")
@@ -62,13 +76,13 @@ def _visible_from_list(pos, b, i, start, items, d2, r2, p, best_d2, best_j):
 
 
 @njit(cache=True)
-def _buffers(nb, n):
+def step_buffers(nb, n):
     """Zero RL actions (B, N) and the step's metrics (B, N_METRICS)."""
     return np.zeros((nb, n), np.int8), np.zeros((nb, N_METRICS))
 
 
 @njit(cache=True)
-def _record(b, s, pos, m, cols, metrics_out, save_every, pos_out):
+def record_step(b, s, pos, m, cols, metrics_out, save_every, pos_out):
     """Step ``s`` (0-based in the block) of row ``b``: its metric columns ``cols`` into
     ``metrics_out[b, s]``, and its positions into ``pos_out`` after every ``save_every`` steps."""
     for c in range(cols.shape[0]):
@@ -96,7 +110,7 @@ def rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer
     instead of candidate lists (same results; for benchmarks)."""
     nb, n = heading.shape
     k = p.k
-    actions, m = _buffers(nb, n)
+    actions, m = step_buffers(nb, n)
     for b_ in prange(nb):
         b = np.int64(b_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
         rep = reps[b]
@@ -107,18 +121,15 @@ def rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer
         for s in range(steps + 1):
             t = step0 + s
             if lists:
-                if neighbours.needs_rebuild(pos, b, ref, neighbours.SKIN):
-                    nl = neighbours.build(pos, b, p, neighbours.SKIN, ref)
-                for i in range(n):
-                    _sense_listed(b, i, rep, seed, t, pos, heading, swarm, moving, p, nl, best_d2, best_j,
-                                  nbr, dist, aoa, same, mov, valid)
+                nl = sense_row_listed(b, rep, seed, t, pos, heading, swarm, moving, p, nl, ref, best_d2, best_j,
+                                      nbr, dist, aoa, same, mov, valid)
             else:
                 sense_row(b, rep, seed, t, pos, heading, swarm, moving, p, nbr, dist, aoa, same, mov, valid)
             if s == steps:
                 break  # the final state's readings stay in the buffers
             advance_row(cid, b, rep, seed, t, pos, heading, vel, ctrl, timer, moving, still, swarm, target, trips,
                         nbr, dist, aoa, same, mov, valid, actions, p, extra, m)
-            _record(b, s, pos, m, cols, metrics_out, save_every, pos_out)
+            record_step(b, s, pos, m, cols, metrics_out, save_every, pos_out)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
@@ -133,7 +144,7 @@ def _sense_row_wide(b, rep, seed, step, pos, heading, swarm, moving, p, lists, n
         best_j = np.empty(k, np.int64)
         for i in range(c * _CHUNK, min(n, (c + 1) * _CHUNK)):
             if lists:
-                _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, nl, best_d2, best_j,
+                sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, nl, best_d2, best_j,
                               nbr, dist, aoa, same, mov, valid)
             else:
                 cnt = select_robot(pos, b, i, swarm, p, g, best_d2, best_j)
@@ -148,7 +159,7 @@ def rollout_kernel_wide(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, 
     """``rollout_kernel`` for few rows of many robots: rows in turn, each step's per-robot parts in
     parallel (``step.advance_row_wide``), with the same results."""
     nb, n = heading.shape
-    actions, m = _buffers(nb, n)
+    actions, m = step_buffers(nb, n)
     ref = np.empty((n, 2))
     for b in range(nb):
         rep = reps[b]
@@ -163,14 +174,17 @@ def rollout_kernel_wide(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, 
                 break
             advance_row_wide(cid, b, rep, seed, t, pos, heading, vel, ctrl, timer, moving, still, swarm,
                              target, trips, nbr, dist, aoa, same, mov, valid, actions, p, extra, m)
-            _record(b, s, pos, m, cols, metrics_out, save_every, pos_out)
+            record_step(b, s, pos, m, cols, metrics_out, save_every, pos_out)
 
 
 def run_block(state: WorldState, p: KernelParams, controller_id: int, steps: int,
               metrics_out: np.ndarray | None = None, cols: np.ndarray | None = None, extra: bool = True,
               save_every: int = 0, positions_out: np.ndarray | None = None, readings_out: Readings | None = None,
-              lists: bool = True) -> WorldState:
-    """The state ``steps`` steps after ``state`` (left unchanged), for a controller without a policy.
+              lists: bool = True, policy_kernel=None, policy_args: tuple = ()) -> WorldState:
+    """The state ``steps`` steps after ``state`` (left unchanged), for a controller without a policy,
+    or for RL with ``policy_kernel``: a kernel with ``rollout_kernel``'s arguments (``lists``
+    excepted) followed by ``policy_args``, that decides inside the kernel (``rl.table_rollout``;
+    rows of few robots only: ``wide_rows`` False).
 
     ``cols`` (M,) int: the kernel metric columns to keep (``[j for _, j in step.metric_columns(name)]``;
     default all ``N_METRICS``); ``metrics_out`` (B, steps, M) float64, if given, receives at ``[:, s]``
@@ -181,8 +195,8 @@ def run_block(state: WorldState, p: KernelParams, controller_id: int, steps: int
     metrics 0.
     Equal bit for bit to ``steps`` calls of ``advance(s, sense(s, p), p, controller_id, extra=extra)``.
     """
-    if controller_id == RL_ID:
-        raise ValueError("run_block runs controllers without a policy; step RL with sense/advance")
+    if (controller_id == RL_ID) != (policy_kernel is not None):
+        raise ValueError("run_block runs RL only with a policy kernel, and a policy kernel only for RL")
     if steps < 0:
         raise ValueError(f"steps must be >= 0, got {steps}")
     nb, n = state.batch, state.n_robots
@@ -200,13 +214,17 @@ def run_block(state: WorldState, p: KernelParams, controller_id: int, steps: int
     if r.nbr.shape != (nb, n, p.k):
         raise ValueError(f"readings_out must have shape {(nb, n, p.k)}, got {r.nbr.shape}")
     nxt = state.copy()
-    wide = _wide(state, p)
-    _launch(rollout_kernel_wide if wide else rollout_kernel, wide, nb,
-            np.int64(controller_id), nxt.reps, np.int64(state.seed), np.int64(state.step), np.int64(steps),
+    wide = wide_rows(state, p)
+    head = (np.int64(controller_id), nxt.reps, np.int64(state.seed), np.int64(state.step), np.int64(steps),
             nxt.pos, nxt.heading, nxt.vel, nxt.ctrl, nxt.timer, nxt.moving, nxt.still, nxt.swarm, nxt.target,
-            nxt.trips, p,
-            bool(extra), bool(lists), cols, out, np.int64(save_every), pos_out,
-            r.nbr, r.dist, r.aoa, r.same, r.moving, r.valid)
+            nxt.trips, p, bool(extra))
+    tail = (cols, out, np.int64(save_every), pos_out, r.nbr, r.dist, r.aoa, r.same, r.moving, r.valid)
+    if policy_kernel is not None:
+        if wide:
+            raise ValueError("a policy kernel runs rows of few robots only (wide_rows is True)")
+        _launch(policy_kernel, False, nb, *head, *tail, *policy_args)
+    else:
+        _launch(rollout_kernel_wide if wide else rollout_kernel, wide, nb, *head, bool(lists), *tail)
     if metrics_out is not None and out is not metrics_out:
         metrics_out[...] = out
     return replace(nxt, step=state.step + steps)
