@@ -232,7 +232,9 @@ class Session:
         out[:, 0] = self._row
         frames: list[int] = []
         saved: list[np.ndarray] = []
-        tick = max(1, steps // 200)
+        # progress about 20 times a run: every mark ends a kernel block, i.e. a barrier for the threads
+        # and a rebuild of the candidate lists (docs/benchmarks.md)
+        tick = max(1, steps // 20)
         marks = {steps}  # the steps after which run() looks: the blocks of _advance_many end there
         if progress is not None:
             marks |= set(range(tick, steps + 1, tick))
