@@ -119,7 +119,7 @@ def test_robot_parallel_kernels_match_the_row_kernels(controller, monkeypatch):
     threads = numba.get_num_threads()
     single = make_state(cfg, np.array([2]), 3)
     batch = make_state(cfg, np.arange(max(threads, 2) + 1), 3)
-    assert step_module._wide(single, p) == (threads > 1) and not step_module._wide(batch, p)
+    assert step_module.wide_rows(single, p) == (threads > 1) and not step_module.wide_rows(batch, p)
     for _ in range(15):
         single, m1 = step(single, p, cid)
         batch, mb = step(batch, p, cid)

@@ -36,7 +36,8 @@ from swarmwall import runtime
 from swarmwall.rl import fused_table, require_torch
 from swarmwall.rl.lanes import LANES, head_scores, softmax_pool
 from swarmwall.rl.table_rollout import table_rollout_kernel
-from swarmwall.world.rollout import run_block, wide_rows
+from swarmwall.world.rollout import run_block
+from swarmwall.world.step import wide_rows
 
 torch = require_torch()
 

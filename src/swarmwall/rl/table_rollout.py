@@ -15,8 +15,7 @@ import numpy as np
 from numba import njit, prange
 
 from swarmwall.rl.fused_table import robot_buffers, robot_q
-from swarmwall.spatial import neighbours
-from swarmwall.world.rollout import record_step, sense_row_listed, step_buffers
+from swarmwall.world.rollout import record_step, sense_row_listed, start_row, step_buffers
 from swarmwall.world.step import advance_row
 
 
@@ -35,14 +34,11 @@ def table_rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl,
     for b_ in prange(nb):
         b = np.int64(b_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
         rep = reps[b]
-        best_d2 = np.empty(k)
-        best_j = np.empty(k, np.int64)
-        ref = np.empty((n, 2))
+        best_d2, best_j, ref, nl = start_row(pos, b, p)
         tok = np.zeros((n, k, 3), np.float32)
         msk = np.zeros((n, k), np.bool_)
         q = np.empty((n, n_act), np.float32)
         buf = robot_buffers(w.shape[1], b_q.shape[0], heads, n_act)
-        nl = neighbours.build(pos, b, p, neighbours.SKIN, ref)
         for s in range(steps + 1):
             t = step0 + s
             nl = sense_row_listed(b, rep, seed, t, pos, heading, swarm, moving, p, nl, ref, best_d2, best_j,

@@ -23,8 +23,7 @@ from swarmwall.world.obstacles import blocked
 from swarmwall.world.params import KernelParams
 from swarmwall.world.sensing import emit_readings, select_robot, sense_grid, sense_row
 from swarmwall.world.state import Readings, WorldState
-from swarmwall.world.step import N_METRICS, _launch, advance_row, advance_row_wide
-from swarmwall.world.step import _wide as wide_rows
+from swarmwall.world.step import N_METRICS, _launch, advance_row, advance_row_wide, wide_rows
 
 # Robots per parallel task in the wide kernels' sensing (amortises the scratch allocation).
 _CHUNK = 64
@@ -40,6 +39,16 @@ def sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, lists, b
         cnt = _visible_from_list(pos, b, i, start, items, d2, r2, p, best_d2, best_j)
     emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, best_d2, best_j, cnt,
                   nbr, dist, aoa, same, mov, valid)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def start_row(pos, b, p):
+    """A row's sensing scratch for the multi-step kernels: best_d2 (K,), best_j (K,), ref (N, 2) and
+    its candidate lists built from the positions now (``neighbours.build``)."""
+    best_d2 = np.empty(p.k)
+    best_j = np.empty(p.k, np.int64)
+    ref = np.empty((pos.shape[1], 2))
+    return best_d2, best_j, ref, neighbours.build(pos, b, p, neighbours.SKIN, ref)
 
 
 @njit(inline="always", cache=True, error_model="numpy")
@@ -109,15 +118,11 @@ def rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer
     return (what ``step.sense`` gives for it). ``lists`` False senses with the per-step search
     instead of candidate lists (same results; for benchmarks)."""
     nb, n = heading.shape
-    k = p.k
     actions, m = step_buffers(nb, n)
     for b_ in prange(nb):
         b = np.int64(b_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
         rep = reps[b]
-        best_d2 = np.empty(k)
-        best_j = np.empty(k, np.int64)
-        ref = np.empty((n, 2))
-        nl = neighbours.build(pos, b, p, neighbours.SKIN, ref)
+        best_d2, best_j, ref, nl = start_row(pos, b, p)
         for s in range(steps + 1):
             t = step0 + s
             if lists:

@@ -363,7 +363,7 @@ def metrics_kernel(pos, ctrl, swarm, moving, trips, p, metrics):
 WIDE_MIN = 2000
 
 
-def _wide(state: WorldState, p: KernelParams) -> bool:
+def wide_rows(state: WorldState, p: KernelParams) -> bool:
     """Few rows of many robots: parallelise over robots instead of rows."""
     return state.n_robots >= max(WIDE_MIN, p.grid_min) and state.batch < numba.get_num_threads()
 
@@ -377,7 +377,7 @@ def _launch(kernel, wide: bool, batch: int, *args) -> None:
 def sense(state: WorldState, p: KernelParams) -> Readings:
     """This step's noisy readings of every robot (the snapshot all robots decide from)."""
     r = Readings.empty(state.batch, state.n_robots, p.k)
-    wide = _wide(state, p)
+    wide = wide_rows(state, p)
     _launch(sense_kernel_wide if wide else sense_kernel, wide, state.batch,
             state.reps, np.int64(state.seed), np.int64(state.step), state.pos, state.heading,
             state.swarm, state.moving, p, r.nbr, r.dist, r.aoa, r.same, r.moving, r.valid)
@@ -395,7 +395,7 @@ def advance(state: WorldState, readings: Readings, p: KernelParams, controller_i
     elif actions.shape != (state.batch, state.n_robots):
         raise ValueError(f"actions must have shape {(state.batch, state.n_robots)}, got {actions.shape}")
     metrics = np.zeros((state.batch, N_METRICS))
-    wide = _wide(state, p)
+    wide = wide_rows(state, p)
     _launch(advance_kernel_wide if wide else advance_kernel, wide, state.batch,
             np.int64(controller_id), nxt.reps, np.int64(state.seed), np.int64(state.step),
             nxt.pos, nxt.heading, nxt.vel, nxt.ctrl, nxt.timer, nxt.moving, nxt.still, nxt.swarm, nxt.target,
