@@ -30,7 +30,8 @@ import numba
 import numpy as np
 from numba import prange
 
-from swarmwall.rl.lanes import LANES, head_scores, softmax_pool
+from swarmwall.rl.lanes import LANES, softmax_pool
+from swarmwall.rl.simd import scores_lanes
 
 # The grid over (u, v): u in [0, 1.25) (a noisy distance can exceed the range a little), v in
 # [-1, 1]; cells of 1/16 x 1/16. Finer cells mean fewer crossing units but a larger table, read
@@ -90,7 +91,7 @@ def build_table(f: dict[str, np.ndarray], cells_u: int = CELLS_U, cells_v: int =
     return {"w": w, "table": table, "cross_ptr": cross_ptr, "cross_idx": cross_idx, "grid": grid}
 
 
-@numba.njit(cache=True, inline="always", fastmath={"reassoc", "contract"})
+@numba.njit(cache=True, inline="always")
 def _project_token(x0, x1, x2, w_e, b_e, w, table, cross_ptr, cross_idx, grid, out):
     """out (W,) = ReLU(embedding of the token (x0, x1, x2)) @ w, from the table."""
     cu, cv = table.shape[1], table.shape[2]
@@ -110,7 +111,7 @@ def _project_token(x0, x1, x2, w_e, b_e, w, table, cross_ptr, cross_idx, grid, o
             _add_unit(out, u, x0, x1, x2, w_e, b_e, w)
 
 
-@numba.njit(cache=True, inline="always", fastmath={"reassoc", "contract"})
+@numba.njit(cache=True, inline="always")
 def _add_unit(out, u, x0, x1, x2, w_e, b_e, w):
     """out += ReLU(z_u) w[u], z_u computed as ``fused._embed_present`` computes it."""
     z = x0 * w_e[0, u] + x1 * w_e[1, u] + x2 * w_e[2, u] + b_e[u]
@@ -119,7 +120,7 @@ def _add_unit(out, u, x0, x1, x2, w_e, b_e, w):
             out[c] += z * w[u, c]
 
 
-@numba.njit(parallel=True, cache=True, fastmath={"reassoc", "contract"})
+@numba.njit(parallel=True, cache=True)
 def project(tok, w_e, b_e, w, table, cross_ptr, cross_idx, grid, out):
     """out (V, W) = ReLU(embedding of tok (V, 3)) @ w, row by row from the table (what ``attend``
     computes per token; for tests and diagnostics)."""
@@ -131,7 +132,7 @@ def project(tok, w_e, b_e, w, table, cross_ptr, cross_idx, grid, out):
 def robot_buffers(width, hid, heads, n_act):
     """One thread's scratch for ``robot_q`` (tokens of <= LANES neighbours, table rows of ``width``)."""
     return (np.empty(width, np.float32),
-            np.zeros((LANES + 1, hid), np.float32),  # queries; + 1: the padding query of an odd count
+            np.zeros((LANES, hid), np.float32),  # queries (rows past the robot's count: stale, never read)
             np.zeros((hid, LANES), np.float32),  # keys, transposed: feature x token
             np.empty((LANES, heads * n_act), np.float32),  # value terms
             np.empty((LANES + 1, LANES), np.float32),  # scores
@@ -139,12 +140,13 @@ def robot_buffers(width, hid, heads, n_act):
             np.empty(LANES, np.float32), np.empty(LANES, np.float32), np.empty(n_act, np.float32))
 
 
-@numba.njit(cache=True, inline="always", fastmath={"reassoc", "contract"})
+@numba.njit(cache=True, inline="always")
 def robot_q(x, m, r, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head, heads, q_out, buf):
     """q_out[r] (A,): the Q-values of robot r's tokens x[r] (K, 3) with mask m[r] (K,), K <= LANES,
     from the table (``build_table``; b_q (H,) the scaled query bias, c (A,) the bias paid when anyone
-    is sensed, b_head (A,) the head's bias): its present tokens' rows, then per head the scores,
-    softmax and pool of ``rl.lanes``, and the pooled value terms. ``buf``: ``robot_buffers``."""
+    is sensed, b_head (A,) the head's bias): its present tokens' rows, then per head the scores
+    (``rl.simd``), softmax and pool (``rl.lanes``), and the pooled value terms. ``buf``:
+    ``robot_buffers``."""
     row, q, kt, va, e, k_bits, lane, beta, acc = buf
     scale = k_bits.view(np.float32)
     k = m.shape[1]
@@ -176,7 +178,7 @@ def robot_q(x, m, r, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_h
     for t in range(n_act):
         acc[t] = c[t]
     for n in range(heads):
-        head_scores(q, kt, cnt, n * d, (n + 1) * d, e)
+        scores_lanes(q, kt, e, n * d, (n + 1) * d)  # rows >= cnt: stale queries, never read
         softmax_pool(e, cnt, lane, inv, beta, k_bits, scale)
         for j in range(cnt):
             for t in range(n_act):
@@ -185,7 +187,7 @@ def robot_q(x, m, r, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_h
         q_out[r, t] += acc[t]
 
 
-@numba.njit(parallel=True, cache=True, fastmath={"reassoc", "contract"})
+@numba.njit(parallel=True, cache=True)
 def attend(x, m, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head, heads, q_out, n_chunks):
     """Q-values q_out (M, A) of the tokens x (M, K, 3) with mask m (M, K), K <= LANES: ``robot_q``
     of every robot, in ``n_chunks`` chunks of robots over the threads."""

@@ -1,0 +1,75 @@
+"""The explicit vector scores of the table policy (rl/simd.py) against float64 products, and the
+table kernel's arithmetic against the context it is inlined into by the RL rollout kernel."""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import pytest
+from numba.core.errors import TypingError
+
+from swarmwall.rl.lanes import LANES
+from swarmwall.rl.simd import scores_lanes
+
+
+@numba.njit
+def _scores(q, kt, e, f0, f1):
+    scores_lanes(q, kt, e, f0, f1)
+
+
+@pytest.mark.parametrize(("f0", "f1"), [(0, 32), (32, 64), (96, 128), (5, 6), (7, 7), (0, 128)])
+def test_scores_equal_the_float64_product(f0, f1):
+    rng = np.random.default_rng(f0 * 1000 + f1)
+    q = rng.standard_normal((LANES + 1, 128)).astype(np.float32)
+    kt = rng.standard_normal((128, LANES)).astype(np.float32)
+    e = np.full((LANES + 1, LANES), np.nan, np.float32)
+    _scores(q, kt, e, f0, f1)
+    ref = q[:LANES, f0:f1].astype(np.float64) @ kt[f0:f1].astype(np.float64)
+    np.testing.assert_allclose(e[:LANES], ref, rtol=0, atol=1e-5 * max(1.0, np.abs(ref).max()))
+    assert np.isnan(e[LANES]).all()  # rows past LANES are not written
+
+
+def test_scores_are_the_sum_in_order_of_features():
+    # the sum is one fma per feature in order of f: on these values any other order rounds otherwise
+    q = np.zeros((LANES, 3), np.float32)
+    q[:, :] = [1.0, 1.0, 1.0]
+    kt = np.zeros((3, LANES), np.float32)
+    kt[:, 0] = [1.0, 1e-8, -1.0]
+    e = np.empty((LANES, LANES), np.float32)
+    _scores(q, kt, e, 0, 3)
+    assert e[0, 0] == np.float32(np.float32(1.0 + 1e-8) - 1.0) == 0.0  # (1 + 1e-8) rounds to 1 first
+    kt[:, 0] = [1.0, -1.0, 1e-8]
+    _scores(q, kt, e, 0, 3)
+    assert e[0, 0] == np.float32(1e-8)  # 1 - 1 is exact, then + 1e-8
+
+
+def test_scores_reject_arrays_they_cannot_read_as_rows():
+    q = np.zeros((LANES, 16), np.float32)
+    e = np.zeros((LANES, LANES), np.float32)
+    with pytest.raises(TypingError):
+        _scores(q, np.zeros((LANES, 16), np.float32).T, e, 0, 16)  # F-ordered keys
+    with pytest.raises(TypingError):
+        _scores(q.astype(np.float64), np.zeros((16, LANES), np.float32), e, 0, 16)
+
+
+def test_table_kernel_computes_as_in_the_rollout_kernel():
+    """``rl.table_rollout`` inlines ``robot_q`` into a kernel compiled without fastmath flags: the
+    batch kernel that stepping calls must give the same Q-values to the last bit, or a near-tie
+    would part the two paths."""
+    pytest.importorskip("torch")
+    from swarmwall.rl import fused_table as ft
+    from swarmwall.rl.policy import load_policy
+
+    pol = load_policy(None, "table")
+    f, t = pol._f, pol._tabulated()
+    rng = np.random.default_rng(3)
+    n, k = 3000, 7
+    tok = np.stack([rng.uniform(0.0, 1.1, (n, k)), rng.uniform(-1.0, 1.0, (n, k)),
+                    rng.integers(0, 2, (n, k))], axis=2).astype(np.float32)
+    mask = rng.random((n, k)) < 0.85
+    out = {}
+    for name, kern in (("batch", ft.attend), ("plain", numba.njit(ft.attend.py_func))):
+        out[name] = np.empty((n, f["b_head"].shape[0]), np.float32)
+        kern(tok, mask, f["w_e"], f["b_e"], t["w"], t["table"], t["cross_ptr"], t["cross_idx"], t["grid"],
+             f["b_q"], f["c"], f["b_head"], pol._heads, out[name], 16)
+    np.testing.assert_array_equal(out["batch"], out["plain"])
