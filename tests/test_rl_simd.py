@@ -1,4 +1,5 @@
-"""The explicit vector scores of the table policy (rl/simd.py) against float64 products, and the
+"""The explicit vector code of the table policy (rl/simd.py): the scores against float64 products,
+the projection and the softmax pool against the scalar numba they replace, bit for bit, and the
 table kernel's arithmetic against the context it is inlined into by the RL rollout kernel."""
 
 from __future__ import annotations
@@ -8,8 +9,8 @@ import numpy as np
 import pytest
 from numba.core.errors import TypingError
 
-from swarmwall.rl.lanes import LANES
-from swarmwall.rl.simd import scores_lanes
+from swarmwall.rl.lanes import LANES, softmax_pool
+from swarmwall.rl.simd import CHUNK, project_cell, scores_lanes, softmax_pool_lanes
 
 
 @numba.njit
@@ -73,3 +74,61 @@ def test_table_kernel_computes_as_in_the_rollout_kernel():
         kern(tok, mask, f["w_e"], f["b_e"], t["w"], t["table"], t["cross_ptr"], t["cross_idx"], t["grid"],
              f["b_q"], f["c"], f["b_head"], pol._heads, out[name], 16)
     np.testing.assert_array_equal(out["batch"], out["plain"])
+
+
+@numba.njit
+def _cell(cell, x0, x1, w, units, zs, n, out):
+    project_cell(cell, x0, x1, w, units, zs, n, out)
+
+
+@numba.njit
+def _cell_scalar(cell, x0, x1, w, units, zs, n, out):
+    """What project_cell computes, in numba without fastmath."""
+    for c in range(cell.shape[1]):
+        out[c] = x0 * cell[0, c] + x1 * cell[1, c] + cell[2, c]
+    for p in range(n):
+        for c in range(cell.shape[1]):
+            out[c] += zs[p] * w[units[p], c]
+
+
+@pytest.mark.parametrize("n", [0, 1, 5, 18])
+def test_project_cell_rounds_as_the_scalar_expressions(n):
+    rng = np.random.default_rng(n)
+    width = 3 * CHUNK
+    cell = (rng.standard_normal((3, width)) * 10.0).astype(np.float32)
+    w = rng.standard_normal((40, width)).astype(np.float32)
+    units = rng.permutation(40)[:max(n, 1)].astype(np.int32)
+    zs = rng.uniform(0.0, 3.0, max(n, 1)).astype(np.float32)
+    x0, x1 = np.float32(0.731), np.float32(-0.42)
+    a = np.full(width + 1, np.nan, np.float32)
+    b = np.empty(width, np.float32)
+    _cell(cell, x0, x1, w, units, zs, n, a)
+    _cell_scalar(cell, x0, x1, w, units, zs, n, b)
+    np.testing.assert_array_equal(a[:width], b)
+    assert np.isnan(a[width])  # nothing past the cell's width is written
+
+
+@numba.njit
+def _pool(e, cnt, lane, inv, beta):
+    softmax_pool_lanes(e, cnt, lane, inv, beta)
+
+
+@numba.njit
+def _pool_scalar(e, cnt, lane, inv, beta, k_bits):
+    softmax_pool(e, cnt, lane, inv, beta, k_bits, k_bits.view(np.float32))
+
+
+@pytest.mark.parametrize("cnt", range(1, LANES + 1))
+def test_softmax_pool_lanes_equals_the_scalar_function(cnt):
+    rng = np.random.default_rng(cnt)
+    for scale in (0.1, 10.0, 300.0):  # 300: scores far below the best clamp at -87
+        e = (rng.standard_normal((LANES + 1, LANES)) * scale).astype(np.float32)
+        e[0, 0] = np.nan if cnt == 3 and scale == 10.0 else e[0, 0]  # numba's max and min on NaN
+        lane = (np.arange(LANES) < cnt).astype(np.float32)
+        inv = np.float32(1.0) / np.float32(cnt)
+        a, b = np.empty(LANES, np.float32), np.empty(LANES, np.float32)
+        e_before = e.copy()
+        _pool(e, cnt, lane, inv, a)
+        np.testing.assert_array_equal(e, e_before)
+        _pool_scalar(e.copy(), cnt, lane, inv, b, np.empty((LANES + 1) * LANES, np.int32))
+        np.testing.assert_array_equal(a, b)

@@ -30,8 +30,8 @@ import numba
 import numpy as np
 from numba import prange
 
-from swarmwall.rl.lanes import LANES, softmax_pool
-from swarmwall.rl.simd import scores_lanes
+from swarmwall.rl.lanes import LANES
+from swarmwall.rl.simd import CHUNK, project_cell, scores_lanes, softmax_pool_lanes
 
 # The grid over (u, v): u in [0, 1.25) (a noisy distance can exceed the range a little), v in
 # [-1, 1]; cells of 1/16 x 1/16. Finer cells mean fewer crossing units but a larger table, read
@@ -47,10 +47,13 @@ _MARGIN = 1e-4
 
 
 def table_weights(f: dict[str, np.ndarray]) -> np.ndarray:
-    """w (H, 2H + heads * A) float32: the maps of h that the table tabulates, w_qk's query and key
-    columns, then head n's a_n (H, A) in columns 2H + n*A..2H + (n + 1)*A."""
+    """w (H, W) float32: the maps of h that the table tabulates, w_qk's query and key columns, then
+    head n's a_n (H, A) in columns 2H + n*A..2H + (n + 1)*A, then zero columns up to a multiple of
+    ``simd.CHUNK`` (W = 2H + heads * A rounded up)."""
     a = f["a"]  # (heads, H, A)
-    return np.ascontiguousarray(np.concatenate([f["w_qk"], a.transpose(1, 0, 2).reshape(a.shape[1], -1)], axis=1))
+    cols = [f["w_qk"], a.transpose(1, 0, 2).reshape(a.shape[1], -1)]
+    pad = -sum(c.shape[1] for c in cols) % CHUNK
+    return np.ascontiguousarray(np.concatenate([*cols, np.zeros((a.shape[1], pad), np.float32)], axis=1))
 
 
 def build_table(f: dict[str, np.ndarray], cells_u: int = CELLS_U, cells_v: int = CELLS_V) -> dict[str, np.ndarray]:
@@ -92,19 +95,24 @@ def build_table(f: dict[str, np.ndarray], cells_u: int = CELLS_U, cells_v: int =
 
 
 @numba.njit(cache=True, inline="always")
-def _project_token(x0, x1, x2, w_e, b_e, w, table, cross_ptr, cross_idx, grid, out):
-    """out (W,) = ReLU(embedding of the token (x0, x1, x2)) @ w, from the table."""
+def _project_token(x0, x1, x2, w_e, b_e, w, table, cross_ptr, cross_idx, grid, out, units, zs):
+    """out (W,) = ReLU(embedding of the token (x0, x1, x2)) @ w, from the table; units (H,) int32
+    and zs (H,) float32: scratch for the active crossing units and their z."""
     cu, cv = table.shape[1], table.shape[2]
     fu = (x0 - grid[0]) * grid[2]
     fv = (x1 - grid[1]) * grid[3]
     s = 0 if x2 == 0.0 else (1 if x2 == 1.0 else -1)
     if s >= 0 and fu >= 0.0 and fu < cu and fv >= 0.0 and fv < cv:
         iu, iv = int(fu), int(fv)
-        for c in range(out.shape[0]):
-            out[c] = x0 * table[s, iu, iv, 0, c] + x1 * table[s, iu, iv, 1, c] + table[s, iu, iv, 2, c]
         cell = (s * cu + iu) * cv + iv
-        for p in range(cross_ptr[cell], cross_ptr[cell + 1]):
-            _add_unit(out, cross_idx[p], x0, x1, x2, w_e, b_e, w)
+        n_on = 0
+        for p in range(cross_ptr[cell], cross_ptr[cell + 1]):  # the crossing units that are on
+            u = cross_idx[p]
+            z = x0 * w_e[0, u] + x1 * w_e[1, u] + x2 * w_e[2, u] + b_e[u]  # as _add_unit computes it
+            units[n_on] = u
+            zs[n_on] = z
+            n_on += 1 if z > 0.0 else 0  # no branch to mispredict: the slot is overwritten if off
+        project_cell(table[s, iu, iv], x0, x1, w, units, zs, n_on, out)
     else:  # off the grid, a bit other than 0 or 1, or NaN: every unit
         out[:] = 0.0
         for u in range(w_e.shape[1]):
@@ -125,7 +133,9 @@ def project(tok, w_e, b_e, w, table, cross_ptr, cross_idx, grid, out):
     """out (V, W) = ReLU(embedding of tok (V, 3)) @ w, row by row from the table (what ``attend``
     computes per token; for tests and diagnostics)."""
     for r in prange(tok.shape[0]):
-        _project_token(tok[r, 0], tok[r, 1], tok[r, 2], w_e, b_e, w, table, cross_ptr, cross_idx, grid, out[r])
+        units, zs = np.empty(w_e.shape[1], np.int32), np.empty(w_e.shape[1], np.float32)
+        _project_token(tok[r, 0], tok[r, 1], tok[r, 2], w_e, b_e, w, table, cross_ptr, cross_idx, grid, out[r],
+                       units, zs)
 
 
 @numba.njit(cache=True)
@@ -135,9 +145,9 @@ def robot_buffers(width, hid, heads, n_act):
             np.zeros((LANES, hid), np.float32),  # queries (rows past the robot's count: stale, never read)
             np.zeros((hid, LANES), np.float32),  # keys, transposed: feature x token
             np.empty((LANES, heads * n_act), np.float32),  # value terms
-            np.empty((LANES + 1, LANES), np.float32),  # scores
-            np.empty((LANES + 1) * LANES, np.int32),  # exp_lanes' 2^k bits
-            np.empty(LANES, np.float32), np.empty(LANES, np.float32), np.empty(n_act, np.float32))
+            np.empty((LANES, LANES), np.float32),  # scores
+            np.empty(LANES, np.float32), np.empty(LANES, np.float32), np.empty(n_act, np.float32),
+            np.empty(hid, np.int32), np.empty(hid, np.float32))  # the active crossing units of a token
 
 
 @numba.njit(cache=True, inline="always")
@@ -147,8 +157,7 @@ def robot_q(x, m, r, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_h
     is sensed, b_head (A,) the head's bias): its present tokens' rows, then per head the scores
     (``rl.simd``), softmax and pool (``rl.lanes``), and the pooled value terms. ``buf``:
     ``robot_buffers``."""
-    row, q, kt, va, e, k_bits, lane, beta, acc = buf
-    scale = k_bits.view(np.float32)
+    row, q, kt, va, e, lane, beta, acc, units, zs = buf
     k = m.shape[1]
     hid = b_q.shape[0]
     n_act = b_head.shape[0]
@@ -157,7 +166,8 @@ def robot_q(x, m, r, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_h
     for j in range(k):
         if not m[r, j]:
             continue
-        _project_token(x[r, j, 0], x[r, j, 1], x[r, j, 2], w_e, b_e, w, table, cross_ptr, cross_idx, grid, row)
+        _project_token(x[r, j, 0], x[r, j, 1], x[r, j, 2], w_e, b_e, w, table, cross_ptr, cross_idx, grid, row,
+                       units, zs)
         for u in range(hid):
             q[cnt, u] = row[u] + b_q[u]
         for u in range(hid):
@@ -179,7 +189,7 @@ def robot_q(x, m, r, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_h
         acc[t] = c[t]
     for n in range(heads):
         scores_lanes(q, kt, e, n * d, (n + 1) * d)  # rows >= cnt: stale queries, never read
-        softmax_pool(e, cnt, lane, inv, beta, k_bits, scale)
+        softmax_pool_lanes(e, cnt, lane, inv, beta)
         for j in range(cnt):
             for t in range(n_act):
                 acc[t] += beta[j] * va[j, n * n_act + t]

@@ -12,12 +12,13 @@ CPU's vector width.
 
 from __future__ import annotations
 
+import numpy as np
 from llvmlite import ir
 from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from swarmwall.rl.lanes import LANES
+from swarmwall.rl.lanes import _EXP_POLY, _LN2_HI, _LN2_LO, _LOG2E, LANES
 
 _F32 = ir.FloatType()
 _VEC = ir.VectorType(_F32, LANES)
@@ -43,8 +44,6 @@ def scores_lanes(typingctx, q, kt, e, f0, f1):
         hi = context.cast(builder, args[4], signature.args[4], types.int64)
         row = builder.extract_value(qa.shape, 1)
         fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_VEC, [_VEC] * 3), f"llvm.fma.v{LANES}f32")
-        splat = ir.Constant(ir.VectorType(ir.IntType(32), LANES), [0] * LANES)
-        undef = ir.Constant(_VEC, ir.Undefined)
         acc = [cgutils.alloca_once_value(builder, ir.Constant(_VEC, [0.0] * LANES)) for _ in range(LANES)]
         with cgutils.for_range(builder, builder.sub(hi, lo), intp=_I64) as loop:
             f = builder.add(loop.index, lo)
@@ -52,12 +51,126 @@ def scores_lanes(typingctx, q, kt, e, f0, f1):
                                                 _VEC.as_pointer()), align=4)
             for i in range(LANES):
                 qi = builder.load(builder.gep(qa.data, [builder.add(builder.mul(ir.Constant(_I64, i), row), f)]))
-                qv = builder.shuffle_vector(builder.insert_element(undef, qi, ir.Constant(ir.IntType(32), 0)),
-                                            undef, splat)
-                builder.store(builder.call(fma, [qv, keys, builder.load(acc[i])]), acc[i])
+                builder.store(builder.call(fma, [_splat(builder, qi, LANES), keys, builder.load(acc[i])]), acc[i])
         for i in range(LANES):
             dst = builder.bitcast(builder.gep(ea.data, [ir.Constant(_I64, LANES * i)]), _VEC.as_pointer())
             builder.store(builder.load(acc[i]), dst, align=4)
         return context.get_dummy_value()
 
     return sig, codegen
+
+
+CHUNK = 16  # floats per vector of ``project_cell``: one AVX-512 register, two AVX2 ones
+_ROW = ir.VectorType(_F32, CHUNK)
+
+
+@intrinsic
+def project_cell(typingctx, cell, x0, x1, w, units, zs, n_units, out):
+    """out[c] = (x0 * cell[0, c] + x1 * cell[1, c]) + cell[2, c], then out[c] += zs[p] * w[units[p], c]
+    for p < n_units in order: a token's row of the table (``fused_table``: its cell's affine part,
+    then its active crossing units), rounded as numba rounds those expressions without fastmath (no
+    fma). cell (3, W), w (H, W), out (>= W,) float32 with W a multiple of CHUNK (not checked at run
+    time: ``fused_table.build_table`` pads it); units (>= n_units,) int32, zs float32; all
+    C-contiguous."""
+    arrays = ((cell, 2, types.float32), (w, 2, types.float32), (units, 1, types.int32), (zs, 1, types.float32),
+              (out, 1, types.float32))
+    if not all(isinstance(a, types.Array) and a.ndim == nd and a.dtype == dt and a.layout == "C"
+               for a, nd, dt in arrays):
+        return None
+    sig = types.void(cell, x0, x1, w, units, zs, n_units, out)
+
+    def codegen(context, builder, signature, args):
+        ca, wa, ua, za, oa = (context.make_array(signature.args[i])(context, builder, args[i]) for i in (0, 3, 4, 5, 7))
+        x0v, x1v = (_splat(builder, context.cast(builder, args[i], signature.args[i], types.float32), CHUNK)
+                    for i in (1, 2))
+        n = context.cast(builder, args[6], signature.args[6], types.int64)
+        width = builder.extract_value(ca.shape, 1)
+        acc = cgutils.alloca_once(builder, _ROW)
+        with cgutils.for_range(builder, builder.udiv(width, ir.Constant(_I64, CHUNK)), intp=_I64) as chunk:
+            c = builder.mul(chunk.index, ir.Constant(_I64, CHUNK))
+            t0, t1, t2 = (_load_row(builder, ca.data, builder.add(builder.mul(ir.Constant(_I64, r), width), c))
+                          for r in range(3))
+            builder.store(builder.fadd(builder.fadd(builder.fmul(x0v, t0), builder.fmul(x1v, t1)), t2), acc)
+            with cgutils.for_range(builder, n, intp=_I64) as unit:
+                u = builder.sext(builder.load(builder.gep(ua.data, [unit.index])), _I64)
+                z = _splat(builder, builder.load(builder.gep(za.data, [unit.index])), CHUNK)
+                wrow = _load_row(builder, wa.data, builder.add(builder.mul(u, width), c))
+                builder.store(builder.fadd(builder.load(acc), builder.fmul(z, wrow)), acc)
+            builder.store(builder.load(acc), builder.bitcast(builder.gep(oa.data, [c]), _ROW.as_pointer()), align=4)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+def _splat(builder, x, n):
+    """<n x x.type> with every lane x."""
+    undef = ir.Constant(ir.VectorType(x.type, n), ir.Undefined)
+    one = builder.insert_element(undef, x, ir.Constant(ir.IntType(32), 0))
+    return builder.shuffle_vector(one, undef, ir.Constant(ir.VectorType(ir.IntType(32), n), [0] * n))
+
+
+def _load_row(builder, base, offset):
+    return builder.load(builder.bitcast(builder.gep(base, [offset]), _ROW.as_pointer()), align=4)
+
+
+
+@intrinsic
+def softmax_pool_lanes(typingctx, e, cnt, lane, inv, beta):
+    """``lanes.softmax_pool`` with each score row as one vector, rounding as that function does
+    when compiled without fastmath (same operations in the same order, ``lanes.exp_lanes``'
+    polynomial included, numba's max and min on NaN): beta[j] = inv * sum over i < cnt of
+    softmax(e[i, :cnt])[j], 0 in the lanes >= cnt (lane[j] = 1 for j < cnt, else 0). e (>= cnt,
+    LANES) is left as it was; e, lane (LANES,), beta (LANES,): C-contiguous float32."""
+    if not (_c_float32_matrix(e) and all(isinstance(a, types.Array) and a.ndim == 1 and a.layout == "C"
+                                         and a.dtype == types.float32 for a in (lane, beta))):
+        return None
+    sig = types.void(e, cnt, lane, inv, beta)
+
+    def codegen(context, builder, signature, args):
+        ea, la, ba = (context.make_array(signature.args[i])(context, builder, args[i]) for i in (0, 2, 4))
+        n = context.cast(builder, args[1], signature.args[1], types.int64)
+        inv = context.cast(builder, args[3], signature.args[3], types.float32)
+        lanes = builder.load(builder.bitcast(la.data, _VEC.as_pointer()), align=4)
+        pooled = cgutils.alloca_once_value(builder, ir.Constant(_VEC, [0.0] * LANES))
+        best = cgutils.alloca_once(builder, _F32)
+        with cgutils.for_range(builder, n, intp=_I64) as row:
+            ptr = builder.bitcast(builder.gep(ea.data, [builder.mul(row.index, ir.Constant(_I64, LANES))]),
+                                  _VEC.as_pointer())
+            s = builder.load(ptr, align=4)
+            builder.store(ir.Constant(_F32, -3.0e38), best)
+            with cgutils.for_range(builder, n, intp=_I64) as col:  # max(best, s[j]) as numba: s[j] if s[j] > best
+                v = builder.extract_element(s, col.index)
+                b = builder.load(best)
+                builder.store(builder.select(builder.fcmp_ordered(">", v, b), v, b), best)
+            x = _exp_lanes(builder, builder.fsub(s, _splat(builder, builder.load(best), LANES)))
+            x = builder.fmul(x, lanes)
+            tot = ir.Constant(_F32, 0.0)
+            for j in range(LANES):  # in order of the lanes, as the scalar loop adds them
+                tot = builder.fadd(tot, builder.extract_element(x, ir.Constant(ir.IntType(32), j)))
+            w = builder.fdiv(inv, tot)
+            builder.store(builder.fadd(builder.load(pooled), builder.fmul(x, _splat(builder, w, LANES))), pooled)
+        builder.store(builder.load(pooled), builder.bitcast(ba.data, _VEC.as_pointer()), align=4)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+def _vconst(x: float):
+    return ir.Constant(_VEC, [float(np.float32(x))] * LANES)
+
+
+def _exp_lanes(builder, x):
+    """``lanes.exp_lanes`` of the vector x, operation for operation."""
+    t = builder.select(builder.fcmp_ordered(">", _vconst(-87.0), x), _vconst(-87.0), x)  # max(x, -87)
+    v = builder.select(builder.fcmp_ordered("<", _vconst(0.0), t), _vconst(0.0), t)  # min(t, 0)
+    floor = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_VEC, [_VEC]), f"llvm.floor.v{LANES}f32")
+    kf = builder.call(floor, [builder.fadd(builder.fmul(v, _vconst(_LOG2E)), _vconst(0.5))])
+    f = builder.fsub(builder.fsub(v, builder.fmul(kf, _vconst(_LN2_HI))), builder.fmul(kf, _vconst(_LN2_LO)))
+    y = _vconst(_EXP_POLY[0])
+    for c in _EXP_POLY[1:]:
+        y = builder.fadd(builder.fmul(y, f), _vconst(c))
+    y = builder.fadd(builder.fadd(builder.fmul(builder.fmul(y, f), f), f), _vconst(1.0))
+    i32v = ir.VectorType(ir.IntType(32), LANES)
+    k = builder.shl(builder.add(builder.fptosi(kf, i32v), ir.Constant(i32v, [127] * LANES)),
+                    ir.Constant(i32v, [23] * LANES))
+    return builder.fmul(y, builder.bitcast(k, _VEC))
