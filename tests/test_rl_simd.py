@@ -109,8 +109,8 @@ def test_project_cell_rounds_as_the_scalar_expressions(n):
 
 
 @numba.njit
-def _pool(e, cnt, lane, inv, beta):
-    softmax_pool_lanes(e, cnt, lane, inv, beta)
+def _pool(e, cnt, inv, beta):
+    softmax_pool_lanes(e, cnt, inv, beta)
 
 
 @numba.njit
@@ -124,11 +124,16 @@ def test_softmax_pool_lanes_equals_the_scalar_function(cnt):
     for scale in (0.1, 10.0, 300.0):  # 300: scores far below the best clamp at -87
         e = (rng.standard_normal((LANES + 1, LANES)) * scale).astype(np.float32)
         e[0, 0] = np.nan if cnt == 3 and scale == 10.0 else e[0, 0]  # numba's max and min on NaN
+        e[1, 0] = e[1, cnt - 1] = 0.0 if scale == 0.1 else e[1, 0]  # a zero best, or a tie
         lane = (np.arange(LANES) < cnt).astype(np.float32)
         inv = np.float32(1.0) / np.float32(cnt)
         a, b = np.empty(LANES, np.float32), np.empty(LANES, np.float32)
         e_before = e.copy()
-        _pool(e, cnt, lane, inv, a)
+        _pool(e, cnt, inv, a)
         np.testing.assert_array_equal(e, e_before)
         _pool_scalar(e.copy(), cnt, lane, inv, b, np.empty((LANES + 1) * LANES, np.int32))
         np.testing.assert_array_equal(a, b)
+        if cnt < LANES:  # the lanes >= cnt are selected away, whatever they hold
+            e[:, cnt:] = np.nan
+            _pool(e, cnt, inv, a)
+            np.testing.assert_array_equal(a, b)

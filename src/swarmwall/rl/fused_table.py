@@ -146,7 +146,7 @@ def robot_buffers(width, hid, heads, n_act):
             np.zeros((hid, LANES), np.float32),  # keys, transposed: feature x token
             np.empty((LANES, heads * n_act), np.float32),  # value terms
             np.empty((LANES, LANES), np.float32),  # scores
-            np.empty(LANES, np.float32), np.empty(LANES, np.float32), np.empty(n_act, np.float32),
+            np.empty(LANES, np.float32), np.empty(n_act, np.float32),
             np.empty(hid, np.int32), np.empty(hid, np.float32))  # the active crossing units of a token
 
 
@@ -157,7 +157,7 @@ def robot_q(x, m, r, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_h
     is sensed, b_head (A,) the head's bias): its present tokens' rows, then per head the scores
     (``rl.simd``), softmax and pool (``rl.lanes``), and the pooled value terms. ``buf``:
     ``robot_buffers``."""
-    row, q, kt, va, e, lane, beta, acc, units, zs = buf
+    row, q, kt, va, e, beta, acc, units, zs = buf
     k = m.shape[1]
     hid = b_q.shape[0]
     n_act = b_head.shape[0]
@@ -179,17 +179,12 @@ def robot_q(x, m, r, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_h
         q_out[r, t] = b_head[t]
     if cnt == 0:
         return
-    for u in range(hid):  # a previous robot's keys in the absent lanes could be NaN
-        for j in range(cnt, LANES):
-            kt[u, j] = 0.0
-    for j in range(LANES):
-        lane[j] = np.float32(1.0) if j < cnt else np.float32(0.0)
     inv = np.float32(1.0) / np.float32(cnt)
     for t in range(n_act):
         acc[t] = c[t]
     for n in range(heads):
         scores_lanes(q, kt, e, n * d, (n + 1) * d)  # rows >= cnt: stale queries, never read
-        softmax_pool_lanes(e, cnt, lane, inv, beta)
+        softmax_pool_lanes(e, cnt, inv, beta)  # lanes >= cnt: stale keys, selected away
         for j in range(cnt):
             for t in range(n_act):
                 acc[t] += beta[j] * va[j, n * n_act + t]

@@ -61,6 +61,7 @@ def scores_lanes(typingctx, q, kt, e, f0, f1):
 
 
 CHUNK = 16  # floats per vector of ``project_cell``: one AVX-512 register, two AVX2 ones
+_GROUP = 4  # vectors that ``project_cell`` adds each crossing unit to at once
 _ROW = ir.VectorType(_F32, CHUNK)
 
 
@@ -85,18 +86,32 @@ def project_cell(typingctx, cell, x0, x1, w, units, zs, n_units, out):
                     for i in (1, 2))
         n = context.cast(builder, args[6], signature.args[6], types.int64)
         width = builder.extract_value(ca.shape, 1)
-        acc = cgutils.alloca_once(builder, _ROW)
-        with cgutils.for_range(builder, builder.udiv(width, ir.Constant(_I64, CHUNK)), intp=_I64) as chunk:
-            c = builder.mul(chunk.index, ir.Constant(_I64, CHUNK))
-            t0, t1, t2 = (_load_row(builder, ca.data, builder.add(builder.mul(ir.Constant(_I64, r), width), c))
-                          for r in range(3))
-            builder.store(builder.fadd(builder.fadd(builder.fmul(x0v, t0), builder.fmul(x1v, t1)), t2), acc)
+        acc = [cgutils.alloca_once(builder, _ROW) for _ in range(_GROUP)]
+
+        def columns(c, k):  # the k vectors from column c: each unit's index and z read once for all k
+            cols = [builder.add(c, ir.Constant(_I64, v * CHUNK)) for v in range(k)]
+            for v, cv in enumerate(cols):
+                t0, t1, t2 = (_load_row(builder, ca.data, builder.add(builder.mul(ir.Constant(_I64, r), width), cv))
+                              for r in range(3))
+                builder.store(builder.fadd(builder.fadd(builder.fmul(x0v, t0), builder.fmul(x1v, t1)), t2), acc[v])
             with cgutils.for_range(builder, n, intp=_I64) as unit:
-                u = builder.sext(builder.load(builder.gep(ua.data, [unit.index])), _I64)
+                base = builder.mul(builder.sext(builder.load(builder.gep(ua.data, [unit.index])), _I64), width)
                 z = _splat(builder, builder.load(builder.gep(za.data, [unit.index])), CHUNK)
-                wrow = _load_row(builder, wa.data, builder.add(builder.mul(u, width), c))
-                builder.store(builder.fadd(builder.load(acc), builder.fmul(z, wrow)), acc)
-            builder.store(builder.load(acc), builder.bitcast(builder.gep(oa.data, [c]), _ROW.as_pointer()), align=4)
+                for v, cv in enumerate(cols):
+                    wrow = _load_row(builder, wa.data, builder.add(base, cv))
+                    builder.store(builder.fadd(builder.load(acc[v]), builder.fmul(z, wrow)), acc[v])
+            for v, cv in enumerate(cols):
+                builder.store(builder.load(acc[v]), builder.bitcast(builder.gep(oa.data, [cv]), _ROW.as_pointer()),
+                              align=4)
+
+        span = ir.Constant(_I64, _GROUP * CHUNK)
+        groups = builder.udiv(width, span)
+        with cgutils.for_range(builder, groups, intp=_I64) as g:
+            columns(builder.mul(g.index, span), _GROUP)
+        done = builder.mul(groups, span)
+        with cgutils.for_range(builder, builder.udiv(builder.sub(width, done), ir.Constant(_I64, CHUNK)),
+                               intp=_I64) as rest:
+            columns(builder.add(done, builder.mul(rest.index, ir.Constant(_I64, CHUNK))), 1)
         return context.get_dummy_value()
 
     return sig, codegen
@@ -115,35 +130,36 @@ def _load_row(builder, base, offset):
 
 
 @intrinsic
-def softmax_pool_lanes(typingctx, e, cnt, lane, inv, beta):
-    """``lanes.softmax_pool`` with each score row as one vector, rounding as that function does
-    when compiled without fastmath (same operations in the same order, ``lanes.exp_lanes``'
-    polynomial included, numba's max and min on NaN): beta[j] = inv * sum over i < cnt of
-    softmax(e[i, :cnt])[j], 0 in the lanes >= cnt (lane[j] = 1 for j < cnt, else 0). e (>= cnt,
-    LANES) is left as it was; e, lane (LANES,), beta (LANES,): C-contiguous float32."""
-    if not (_c_float32_matrix(e) and all(isinstance(a, types.Array) and a.ndim == 1 and a.layout == "C"
-                                         and a.dtype == types.float32 for a in (lane, beta))):
+def softmax_pool_lanes(typingctx, e, cnt, inv, beta):
+    """``lanes.softmax_pool`` with each score row as one vector: beta[j] = inv * sum over i < cnt of
+    softmax(e[i, :cnt])[j], 0 in the lanes >= cnt. It rounds as that function does when compiled
+    without fastmath (``lanes.exp_lanes``' polynomial operation for operation, the lanes summed in
+    order), and where the lanes >= cnt hold finite scores its result is the same to the last bit
+    (the row's best is taken over the lanes < cnt with NaN skipped, as numba's max skips it; its
+    order can only change the sign of a zero best, which no later step sees). Unlike it, the lanes
+    >= cnt are selected away, not multiplied by 0, so they may hold anything (NaN included). e (>=
+    cnt, LANES) is left as it was; e and beta (LANES,): C-contiguous float32."""
+    if not (_c_float32_matrix(e) and isinstance(beta, types.Array) and beta.ndim == 1 and beta.layout == "C"
+            and beta.dtype == types.float32):
         return None
-    sig = types.void(e, cnt, lane, inv, beta)
+    sig = types.void(e, cnt, inv, beta)
 
     def codegen(context, builder, signature, args):
-        ea, la, ba = (context.make_array(signature.args[i])(context, builder, args[i]) for i in (0, 2, 4))
+        ea, ba = (context.make_array(signature.args[i])(context, builder, args[i]) for i in (0, 3))
         n = context.cast(builder, args[1], signature.args[1], types.int64)
-        inv = context.cast(builder, args[3], signature.args[3], types.float32)
-        lanes = builder.load(builder.bitcast(la.data, _VEC.as_pointer()), align=4)
-        pooled = cgutils.alloca_once_value(builder, ir.Constant(_VEC, [0.0] * LANES))
-        best = cgutils.alloca_once(builder, _F32)
+        inv = context.cast(builder, args[2], signature.args[2], types.float32)
+        i32v = ir.VectorType(ir.IntType(32), LANES)
+        present = builder.icmp_signed("<", ir.Constant(i32v, list(range(LANES))),
+                                      _splat(builder, builder.trunc(n, ir.IntType(32)), LANES))
+        low = _vconst(-3.0e38)
+        zero = _vconst(0.0)
+        pooled = cgutils.alloca_once_value(builder, zero)
         with cgutils.for_range(builder, n, intp=_I64) as row:
-            ptr = builder.bitcast(builder.gep(ea.data, [builder.mul(row.index, ir.Constant(_I64, LANES))]),
-                                  _VEC.as_pointer())
-            s = builder.load(ptr, align=4)
-            builder.store(ir.Constant(_F32, -3.0e38), best)
-            with cgutils.for_range(builder, n, intp=_I64) as col:  # max(best, s[j]) as numba: s[j] if s[j] > best
-                v = builder.extract_element(s, col.index)
-                b = builder.load(best)
-                builder.store(builder.select(builder.fcmp_ordered(">", v, b), v, b), best)
-            x = _exp_lanes(builder, builder.fsub(s, _splat(builder, builder.load(best), LANES)))
-            x = builder.fmul(x, lanes)
+            s = builder.load(builder.bitcast(builder.gep(ea.data, [builder.mul(row.index, ir.Constant(_I64, LANES))]),
+                                             _VEC.as_pointer()), align=4)
+            cand = builder.select(builder.and_(present, builder.fcmp_ordered("==", s, s)), s, low)
+            best = _max_lanes(builder, cand)
+            x = builder.select(present, _exp_lanes(builder, builder.fsub(s, _splat(builder, best, LANES))), zero)
             tot = ir.Constant(_F32, 0.0)
             for j in range(LANES):  # in order of the lanes, as the scalar loop adds them
                 tot = builder.fadd(tot, builder.extract_element(x, ir.Constant(ir.IntType(32), j)))
@@ -153,6 +169,17 @@ def softmax_pool_lanes(typingctx, e, cnt, lane, inv, beta):
         return context.get_dummy_value()
 
     return sig, codegen
+
+
+def _max_lanes(builder, x):
+    """The largest lane of x (no NaN lanes), by halving."""
+    width = LANES
+    while width > 1:
+        width //= 2
+        hi = builder.shuffle_vector(x, x, ir.Constant(ir.VectorType(ir.IntType(32), LANES),
+                                                      [width + j if j < width else j for j in range(LANES)]))
+        x = builder.select(builder.fcmp_ordered(">", hi, x), hi, x)
+    return builder.extract_element(x, ir.Constant(ir.IntType(32), 0))
 
 
 def _vconst(x: float):
