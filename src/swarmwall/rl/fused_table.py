@@ -18,7 +18,9 @@ The same holds for every other linear map of h, so the table also carries each t
 Q-values, h @ a_n for every head n (the value, output and head projections folded into (H, A)), and
 a robot's Q-values are b_head + c + sum over heads and tokens of beta * (h @ a_n): 2H + heads x A
 columns per token, and no hidden vector h is ever formed (``attend``: one kernel per batch, each
-robot's tokens projected into buffers that stay in L1).
+robot's tokens projected into buffers that stay in L1). The row of a token, the scores and the
+softmax pool are explicit vector code (``rl.simd``); the kernels here have no fastmath flags, so
+the batch kernel and the RL rollout kernel, which inlines ``robot_q``, round alike.
 
 The table is built from the folded arrays (``fused.fold_arrays``) in well under a second, so it
 serves inference (a policy loaded once), not training's acting step, which refolds every update.
