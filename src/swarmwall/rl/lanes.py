@@ -13,11 +13,11 @@ import numpy as np
 _FAST = {"reassoc", "contract"}
 
 LANES = 8
-_LOG2E = np.float32(1.4426950408889634)
-_LN2_HI = np.float32(0.693359375)
-_LN2_LO = np.float32(-2.12194440e-4)
+LOG2E = np.float32(1.4426950408889634)
+LN2_HI = np.float32(0.693359375)
+LN2_LO = np.float32(-2.12194440e-4)
 # the degree-6 polynomial of the Cephes expf, highest coefficient first (``rl.simd`` reads it too)
-_EXP_POLY = tuple(np.float32(c) for c in (1.9875691500e-4, 1.3981999507e-3, 8.3334519073e-3, 4.1665795894e-2,
+EXP_POLY = tuple(np.float32(c) for c in (1.9875691500e-4, 1.3981999507e-3, 8.3334519073e-3, 4.1665795894e-2,
                                           1.6666665459e-1, 5.0000001201e-1))
 
 
@@ -30,14 +30,14 @@ def exp_lanes(x, k_bits, scale):
     scores of any size, which the caller multiplies by 0 (an overflowed 2^k would make that NaN)."""
     for j in range(x.shape[0]):
         v = min(max(x[j], np.float32(-87.0)), np.float32(0.0))
-        kf = np.floor(v * _LOG2E + np.float32(0.5))
-        f = v - kf * _LN2_HI - kf * _LN2_LO
-        y = _EXP_POLY[0]
-        y = y * f + _EXP_POLY[1]
-        y = y * f + _EXP_POLY[2]
-        y = y * f + _EXP_POLY[3]
-        y = y * f + _EXP_POLY[4]
-        y = y * f + _EXP_POLY[5]
+        kf = np.floor(v * LOG2E + np.float32(0.5))
+        f = v - kf * LN2_HI - kf * LN2_LO
+        y = EXP_POLY[0]
+        y = y * f + EXP_POLY[1]
+        y = y * f + EXP_POLY[2]
+        y = y * f + EXP_POLY[3]
+        y = y * f + EXP_POLY[4]
+        y = y * f + EXP_POLY[5]
         x[j] = y * f * f + f + np.float32(1.0)
         k_bits[j] = (np.int32(kf) + np.int32(127)) << 23
     for j in range(x.shape[0]):

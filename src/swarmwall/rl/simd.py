@@ -1,13 +1,18 @@
-"""Explicit vector arithmetic for the table policy's attention, written as LLVM IR (numba
-intrinsics) where LLVM's auto-vectoriser does badly: for ``lanes.head_scores`` it vectorises the
-sum over features and loads the keys with gathers (their stride is LANES floats), which left the
-scores at about one multiply-add a cycle, 40% of a decision (docs/benchmarks.md).
+"""Explicit vector code for the table policy's per-robot arithmetic (``fused_table.robot_q``),
+written as LLVM IR through numba intrinsics where LLVM's auto-vectoriser does badly. For the
+attention scores (``lanes.head_scores``) it vectorised the sum over the features and loaded the
+transposed keys (a stride of LANES floats) with gathers: about one multiply-add a cycle, 40% of a
+decision (docs/benchmarks.md).
 
-Here a score row is one vector of LANES = 8 keys: each feature's query element is broadcast and
-multiplied into the feature's row of transposed keys with a fused multiply-add, eight queries at a
-time (eight independent chains, so the adds do not wait on each other). The order of the sum is
-fixed (feature by feature, one correctly rounded fma each), so the result does not depend on the
-CPU's vector width.
+- ``scores_lanes``: a score row is one vector of LANES = 8 keys; each feature's query element is
+  broadcast and multiplied into the feature's 8 keys with one fused multiply-add, eight queries at
+  a time (eight independent chains). The order of the sum is fixed (feature by feature, one
+  correctly rounded fma each), whatever the CPU's vector width.
+- ``project_cell``: a token's row of the table in vectors of CHUNK floats.
+- ``softmax_pool_lanes``: ``lanes.softmax_pool`` a score row per vector.
+
+The last two round exactly as the scalar numba they replaced (no fastmath: no fma, no
+reassociation), which tests/test_rl_simd.py checks bit for bit.
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from swarmwall.rl.lanes import _EXP_POLY, _LN2_HI, _LN2_LO, _LOG2E, LANES
+from swarmwall.rl.lanes import EXP_POLY, LANES, LN2_HI, LN2_LO, LOG2E
 
 _F32 = ir.FloatType()
 _VEC = ir.VectorType(_F32, LANES)
@@ -191,10 +196,10 @@ def _exp_lanes(builder, x):
     t = builder.select(builder.fcmp_ordered(">", _vconst(-87.0), x), _vconst(-87.0), x)  # max(x, -87)
     v = builder.select(builder.fcmp_ordered("<", _vconst(0.0), t), _vconst(0.0), t)  # min(t, 0)
     floor = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_VEC, [_VEC]), f"llvm.floor.v{LANES}f32")
-    kf = builder.call(floor, [builder.fadd(builder.fmul(v, _vconst(_LOG2E)), _vconst(0.5))])
-    f = builder.fsub(builder.fsub(v, builder.fmul(kf, _vconst(_LN2_HI))), builder.fmul(kf, _vconst(_LN2_LO)))
-    y = _vconst(_EXP_POLY[0])
-    for c in _EXP_POLY[1:]:
+    kf = builder.call(floor, [builder.fadd(builder.fmul(v, _vconst(LOG2E)), _vconst(0.5))])
+    f = builder.fsub(builder.fsub(v, builder.fmul(kf, _vconst(LN2_HI))), builder.fmul(kf, _vconst(LN2_LO)))
+    y = _vconst(EXP_POLY[0])
+    for c in EXP_POLY[1:]:
         y = builder.fadd(builder.fmul(y, f), _vconst(c))
     y = builder.fadd(builder.fadd(builder.fmul(builder.fmul(y, f), f), f), _vconst(1.0))
     i32v = ir.VectorType(ir.IntType(32), LANES)
