@@ -92,9 +92,10 @@ def _cell_scalar(cell, x0, x1, w, units, zs, n, out):
 
 
 @pytest.mark.parametrize("n", [0, 1, 5, 18])
-def test_project_cell_rounds_as_the_scalar_expressions(n):
-    rng = np.random.default_rng(n)
-    width = 3 * CHUNK
+@pytest.mark.parametrize("chunks", [1, 3, 4, 17])  # whole groups of 4 vectors, and the rest
+def test_project_cell_rounds_as_the_scalar_expressions(n, chunks):
+    rng = np.random.default_rng(n * 100 + chunks)
+    width = chunks * CHUNK
     cell = (rng.standard_normal((3, width)) * 10.0).astype(np.float32)
     w = rng.standard_normal((40, width)).astype(np.float32)
     units = rng.permutation(40)[:max(n, 1)].astype(np.int32)

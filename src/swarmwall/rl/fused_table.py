@@ -145,7 +145,7 @@ def robot_buffers(width, hid, heads, n_act):
     """One thread's scratch for ``robot_q`` (tokens of <= LANES neighbours, table rows of ``width``)."""
     return (np.empty(width, np.float32),
             np.zeros((LANES, hid), np.float32),  # queries (rows past the robot's count: stale, never read)
-            np.zeros((hid, LANES), np.float32),  # keys, transposed: feature x token
+            np.zeros((hid, LANES), np.float32),  # keys, transposed: feature x token (stale past the count)
             np.empty((LANES, heads * n_act), np.float32),  # value terms
             np.empty((LANES, LANES), np.float32),  # scores
             np.empty(LANES, np.float32), np.empty(n_act, np.float32),
@@ -156,9 +156,8 @@ def robot_buffers(width, hid, heads, n_act):
 def robot_q(x, m, r, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head, heads, q_out, buf):
     """q_out[r] (A,): the Q-values of robot r's tokens x[r] (K, 3) with mask m[r] (K,), K <= LANES,
     from the table (``build_table``; b_q (H,) the scaled query bias, c (A,) the bias paid when anyone
-    is sensed, b_head (A,) the head's bias): its present tokens' rows, then per head the scores
-    (``rl.simd``), softmax and pool (``rl.lanes``), and the pooled value terms. ``buf``:
-    ``robot_buffers``."""
+    is sensed, b_head (A,) the head's bias): its present tokens' rows, then per head the scores,
+    softmax and pool (``rl.simd``), and the pooled value terms. ``buf``: ``robot_buffers``."""
     row, q, kt, va, e, beta, acc, units, zs = buf
     k = m.shape[1]
     hid = b_q.shape[0]
