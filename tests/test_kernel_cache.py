@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 
 from swarmwall import kernel_cache
 
@@ -44,3 +45,24 @@ def test_kernels_are_cached_under_the_source_fingerprint(tmp_path):
     expected = tmp_path / "swarmwall" / f"numba-{kernel_cache.source_fingerprint()}"
     assert out.stdout.strip() == str(expected)
     assert list(expected.rglob("rng.key-*.nbi")), "rng.key was compiled, but not cached under the fingerprint"
+
+
+def test_cache_dirs_of_other_sources_unused_for_a_month_are_deleted(tmp_path, monkeypatch):
+    from numba.core import config
+
+    monkeypatch.setattr(config, "CACHE_DIR", config.CACHE_DIR)  # configure() repoints this process's numba
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    root = tmp_path / "swarmwall"
+    old, recent, other = root / "numba-0000000000000000", root / "numba-1111111111111111", root / "keep-me"
+    for d in (old, recent, other):
+        (d / "sub").mkdir(parents=True)
+    month = (kernel_cache.KEEP_DAYS + 1) * 86400
+    for d in (old, other):
+        os.utime(d, (time.time() - month, time.time() - month))
+    os.utime(recent, (time.time() - 86400, time.time() - 86400))
+    kernel_cache.configure()
+    current = kernel_cache.cache_dir()
+    assert current.is_dir() and time.time() - current.stat().st_mtime < 60
+    assert not old.exists()
+    assert recent.exists() and other.exists()  # used yesterday; not a cache directory

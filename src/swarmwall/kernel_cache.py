@@ -7,18 +7,22 @@ cache in ``__pycache__`` would go on running the old arithmetic: a trajectory wo
 history of the checkout, not on (seed, replication). :func:`configure` (run on ``import
 swarmwall``) points numba's cache at ``<cache home>/swarmwall/numba-<hash of every source file of
 the package>``, so any change to the sources starts a fresh cache (the first run after it compiles
-every kernel again, as a fresh clone does). Old directories are left in place; deleting them is
-safe. A ``NUMBA_CACHE_DIR`` set by the user is kept as it is.
+every kernel again, as a fresh clone does). Each use marks the directory (its modification time),
+and directories of other sources not used for ``KEEP_DAYS`` days are deleted; deleting any of them
+by hand is safe too. A ``NUMBA_CACHE_DIR`` set by the user is kept as it is.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 import sys
+import time
 from pathlib import Path
 
 _PACKAGE = Path(__file__).resolve().parent
+KEEP_DAYS = 30
 
 
 def source_fingerprint(root: Path = _PACKAGE) -> str:
@@ -48,8 +52,25 @@ def configure() -> None:
         return
     if not os.access(path, os.W_OK):
         return
+    _mark_and_prune(path)
     os.environ["NUMBA_CACHE_DIR"] = str(path)
     if "numba" in sys.modules:  # imported before swarmwall: numba read its configuration already
         from numba.core import config
 
         config.CACHE_DIR = str(path)
+
+
+def _mark_and_prune(path: Path) -> None:
+    """Mark ``path`` as used now; delete its siblings ``numba-*`` unused for KEEP_DAYS days."""
+    now = time.time()
+    try:
+        os.utime(path, (now, now))
+        siblings = list(path.parent.glob("numba-*"))
+    except OSError:
+        return
+    for other in siblings:
+        try:
+            if other != path and other.is_dir() and now - other.stat().st_mtime > KEEP_DAYS * 86400:
+                shutil.rmtree(other, ignore_errors=True)
+        except OSError:
+            continue
