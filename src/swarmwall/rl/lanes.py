@@ -1,8 +1,10 @@
 """The per-robot arithmetic of the fused attention kernels: a robot senses at most LANES = 8
 neighbours, so its keys fit one 8-wide vector and every loop below runs over whole lanes, with the
 lanes of absent keys multiplied by 0 rather than branched around (branches stop LLVM vectorising).
-Used by the inference kernels (``rl.fused``, ``rl.fused_table``) and the training update
-(``rl.fused_update``); every function is inlined into its caller's kernel.
+Used by the GEMM inference kernels (``rl.fused``) and the training update (``rl.fused_update``);
+every function is inlined into its caller's kernel (and compiled with the caller's fastmath
+flags). The table policy (``rl.fused_table``) has its own vector code in ``rl.simd``, which
+computes ``softmax_pool`` operation for operation.
 """
 
 from __future__ import annotations
