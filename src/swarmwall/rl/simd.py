@@ -133,7 +133,6 @@ def _load_row(builder, base, offset):
     return builder.load(builder.bitcast(builder.gep(base, [offset]), _ROW.as_pointer()), align=4)
 
 
-
 @intrinsic
 def softmax_pool_lanes(typingctx, e, cnt, inv, beta):
     """``lanes.softmax_pool`` with each score row as one vector: beta[j] = inv * sum over i < cnt of
