@@ -34,6 +34,14 @@ def test_a_user_cache_dir_is_kept_and_an_unwritable_home_is_left_alone(tmp_path,
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "file"))  # a file: no directory can be made in it
     kernel_cache.configure()
     assert "NUMBA_CACHE_DIR" not in os.environ
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("XDG_CACHE_HOME", "relative/dir")  # ignored, as the XDG specification says
+    monkeypatch.setenv("HOME", "nohome")  # and no absolute home either: numba's default
+    kernel_cache.configure()
+    assert "NUMBA_CACHE_DIR" not in os.environ and not (tmp_path / "relative").exists()
+    assert not (tmp_path / "nohome").exists()
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert kernel_cache.cache_dir().parent == tmp_path / "home" / ".cache" / "swarmwall"
 
 
 def test_kernels_are_cached_under_the_source_fingerprint(tmp_path):

@@ -35,8 +35,15 @@ def source_fingerprint(root: Path = _PACKAGE) -> str:
     return h.hexdigest()[:16]
 
 
-def cache_dir() -> Path:
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+def cache_dir() -> Path | None:
+    """``$XDG_CACHE_HOME/swarmwall/numba-<fingerprint>``, or under ``~/.cache`` where that variable
+    is unset or relative (which the XDG specification says to ignore); None without an absolute
+    home directory."""
+    base = os.environ.get("XDG_CACHE_HOME", "")
+    if not os.path.isabs(base):
+        base = os.path.join(os.path.expanduser("~"), ".cache")
+    if not os.path.isabs(base):
+        return None
     return Path(base) / "swarmwall" / f"numba-{source_fingerprint()}"
 
 
@@ -46,6 +53,8 @@ def configure() -> None:
     if os.environ.get("NUMBA_CACHE_DIR"):
         return
     path = cache_dir()
+    if path is None:
+        return
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError:
