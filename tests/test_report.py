@@ -7,6 +7,7 @@ import json
 import os
 import re
 import shutil
+import time
 
 import numpy as np
 import pyarrow as pa
@@ -240,3 +241,14 @@ def test_publish_refuses_an_incomplete_or_stale_run(out, tmp_path):
     res = CliRunner().invoke(build_app(), ["reproduce", "--out", str(tmp_path / "o"), "--no-figures",
                                            "--publish", str(tmp_path / "dest")])
     assert res.exit_code == 2 and res.output.startswith("error: --publish needs the figures")
+
+
+def test_cpu_time_resolves_a_few_milliseconds():
+    # os.times counts 10 ms clock ticks: a chunk of a small cell then recorded 0 s of CPU time
+    from swarmwall.experiments.chunks import cpu_seconds
+
+    for _ in range(5):
+        c0, t0 = cpu_seconds(), time.perf_counter()
+        while time.perf_counter() - t0 < 0.002:
+            pass
+        assert 0.0005 < cpu_seconds() - c0 < 0.5

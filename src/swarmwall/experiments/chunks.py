@@ -30,9 +30,11 @@ class ChunkResult:
 
 
 def cpu_seconds() -> float:
-    """CPU time so far of this process (every thread) and its waited-for children, s."""
+    """CPU time so far of this process (every thread) and its waited-for children, s. The
+    process's own part comes from ``time.process_time`` (nanosecond clock): ``os.times`` counts in
+    clock ticks of 10 ms, which rounded a small chunk's CPU time to 0."""
     t = os.times()
-    return t.user + t.system + t.children_user + t.children_system
+    return time.process_time() + t.children_user + t.children_system
 
 
 def simulate_chunk(plan: Plan, chunk: Chunk, policy: Policy | None,
