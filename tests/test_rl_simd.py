@@ -62,7 +62,7 @@ def test_table_kernel_computes_as_in_the_rollout_kernel():
     from swarmwall.rl.policy import load_policy
 
     pol = load_policy(None, "table")
-    f, t = pol._f, pol._tabulated()
+    args = pol._table_args()
     rng = np.random.default_rng(3)
     n, k = 3000, 7
     tok = np.stack([rng.uniform(0.0, 1.1, (n, k)), rng.uniform(-1.0, 1.0, (n, k)),
@@ -70,9 +70,8 @@ def test_table_kernel_computes_as_in_the_rollout_kernel():
     mask = rng.random((n, k)) < 0.85
     out = {}
     for name, kern in (("batch", ft.attend), ("plain", numba.njit(ft.attend.py_func))):
-        out[name] = np.empty((n, f["b_head"].shape[0]), np.float32)
-        kern(tok, mask, f["w_e"], f["b_e"], t["w"], t["table"], t["cross_ptr"], t["cross_idx"], t["grid"],
-             f["b_q"], f["c"], f["b_head"], pol._heads, out[name], 16)
+        out[name] = np.empty((n, pol._f["b_head"].shape[0]), np.float32)
+        kern(tok, mask, *args, out[name], 16)
     np.testing.assert_array_equal(out["batch"], out["plain"])
 
 

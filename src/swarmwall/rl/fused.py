@@ -237,10 +237,7 @@ class FusedPolicy:
         n = m.shape[0]
         out = np.empty((n, f["b_head"].shape[0]), np.float32)
         if self.precision == "table":
-            t = self._tabulated()
-            fused_table.attend(x, m, f["w_e"], f["b_e"], t["w"], t["table"], t["cross_ptr"], t["cross_idx"],
-                               t["grid"], f["b_q"], f["c"], f["b_head"], self._heads, out,
-                               64 * numba.get_num_threads())
+            fused_table.attend(x, m, *self._table_args(), out, 64 * numba.get_num_threads())
             return out.reshape(*lead, out.shape[1])
         offsets = np.zeros(n + 1, np.int64)
         np.cumsum(m.sum(axis=1), out=offsets[1:])
@@ -262,10 +259,14 @@ class FusedPolicy:
                     64 * numba.get_num_threads())
         return out.reshape(*lead, out.shape[1])
 
-    def _tabulated(self) -> dict[str, np.ndarray]:
+    def _table_args(self) -> tuple:
+        """The table policy's arrays as ``fused_table.robot_q`` takes them (w_e .. heads); the table
+        is built on first use."""
         if self._table is None:
             self._table = fused_table.build_table(self._f)
-        return self._table
+        f, t = self._f, self._table
+        return (f["w_e"], f["b_e"], t["w"], t["table"], t["cross_ptr"], t["cross_idx"], t["grid"], f["b_q"],
+                f["c"], f["b_head"], np.int64(self._heads))
 
     def run_block(self, state, p, controller_id: int, steps: int, metrics_out: np.ndarray, cols: np.ndarray,
                   extra: bool, readings_out):
@@ -275,11 +276,8 @@ class FusedPolicy:
         robots): then the caller steps."""
         if self.precision != "table" or p.k > LANES or wide_rows(state, p):
             return None
-        f, t = self._f, self._tabulated()
         return run_block(state, p, controller_id, steps, metrics_out, cols, extra=extra, readings_out=readings_out,
-                         policy_kernel=table_rollout_kernel,
-                         policy_args=(f["w_e"], f["b_e"], t["w"], t["table"], t["cross_ptr"], t["cross_idx"],
-                                      t["grid"], f["b_q"], f["c"], f["b_head"], np.int64(self._heads)))
+                         policy_kernel=table_rollout_kernel, policy_args=self._table_args())
 
     def _gemm(self, h: np.ndarray, h16: np.ndarray, v: int) -> tuple[np.ndarray, np.ndarray]:
         """The Q/K projection of the embedded tokens through torch: (fp32 (V, 2H), bf16 bits)."""

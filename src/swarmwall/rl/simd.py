@@ -30,8 +30,9 @@ _VEC = ir.VectorType(_F32, LANES)
 _I64 = ir.IntType(64)
 
 
-def _c_float32_matrix(ty) -> bool:
-    return isinstance(ty, types.Array) and ty.dtype == types.float32 and ty.ndim == 2 and ty.layout == "C"
+def _c_array(ty, ndim: int, dtype=types.float32) -> bool:
+    """Whether numba type ``ty`` is a C-contiguous array of ``ndim`` dimensions of ``dtype``."""
+    return isinstance(ty, types.Array) and ty.ndim == ndim and ty.dtype == dtype and ty.layout == "C"
 
 
 @intrinsic
@@ -39,7 +40,7 @@ def scores_lanes(typingctx, q, kt, e, f0, f1):
     """e[i, :] = sum over f0 <= f < f1 of q[i, f] * kt[f, :] for the queries i < LANES, in order of
     f with one fma per f. q (>= LANES, H), kt (H, LANES), e (>= LANES, LANES): C-contiguous float32
     (not checked at run time: ``fused_table.robot_buffers`` makes them); 0 <= f0 <= f1 <= H."""
-    if not all(_c_float32_matrix(a) for a in (q, kt, e)):
+    if not all(_c_array(a, 2) for a in (q, kt, e)):
         return None
     sig = types.void(q, kt, e, f0, f1)
 
@@ -78,10 +79,8 @@ def project_cell(typingctx, cell, x0, x1, w, units, zs, n_units, out):
     fma). cell (3, W), w (H, W), out (>= W,) float32 with W a multiple of CHUNK (not checked at run
     time: ``fused_table.build_table`` pads it); units (>= n_units,) int32, zs float32; all
     C-contiguous."""
-    arrays = ((cell, 2, types.float32), (w, 2, types.float32), (units, 1, types.int32), (zs, 1, types.float32),
-              (out, 1, types.float32))
-    if not all(isinstance(a, types.Array) and a.ndim == nd and a.dtype == dt and a.layout == "C"
-               for a, nd, dt in arrays):
+    if not (_c_array(cell, 2) and _c_array(w, 2) and _c_array(units, 1, types.int32) and _c_array(zs, 1)
+            and _c_array(out, 1)):
         return None
     sig = types.void(cell, x0, x1, w, units, zs, n_units, out)
 
@@ -143,8 +142,7 @@ def softmax_pool_lanes(typingctx, e, cnt, inv, beta):
     order can only change the sign of a zero best, which no later step sees). Unlike it, the lanes
     >= cnt are selected away, not multiplied by 0, so they may hold anything (NaN included). e (>=
     cnt, LANES) is left as it was; e and beta (LANES,): C-contiguous float32."""
-    if not (_c_float32_matrix(e) and isinstance(beta, types.Array) and beta.ndim == 1 and beta.layout == "C"
-            and beta.dtype == types.float32):
+    if not (_c_array(e, 2) and _c_array(beta, 1)):
         return None
     sig = types.void(e, cnt, inv, beta)
 

@@ -30,7 +30,7 @@ _CHUNK = 64
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, lists, best_d2, best_j,
+def _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, lists, best_d2, best_j,
                   nbr, dist, aoa, same, mov, valid):
     start, items, d2 = lists
     r2 = p.uwb_range * p.uwb_range
@@ -59,8 +59,8 @@ def sense_row_listed(b, rep, seed, step, pos, heading, swarm, moving, p, lists, 
     if neighbours.needs_rebuild(pos, b, ref, neighbours.SKIN):
         lists = neighbours.build(pos, b, p, neighbours.SKIN, ref)
     for i in range(pos.shape[1]):
-        sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, lists, best_d2, best_j,
-                     nbr, dist, aoa, same, mov, valid)
+        _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, lists, best_d2, best_j,
+                      nbr, dist, aoa, same, mov, valid)
     return lists
 
 
@@ -149,8 +149,8 @@ def _sense_row_wide(b, rep, seed, step, pos, heading, swarm, moving, p, lists, n
         best_j = np.empty(k, np.int64)
         for i in range(c * _CHUNK, min(n, (c + 1) * _CHUNK)):
             if lists:
-                sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, nl, best_d2, best_j,
-                              nbr, dist, aoa, same, mov, valid)
+                _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, nl, best_d2, best_j,
+                               nbr, dist, aoa, same, mov, valid)
             else:
                 cnt = select_robot(pos, b, i, swarm, p, g, best_d2, best_j)
                 emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, best_d2, best_j, cnt,
