@@ -61,7 +61,7 @@ def test_target_network_copied_exactly_on_schedule(tmp_path):
     assert any(not torch.equal(v, d2["target"][k]) for k, v in d2["net"].items() if v.is_floating_point())
 
 
-@pytest.mark.parametrize("update", ["fused", "autograd"])
+@pytest.mark.parametrize("update", ["simd", "fused", "autograd"])
 def test_resume_ends_where_an_uninterrupted_run_does(tmp_path, update):
     cfg = small_cfg("rl.total_steps=260", f'rl.update="{update}"')
     (tmp_path / "a").mkdir()

@@ -1,5 +1,5 @@
-"""The hand-written DQN update (rl.update = "fused") equals torch autograd's, and the acting policy
-that training refolds equals a freshly folded one."""
+"""The hand-written DQN update (rl.update = "simd" and "fused") equals torch autograd's, and the
+acting policy that training refolds equals a freshly folded one."""
 
 from __future__ import annotations
 
@@ -48,9 +48,10 @@ def _net(hidden: int, dropout: float, seed: int) -> QNetwork:
     return net
 
 
+@pytest.mark.parametrize("own_gemm", [False, True])
 @pytest.mark.parametrize(("hidden", "dropout", "alone", "present"),
-                         [(128, 0.2, 3, None), (32, 0.0, 0, None), (32, 0.2, 0, 1)])
-def test_fused_loss_and_gradients_equal_autograd(hidden, dropout, alone, present):
+                         [(128, 0.2, 3, None), (32, 0.0, 0, None), (32, 0.2, 0, 1), (36, 0.2, 0, None)])
+def test_fused_loss_and_gradients_equal_autograd(hidden, dropout, alone, present, own_gemm):
     net = _net(hidden, dropout, seed=hidden)
     batch = _batch(64, seed=hidden, alone=alone, present=present)
     next_q = np.random.default_rng(1).normal(0, 1, 64).astype(np.float32)
@@ -62,7 +63,7 @@ def test_fused_loss_and_gradients_equal_autograd(hidden, dropout, alone, present
     loss = torch.nn.functional.smooth_l1_loss(q, td)
     loss.backward()
 
-    got = FusedUpdate(net).loss_and_grads(batch, next_q)
+    got = FusedUpdate(net, own_gemm=own_gemm).loss_and_grads(batch, next_q)
     assert got == pytest.approx(float(loss.detach()), rel=1e-5)
     grads = dict(ref.named_parameters())
     for name, p in net.named_parameters():
@@ -76,19 +77,23 @@ def test_fused_loss_and_gradients_equal_autograd(hidden, dropout, alone, present
     assert torch.equal(net.drop.generator.get_state(), ref.drop.generator.get_state())  # same draws
 
 
-def test_refolded_acting_policy_equals_a_fresh_one():
+@pytest.mark.parametrize("own_gemm", [False, True])
+def test_refolded_acting_policy_equals_a_fresh_one(own_gemm):
     net = _net(32, 0.2, seed=3).eval()
     d = np.load(OBS)
     tok, mask = d["tokens"][:500], d["mask"][:500]
-    acting = FusedPolicy(net, "fp32")
+    acting = FusedPolicy(net, "fp32", own_gemm=own_gemm)
     with torch.no_grad():
         for p in net.parameters():
             p.add_(0.1 * torch.randn(p.shape, generator=torch.Generator().manual_seed(p.numel())))
         net.norm.running_mean.add_(0.2)
     net.train()  # refold ignores the mode: the folded function is always the eval-mode one
     acting.refold()
-    fresh = FusedPolicy(copy.deepcopy(net), "fp32")
+    fresh = FusedPolicy(copy.deepcopy(net), "fp32", own_gemm=own_gemm)
     assert np.array_equal(acting.q_values(tok, mask), fresh.q_values(tok, mask))
+    with torch.no_grad():
+        want = net.eval()(torch.from_numpy(tok), torch.from_numpy(mask)).numpy()
+    assert np.abs(acting.q_values(tok, mask) - want).max() <= 1e-4 * max(1.0, np.abs(want).max())
 
 
 def test_a_checkpoint_from_before_rl_update_resumes_with_autograd(tmp_path):
@@ -104,7 +109,7 @@ def test_a_checkpoint_from_before_rl_update_resumes_with_autograd(tmp_path):
     train(cfg, tmp_path, final_eval=False)
     path = tmp_path / ck.CHECKPOINT_NAME
     data = ck.load(path, ck.CHECKPOINT_FORMAT)
-    assert load_resume(tmp_path)[0].rl.update == "fused"
+    assert load_resume(tmp_path)[0].rl.update == "simd"
     old = json.loads(data["config"])
     del old["rl"]["update"]
     data["config"] = json.dumps(old)

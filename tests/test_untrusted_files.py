@@ -115,7 +115,7 @@ def test_resume_on_a_bad_checkpoint_gives_one_line(tmp_path, good_checkpoint, ho
     assert lines and lines[-1].startswith("error: ") and "Traceback" not in res.output, res.output
 
 
-@pytest.mark.parametrize("update", ["fused", "autograd"])
+@pytest.mark.parametrize("update", ["simd", "fused", "autograd"])
 def test_diverging_training_stops_without_writing_a_nan_policy(tmp_path, monkeypatch, update):
     from swarmwall.rl.fused_update import FusedUpdate
 

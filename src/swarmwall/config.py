@@ -223,9 +223,12 @@ class RLConfig(_Section):
     eval_steps: int = Field(1000, ge=1, le=MAX_STEPS)
     checkpoint_every: int = Field(25_000, ge=1, le=10**10)
     torch_threads: int = Field(1, ge=1, le=256, description="torch intra-op threads while training")
-    update: Literal["fused", "autograd"] = Field(
-        "fused", description="how the DQN update computes its gradients: fused = by hand (rl/fused_update.py); "
-        "autograd = torch autograd (what the shipped paper policy was trained with)")
+    update: Literal["simd", "fused", "autograd"] = Field(
+        "simd", description="training's arithmetic: simd = gradients by hand (rl/fused_update.py), every fp32 "
+        "GEMM of the update and of acting through rl/gemm.py (fixed rounding, the same on every CPU), the "
+        "target's Q-values from the table of rl/fused_table.py; fused = gradients by hand with torch's GEMMs and "
+        "the target through the fp32 fused kernels (what the shipped individual policy was trained with); "
+        "autograd = torch autograd (the shipped paper policy's)")
     reward: RewardConfig = RewardConfig()
 
     @model_validator(mode="after")

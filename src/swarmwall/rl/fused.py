@@ -34,6 +34,7 @@ from numba import prange
 
 from swarmwall import runtime
 from swarmwall.rl import fused_table, require_torch
+from swarmwall.rl.gemm import gemm
 from swarmwall.rl.lanes import LANES, head_scores, softmax_pool
 from swarmwall.rl.table_rollout import table_rollout_kernel
 from swarmwall.world.rollout import run_block
@@ -88,7 +89,59 @@ def fold_arrays(net) -> dict[str, np.ndarray]:
         a = torch.einsum("and,ndh->nha", w_ho.view(-1, nh, d), w_v)
         c = w_ho @ b_v + net.head.weight @ net.attn.out_proj.bias
         out = {"w_e": w_e, "b_e": b_e, "w_qk": w_qk, "b_q": b_q, "a": a, "c": c, "b_head": net.head.bias}
-        return {k: np.ascontiguousarray(v.detach().double().numpy(), np.float32) for k, v in out.items()}
+        return {k: np.ascontiguousarray(v.detach().numpy(), np.float32) for k, v in out.items()}
+
+
+def fold_views(net) -> tuple:
+    """numpy views of the parameters and BatchNorm statistics ``fold_into`` reads (valid while they
+    are updated in place, as the optimizer, the fused update and ``load_state_dict`` do)."""
+    bn = net.norm
+    return tuple(t.detach().numpy() for t in (
+        net.embed.weight, net.embed.bias, bn.weight, bn.bias, bn.running_mean, bn.running_var,
+        net.attn.in_proj_weight, net.attn.in_proj_bias, net.attn.out_proj.weight, net.attn.out_proj.bias,
+        net.head.weight, net.head.bias)) + (np.float32(bn.eps), np.int64(net.heads))
+
+
+@numba.njit(cache=True)
+def fold_into(w_emb, b_emb, gamma, beta, mean, var, w_in, b_in, w_out, b_out, w_head, b_head_in, eps, heads,
+              w_e, b_e, w_qk, b_q, a, a_t, c, b_head):
+    """``fold_arrays`` written into preallocated arrays (its outputs, and a_t (A, heads * H) = a
+    laid out as ``FusedPolicy`` reads it) in one call instead of ~20 torch operations; inputs as
+    ``fold_views`` gives them: the same function as ``fold_arrays``, rounded differently (other
+    summation orders than torch's matrix products; torch's vectorised BatchNorm arithmetic)."""
+    hid = w_emb.shape[0]
+    d = hid // heads
+    n_act = w_head.shape[0]
+    scale = np.float32(d ** -0.5)
+    for u in range(hid):
+        s = gamma[u] / np.sqrt(var[u] + eps)
+        for i in range(w_emb.shape[1]):
+            w_e[i, u] = w_emb[u, i] * s
+        b_e[u] = (b_emb[u] - mean[u]) * s + beta[u]
+        b_q[u] = b_in[u] * scale
+        for j in range(hid):
+            w_qk[j, u] = w_in[u, j] * scale
+            w_qk[j, hid + u] = w_in[hid + u, j]
+    w_ho = np.zeros((n_act, hid), np.float32)  # head @ out_proj
+    for t in range(n_act):
+        b_head[t] = b_head_in[t]
+        acc_c = np.float32(0.0)
+        for k in range(hid):
+            wt = w_head[t, k]
+            acc_c += wt * b_out[k]
+            for j in range(hid):
+                w_ho[t, j] += wt * w_out[k, j]
+        for j in range(hid):
+            acc_c += w_ho[t, j] * b_in[2 * hid + j]
+        c[t] = acc_c
+    for n in range(heads):
+        for u in range(hid):
+            for t in range(n_act):
+                acc = np.float32(0.0)
+                for e in range(d):
+                    acc += w_ho[t, n * d + e] * w_in[2 * hid + n * d + e, u]
+                a[n, u, t] = acc
+                a_t[t, n * hid + u] = acc
 
 
 @numba.njit(parallel=True, cache=True, fastmath=_FAST)
@@ -196,24 +249,43 @@ class FusedPolicy:
     (the Q/K projection's inputs and outputs in bfloat16) or "table" (fp32, each token's query, key
     and value terms from the piecewise-affine table of ``rl.fused_table``, no GEMM), default ``default_precision()``.
     Observations of more than LANES neighbour slots go through the folded torch network
-    (``policy.GreedyPolicy``) in the same precision.
+    (``policy.GreedyPolicy``) in the same precision. ``own_gemm``: the fp32 Q/K projection
+    through ``rl.gemm`` (fixed rounding, what training acts with under ``rl.update = "simd"``)
+    instead of torch's.
     """
 
     backend = "fused"
 
-    def __init__(self, net, precision: str | None = None):
+    def __init__(self, net, precision: str | None = None, own_gemm: bool = False):
         precision = precision or default_precision()
         if precision not in FUSED_PRECISIONS:
             raise ValueError(f"precision must be one of {FUSED_PRECISIONS}, got {precision!r}")
+        if own_gemm and precision != "fp32":
+            raise ValueError("own_gemm is an fp32 projection")
         self.precision = precision
+        self.own_gemm = own_gemm
         self.net = net.eval()
         self._heads = int(net.heads)
         self._hid = int(net.hidden)
+        self._views = None
         self.refold()
 
     def refold(self) -> None:
         """Fold the network's current weights (and BatchNorm running statistics) again, whatever
-        its train/eval mode: what training's acting step does after every update."""
+        its train/eval mode: what training's acting step does after every update (with
+        ``own_gemm``, through ``fold_into``)."""
+        if self.own_gemm:
+            if self._views is None:  # first fold: the arrays fold_into writes, shaped as fold_arrays'
+                self._views = fold_views(self.net)
+                hid, heads, n_act = self._hid, self._heads, self.net.head.out_features
+                self._f = {"w_e": np.empty((self._views[0].shape[1], hid), np.float32),
+                           "b_e": np.empty(hid, np.float32), "w_qk": np.empty((hid, 2 * hid), np.float32),
+                           "b_q": np.empty(hid, np.float32), "a": np.empty((heads, hid, n_act), np.float32),
+                           "c": np.empty(n_act, np.float32), "b_head": np.empty(n_act, np.float32)}
+                self._a_t = np.empty((n_act, heads * hid), np.float32)
+            f = self._f
+            fold_into(*self._views, f["w_e"], f["b_e"], f["w_qk"], f["b_q"], f["a"], self._a_t, f["c"], f["b_head"])
+            return
         f = fold_arrays(self.net)
         self._f = f
         self._a_t = np.ascontiguousarray(f["a"].transpose(2, 0, 1).reshape(f["a"].shape[2], -1))
@@ -283,9 +355,11 @@ class FusedPolicy:
         """The Q/K projection of the embedded tokens through torch: (fp32 (V, 2H), bf16 bits)."""
         empty32 = np.empty((0, 2 * self._hid), np.float32)
         empty16 = np.empty((0, 2 * self._hid), np.uint16)
+        if v == 0:
+            return np.zeros((1, 2 * self._hid), np.float32), empty16
+        if self.own_gemm:
+            return gemm(h, self._f["w_qk"], np.empty((v, 2 * self._hid), np.float32)), empty16
         with runtime.torch_threads():
-            if v == 0:
-                return np.zeros((1, 2 * self._hid), np.float32), empty16
             if self.precision == "bf16":
                 prod = torch.from_numpy(h16.view(np.int16)).view(torch.bfloat16) @ self._w_qk
                 return empty32, prod.view(torch.int16).numpy().view(np.uint16)

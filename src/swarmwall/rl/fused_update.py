@@ -30,6 +30,7 @@ import numba
 import numpy as np
 
 from swarmwall.rl import require_torch
+from swarmwall.rl.gemm import gemm
 from swarmwall.rl.lanes import exp_lanes
 from swarmwall.rl.network import QNetwork
 
@@ -375,8 +376,9 @@ class FusedUpdate:
     and of those gradients (valid as long as the parameters are updated in place, as the
     optimizer and ``load_state_dict`` do)."""
 
-    def __init__(self, net: QNetwork):
+    def __init__(self, net: QNetwork, own_gemm: bool = False):
         self.net = net
+        self.own_gemm = own_gemm
         hid, heads = net.hidden, net.heads
         d = hid // heads
         self.grads = {name: torch.zeros_like(p) for name, p in net.named_parameters()}
@@ -428,7 +430,11 @@ class FusedUpdate:
         if batch_stats:
             net.norm.num_batches_tracked.add_(1)
         h_t = torch.from_numpy(h)
-        qk = torch.addmm(self._b_qk, h_t, self._w_qk.T).numpy()
+        if self.own_gemm:
+            w_qk = _np(self._w_qk)  # (2H, H): its transpose is the (H, 2H) right factor
+            qk = gemm(h, np.ascontiguousarray(w_qk.T), np.empty((v, 2 * hid), np.float32), bias=_np(self._b_qk))
+        else:
+            qk = torch.addmm(self._b_qk, h_t, self._w_qk.T).numpy()
         att = np.zeros((mm, heads, k, k), np.float32)
         g = np.empty((mm, heads, hid), np.float32)
         _attend_forward(offsets, h, qk, heads, att, g)
@@ -441,9 +447,13 @@ class FusedUpdate:
         dh = np.empty((v, hid), np.float32)
         _attend_backward(offsets, h, qk, heads, att, dsel, action, a_fold, dqk, dh)
         dqk_t = torch.from_numpy(dqk)
-        torch.mm(dqk_t.T, h_t, out=self._g_qk)
+        if self.own_gemm:
+            gemm(dqk, h, _np(self._g_qk), trans_a=True)
+            gemm(dqk, w_qk, dh, accumulate=True)
+        else:
+            torch.mm(dqk_t.T, h_t, out=self._g_qk)
+            torch.from_numpy(dh).addmm_(dqk_t, self._w_qk)
         torch.sum(dqk_t, dim=0, out=self._g_bqk)
-        torch.from_numpy(dh).addmm_(dqk_t, self._w_qk)
         _embed_backward(x_p, dh, xhat, y, self._gamma, inv_std, batch_stats, u, p, *self._embed_g)
         for prm, grad in self._pairs:
             prm.grad = grad

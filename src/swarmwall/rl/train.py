@@ -458,11 +458,12 @@ def gradient_update(ts: TrainState, rl_cfg) -> float:
     weights (which resets ``ts.target_folded``) and the same Adam applies the clipped gradients.
     Costs of both: docs/benchmarks.md."""
     batch = ts.replay.sample(rl_cfg.batch_size, ts.gen_sample)
-    if rl_cfg.update == "fused":  # never runs the network's forward: its train/eval mode is unused
+    if rl_cfg.update != "autograd":  # never runs the network's forward: its train/eval mode is unused
+        simd = rl_cfg.update == "simd"
         if ts.target_folded is None:
-            ts.target_folded = FusedPolicy(ts.target.eval(), "fp32")
+            ts.target_folded = FusedPolicy(ts.target.eval(), "table" if simd else "fp32")
         if ts.fused_update is None:
-            ts.fused_update = FusedUpdate(ts.net)
+            ts.fused_update = FusedUpdate(ts.net, own_gemm=simd)
             ts.clip_adam = ClipAdam(ts.opt, rl_cfg.grad_clip)
         with runtime.threads(numba=1):  # 64 robots: a second thread would only wait at the barrier
             next_q = ts.target_folded.q_values(batch["next_obs"].numpy(), batch["next_mask"].numpy()).max(axis=1)
@@ -480,7 +481,7 @@ def gradient_update(ts: TrainState, rl_cfg) -> float:
     if not (math.isfinite(value) and math.isfinite(float(norm))):
         raise TrainingDiverged(f"training diverged at step {ts.step}: the TD loss or its gradient is not finite "
                                f"(rl.lr = {rl_cfg.lr:g}); nothing after the last checkpoint was written")
-    if rl_cfg.update == "fused":
+    if rl_cfg.update != "autograd":
         ts.clip_adam.step()
     else:
         ts.opt.step()
@@ -493,15 +494,15 @@ class TrainingDiverged(UserError):
 
 # --- the run ---------------------------------------------------------------------------------------
 
-def act(ts: TrainState, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
+def act(ts: TrainState, tokens: np.ndarray, mask: np.ndarray, own_gemm: bool = False) -> np.ndarray:
     """Greedy actions of the online network (its eval-mode function) for the acting step: folded
     afresh (its weights change every update; ``ts.acting`` keeps the fused policy, so the
     network's train/eval mode is never toggled for it) and run through the fused fp32 kernels,
     the network's function at ~60% of the cost of its own forward for one 60-robot world
     (benchmarks/bench_rl.py), with at most one numba thread per world (the actions do not depend
-    on the thread count)."""
+    on the thread count). ``own_gemm``: the projection through ``rl.gemm`` (``rl.update = "simd"``)."""
     if ts.acting is None:
-        ts.acting = FusedPolicy(ts.net, "fp32")
+        ts.acting = FusedPolicy(ts.net, "fp32", own_gemm=own_gemm)
     else:
         ts.acting.refold()
     with runtime.row_threads(tokens.shape[0]):
@@ -525,7 +526,7 @@ def training_step(cfg: Config, ts: TrainState, mark: Callable[[str], None] = _no
     ts.open.close(ts.open.has & free, tokens, mask, ts.replay)
     mark("observe, close transitions into the replay")
     eps = epsilon(rl, ts.step)
-    greedy = act(ts, tokens, mask)
+    greedy = act(ts, tokens, mask, own_gemm=rl.update == "simd")
     mark("act: refold + fused greedy actions")
     actions = explore(cfg.run.seed, session.state, greedy, eps)
     ts.open.start(free, tokens, mask, actions)
