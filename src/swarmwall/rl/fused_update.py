@@ -1,6 +1,6 @@
 """The DQN update's forward and backward pass of the online Q-network, written out by hand.
 
-``rl.update = "fused"`` (the default) computes the TD loss and every parameter's gradient here
+``rl.update = "simd"`` (the default) and ``"fused"`` compute the TD loss and every parameter's gradient here
 instead of through torch's autograd; the gradients are then clipped and applied by the same
 ``torch.optim.Adam`` as before, so the optimizer and the checkpoint do not change. It is the
 function of ``QNetwork.forward`` + ``train.td_loss`` (same dropout draws from the same generator,
@@ -9,7 +9,8 @@ computed in fewer and larger operations:
 
 - only present tokens are embedded, normalised and projected (padded ones have no influence on
   the output, and their gradient is exactly zero), so the Q/K projection is one (V, 128) x
-  (128, 256) GEMM for the V present tokens, and its backward two more (torch, one thread);
+  (128, 256) GEMM for the V present tokens, and its backward two more (``rl.gemm`` under
+  "simd", torch with one thread under "fused");
 - everything after the pool is linear in the pooled token sums g (heads x 128 per robot), and the
   loss reads one Q-value per robot (its action), so the value, output and head projections and
   their gradients reduce to rank-4 products (``_dense``), about 0.1 MFLOP instead of ~13;
@@ -21,7 +22,8 @@ computed in fewer and larger operations:
 It is not bit-identical to autograd (other summation orders, BatchNorm statistics accumulated in
 float64): tests/test_rl_update.py checks the loss and every gradient against autograd (relative
 error ~1e-6) and that resume stays exact. The target network's Q-values come from the fused
-inference path (``rl.fused.FusedPolicy``, fp32), refolded at every target copy.
+inference path (``rl.fused.FusedPolicy``: the table under "simd", fp32 under "fused"), refolded at
+every target copy.
 """
 
 from __future__ import annotations

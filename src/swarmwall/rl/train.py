@@ -342,9 +342,9 @@ class TrainState:
     curve: list[dict] = field(default_factory=list)
     evals: list[dict] = field(default_factory=list)
     target_folded: dict | FusedPolicy | None = None  # gradient_update's folded target; None = stale
-    fused_update: FusedUpdate | None = None  # gradient_update's buffers (rl.update = "fused")
+    fused_update: FusedUpdate | None = None  # gradient_update's buffers (rl.update = "simd" or "fused")
     acting: FusedPolicy | None = None  # act's fused policy of ``net``, refolded every step
-    clip_adam: ClipAdam | None = None  # gradient_update's clip + Adam step (rl.update = "fused")
+    clip_adam: ClipAdam | None = None  # gradient_update's clip + Adam step (rl.update = "simd" or "fused")
 
     @classmethod
     def fresh(cls, cfg: Config) -> TrainState:
@@ -452,11 +452,12 @@ def training_config(cfg: Config) -> Config:
 def gradient_update(ts: TrainState, rl_cfg) -> float:
     """One DQN update on a replay batch (Huber TD loss, clipped gradients); returns the loss.
 
-    ``rl.update = "fused"``: loss and gradients by hand (``rl.fused_update``), the target's
-    Q-values through the fused fp32 inference kernels; ``"autograd"``: torch autograd, the target's
-    forward in the folded torch form. Either way the target is refolded after every change of its
-    weights (which resets ``ts.target_folded``) and the same Adam applies the clipped gradients.
-    Costs of both: docs/benchmarks.md."""
+    ``rl.update = "simd"``: loss and gradients by hand (``rl.fused_update``) with ``rl.gemm``'s
+    products, the target's Q-values from its table (``rl.fused_table``); ``"fused"``: by hand with
+    torch's products, the target through the fused fp32 kernels; ``"autograd"``: torch autograd,
+    the target's forward in the folded torch form. Each way the target is refolded after every
+    change of its weights (which resets ``ts.target_folded``) and the same Adam applies the
+    clipped gradients. Costs: docs/benchmarks.md."""
     batch = ts.replay.sample(rl_cfg.batch_size, ts.gen_sample)
     if rl_cfg.update != "autograd":  # never runs the network's forward: its train/eval mode is unused
         simd = rl_cfg.update == "simd"
