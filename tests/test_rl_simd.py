@@ -1,5 +1,6 @@
 """The explicit vector code of the table policy (rl/simd.py): the scores against float64 products,
-the projection and the softmax pool against the scalar numba they replace, bit for bit, and the
+the projection and the softmax pool against the scalar numba they replace, bit for bit, the keys'
+transpose against numpy's, and the
 table kernel's arithmetic against the context it is inlined into by the RL rollout kernel."""
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ import pytest
 from numba.core.errors import TypingError
 
 from swarmwall.rl.lanes import LANES, softmax_pool
-from swarmwall.rl.simd import CHUNK, project_cell, scores_lanes, softmax_pool_lanes
+from swarmwall.rl.simd import CHUNK, project_cell, scores_lanes, softmax_pool_lanes, transpose_keys
 
 
 @numba.njit
@@ -137,3 +138,18 @@ def test_softmax_pool_lanes_equals_the_scalar_function(cnt):
             e[:, cnt:] = np.nan
             _pool(e, cnt, inv, a)
             np.testing.assert_array_equal(a, b)
+
+
+@numba.njit
+def _transpose(rows, col0, kt):
+    transpose_keys(rows, col0, kt)
+
+
+@pytest.mark.parametrize(("hid", "col0"), [(128, 128), (32, 0), (36, 5), (4, 3), (8, 1)])
+def test_transpose_keys_is_the_transpose(hid, col0):
+    rng = np.random.default_rng(hid + col0)
+    rows = rng.standard_normal((LANES, col0 + hid + 3)).astype(np.float32)
+    rows[2, col0] = np.nan  # moved, not computed with
+    kt = np.full((hid, LANES), -1.0, np.float32)
+    _transpose(rows, col0, kt)
+    np.testing.assert_array_equal(kt.view(np.uint32), np.ascontiguousarray(rows[:, col0:col0 + hid].T).view(np.uint32))

@@ -33,7 +33,7 @@ import numpy as np
 from numba import prange
 
 from swarmwall.rl.lanes import LANES
-from swarmwall.rl.simd import CHUNK, project_cell, scores_lanes, softmax_pool_lanes
+from swarmwall.rl.simd import CHUNK, project_cell, scores_lanes, softmax_pool_lanes, transpose_keys
 
 # The grid over (u, v): u in [0, 1.25) (a noisy distance can exceed the range a little), v in
 # [-1, 1]; cells of 1/16 x 1/16. Finer cells mean fewer crossing units but a larger table, read
@@ -141,12 +141,11 @@ def project(tok, w_e, b_e, w, table, cross_ptr, cross_idx, grid, out):
 
 
 @numba.njit(cache=True)
-def robot_buffers(width, hid, heads, n_act):
+def robot_buffers(width, hid, n_act):
     """One thread's scratch for ``robot_q`` (tokens of <= LANES neighbours, table rows of ``width``)."""
-    return (np.empty(width, np.float32),
+    return (np.zeros((LANES, width), np.float32),  # the tokens' table rows (stale past the count)
             np.zeros((LANES, hid), np.float32),  # queries (rows past the robot's count: stale, never read)
             np.zeros((hid, LANES), np.float32),  # keys, transposed: feature x token (stale past the count)
-            np.empty((LANES, heads * n_act), np.float32),  # value terms
             np.empty((LANES, LANES), np.float32),  # scores
             np.empty(LANES, np.float32), np.empty(n_act, np.float32),
             np.empty(hid, np.int32), np.empty(hid, np.float32))  # the active crossing units of a token
@@ -158,7 +157,7 @@ def robot_q(x, m, r, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_h
     from the table (``build_table``; b_q (H,) the scaled query bias, c (A,) the bias paid when anyone
     is sensed, b_head (A,) the head's bias): its present tokens' rows, then per head the scores,
     softmax and pool (``rl.simd``), and the pooled value terms. ``buf``: ``robot_buffers``."""
-    row, q, kt, va, e, beta, acc, units, zs = buf
+    rows, q, kt, e, beta, acc, units, zs = buf
     k = m.shape[1]
     hid = b_q.shape[0]
     n_act = b_head.shape[0]
@@ -167,19 +166,17 @@ def robot_q(x, m, r, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_h
     for j in range(k):
         if not m[r, j]:
             continue
+        row = rows[cnt]
         _project_token(x[r, j, 0], x[r, j, 1], x[r, j, 2], w_e, b_e, w, table, cross_ptr, cross_idx, grid, row,
                        units, zs)
         for u in range(hid):
             q[cnt, u] = row[u] + b_q[u]
-        for u in range(hid):
-            kt[u, cnt] = row[hid + u]
-        for t in range(heads * n_act):
-            va[cnt, t] = row[2 * hid + t]
         cnt += 1
     for t in range(n_act):
         q_out[r, t] = b_head[t]
     if cnt == 0:
         return
+    transpose_keys(rows, hid, kt)  # lanes >= cnt: stale rows' keys, selected away below
     inv = np.float32(1.0) / np.float32(cnt)
     for t in range(n_act):
         acc[t] = c[t]
@@ -188,7 +185,7 @@ def robot_q(x, m, r, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_h
         softmax_pool_lanes(e, cnt, inv, beta)  # lanes >= cnt: stale keys, selected away
         for j in range(cnt):
             for t in range(n_act):
-                acc[t] += beta[j] * va[j, n * n_act + t]
+                acc[t] += beta[j] * rows[j, 2 * hid + n * n_act + t]
     for t in range(n_act):
         q_out[r, t] += acc[t]
 
@@ -200,6 +197,6 @@ def attend(x, m, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head,
     mm = m.shape[0]
     n_chunks = max(1, min(mm, n_chunks))
     for ch in prange(n_chunks):
-        buf = robot_buffers(w.shape[1], b_q.shape[0], heads, b_head.shape[0])
+        buf = robot_buffers(w.shape[1], b_q.shape[0], b_head.shape[0])
         for r in range(ch * mm // n_chunks, (ch + 1) * mm // n_chunks):
             robot_q(x, m, r, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head, heads, q_out, buf)

@@ -10,6 +10,8 @@ decision (docs/benchmarks.md).
   correctly rounded fma each), whatever the CPU's vector width.
 - ``project_cell``: a token's row of the table in vectors of CHUNK floats.
 - ``softmax_pool_lanes``: ``lanes.softmax_pool`` a score row per vector.
+- ``transpose_keys``: the keys of a robot's token rows, feature-major for ``scores_lanes``, in
+  8 x 8 blocks transposed in registers (it replaced one scalar store per key element).
 
 The last two round exactly as the scalar numba they replaced (no fastmath: no fma, no
 reassociation), which tests/test_rl_simd.py checks bit for bit.
@@ -61,6 +63,58 @@ def scores_lanes(typingctx, q, kt, e, f0, f1):
         for i in range(LANES):
             dst = builder.bitcast(builder.gep(ea.data, [ir.Constant(_I64, LANES * i)]), _VEC.as_pointer())
             builder.store(builder.load(acc[i]), dst, align=4)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def transpose_keys(typingctx, rows, col0, kt):
+    """kt[f, j] = rows[j, col0 + f] for f < H = kt.shape[0] and j < LANES: the keys of a robot's
+    token rows, feature-major as ``scores_lanes`` reads them; each LANES x LANES block transposed
+    in registers (three stages of two-input shuffles, each swapping the off-diagonal blocks of
+    half the previous size), the features past the last whole block one by one. rows (LANES, >=
+    col0 + H), kt (H, LANES): C-contiguous float32 (not checked at run time)."""
+    if not (_c_array(rows, 2) and _c_array(kt, 2)):
+        return None
+    sig = types.void(rows, col0, kt)
+
+    def codegen(context, builder, signature, args):
+        ra, ka = (context.make_array(signature.args[i])(context, builder, args[i]) for i in (0, 2))
+        c0 = context.cast(builder, args[1], signature.args[1], types.int64)
+        width = builder.extract_value(ra.shape, 1)
+        hid = builder.extract_value(ka.shape, 0)
+        lanes = ir.Constant(_I64, LANES)
+
+        def src(j, f):  # offset of rows[j, col0 + f]
+            return builder.add(builder.mul(ir.Constant(_I64, j), width), builder.add(c0, f))
+
+        with cgutils.for_range(builder, builder.udiv(hid, lanes), intp=_I64) as blk:
+            f0 = builder.mul(blk.index, lanes)
+            v = [builder.load(builder.bitcast(builder.gep(ra.data, [src(j, f0)]), _VEC.as_pointer()), align=4)
+                 for j in range(LANES)]
+            b = LANES // 2
+            while b >= 1:
+                nxt = list(v)
+                for i in range(LANES):
+                    if i & b:
+                        continue
+                    lo = [f if not f & b else LANES + f - b for f in range(LANES)]
+                    hi = [f + b if not f & b else LANES + f for f in range(LANES)]
+                    for dst, idx in ((i, lo), (i + b, hi)):
+                        nxt[dst] = builder.shuffle_vector(v[i], v[i + b],
+                                                          ir.Constant(ir.VectorType(ir.IntType(32), LANES), idx))
+                v = nxt
+                b //= 2
+            for f in range(LANES):
+                dst = builder.gep(ka.data, [builder.mul(builder.add(f0, ir.Constant(_I64, f)), lanes)])
+                builder.store(v[f], builder.bitcast(dst, _VEC.as_pointer()), align=4)
+        done = builder.mul(builder.udiv(hid, lanes), lanes)
+        with cgutils.for_range(builder, builder.sub(hid, done), intp=_I64) as rest:
+            f = builder.add(done, rest.index)
+            for j in range(LANES):
+                x = builder.load(builder.gep(ra.data, [src(j, f)]))
+                builder.store(x, builder.gep(ka.data, [builder.add(builder.mul(f, lanes), ir.Constant(_I64, j))]))
         return context.get_dummy_value()
 
     return sig, codegen

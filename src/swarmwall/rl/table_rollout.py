@@ -38,7 +38,7 @@ def table_rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl,
         tok = np.zeros((n, k, 3), np.float32)
         msk = np.zeros((n, k), np.bool_)
         q = np.empty((n, n_act), np.float32)
-        buf = robot_buffers(w.shape[1], b_q.shape[0], heads, n_act)
+        buf = robot_buffers(w.shape[1], b_q.shape[0], n_act)
         for s in range(steps + 1):
             t = step0 + s
             nl = sense_row_listed(b, rep, seed, t, pos, heading, swarm, moving, p, nl, ref, best_d2, best_j,
