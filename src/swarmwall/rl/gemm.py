@@ -2,14 +2,18 @@
 
 ``gemm(a, b, c)``: c[i, j] = init + sum over p of a[i, p] * b[p, j], summed in order of p with
 one correctly rounded fused multiply-add per term (``llvm.fma``: exact on every CPU, a library
-call where the CPU has no FMA unit); init is 0, bias[j], or c[i, j] itself (``accumulate``). The blocking
-(4 rows x 64 columns of accumulators, a panel of b reused from L1 across the row blocks) only
-decides which elements are computed when, never the order of an element's sum, so the result is
-the same to the last bit on every CPU and at every vector width, unlike a BLAS library's.
+call where the CPU has no FMA unit); init is 0, bias[j], or c[i, j] itself (``accumulate``).
 
-Why not torch's: on this project's AMD VM torch's MKL sgemm runs the update's (~420 x 128) x
-(128 x 256) products at about a quarter of the core's FMA rate (docs/benchmarks.md), and its
-rounding depends on the CPU it dispatches for.
+The blocking (a block of c's rows x columns held in vector registers while the k loop runs over a
+packed copy of the block's rows of a and a panel of b) only decides which elements are computed
+when, never the order of an element's sum, so the result is the same to the last bit on every
+CPU and for every blocking (tests/test_rl_gemm.py), unlike a BLAS library's. It is chosen for the
+register file: 6 rows x 4 vectors of 16 floats (24 of AVX-512's 32 registers), else 4 rows x 3
+vectors of 8 floats (12 of AVX2's 16).
+
+Why not torch's: on this project's AMD VM torch's MKL sgemm runs the update's (~450 x 128) x
+(128 x 256) products at ~44 GFLOP/s, this kernel at ~100 (benchmarks/bench_gemm.py), and MKL's
+rounding depends on the code path it dispatches for on each CPU.
 """
 
 from __future__ import annotations
