@@ -12,7 +12,7 @@ register file: 6 rows x 4 vectors of 16 floats (24 of AVX-512's 32 registers), e
 vectors of 8 floats (12 of AVX2's 16).
 
 Why not torch's: on this project's AMD VM torch's MKL sgemm runs the update's (~450 x 128) x
-(128 x 256) products at ~44 GFLOP/s, this kernel at ~100 (benchmarks/bench_gemm.py), and MKL's
+(128 x 256) products at 70-85 GFLOP/s, this kernel at 150-185 (benchmarks/bench_gemm.py), and MKL's
 rounding depends on the code path it dispatches for on each CPU.
 """
 
