@@ -357,7 +357,8 @@ class FusedPolicy:
                          policy_kernel=table_rollout_kernel, policy_args=self._table_args())
 
     def _gemm(self, h: np.ndarray, h16: np.ndarray, v: int) -> tuple[np.ndarray, np.ndarray]:
-        """The Q/K projection of the embedded tokens through torch: (fp32 (V, 2H), bf16 bits)."""
+        """The Q/K projection of the embedded tokens, through torch (``own_gemm``: ``rl.gemm``):
+        (fp32 (V, 2H), bf16 bits)."""
         empty32 = np.empty((0, 2 * self._hid), np.float32)
         empty16 = np.empty((0, 2 * self._hid), np.uint16)
         if v == 0:
