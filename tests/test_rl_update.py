@@ -96,7 +96,7 @@ def test_refolded_acting_policy_equals_a_fresh_one(own_gemm):
     assert np.abs(acting.q_values(tok, mask) - want).max() <= 1e-4 * max(1.0, np.abs(want).max())
 
 
-def test_a_checkpoint_from_before_rl_update_resumes_with_autograd(tmp_path):
+def test_a_checkpoint_from_before_rl_update_resumes_with_autograd_and_fp32_evaluations(tmp_path):
     import json
 
     from helpers import tiny_config
@@ -109,12 +109,14 @@ def test_a_checkpoint_from_before_rl_update_resumes_with_autograd(tmp_path):
     train(cfg, tmp_path, final_eval=False)
     path = tmp_path / ck.CHECKPOINT_NAME
     data = ck.load(path, ck.CHECKPOINT_FORMAT)
-    assert load_resume(tmp_path)[0].rl.update == "simd"
+    new = load_resume(tmp_path)[0].rl
+    assert (new.update, new.eval_precision) == ("simd", "table")
     old = json.loads(data["config"])
-    del old["rl"]["update"]
+    del old["rl"]["update"], old["rl"]["eval_precision"]
     data["config"] = json.dumps(old)
     ck.save(path, data)
-    assert load_resume(tmp_path)[0].rl.update == "autograd"
+    resumed = load_resume(tmp_path)[0].rl
+    assert (resumed.update, resumed.eval_precision) == ("autograd", "fp32")
 
 
 def test_direct_clip_and_adam_equal_torch_bitwise():

@@ -229,6 +229,10 @@ class RLConfig(_Section):
         "target's Q-values from the table of rl/fused_table.py; fused = gradients by hand with torch's GEMMs and "
         "the target through the fp32 fused kernels (what the shipped individual policy was trained with); "
         "autograd = torch autograd (the shipped paper policy's)")
+    eval_precision: Literal["table", "fp32"] = Field(
+        "table", description="the greedy policy of the periodic and final evaluations (load_policy's precision): "
+        "table = the default inference path without AMX (rl/fused_table.py), fp32 = the folded fp32 torch network "
+        "(what runs trained before this setting evaluated with); neither changes the training itself")
     reward: RewardConfig = RewardConfig()
 
     @model_validator(mode="after")

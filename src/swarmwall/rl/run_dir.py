@@ -64,13 +64,15 @@ def curve_figure(curve: list[dict], evals: list[dict], path: Path) -> None:
 def load_resume(run: Path, steps: int | None = None) -> tuple[Config, dict]:
     """The config (``steps``, if given, extends rl.total_steps) and checkpoint of the run in ``run``
     (a directory or its checkpoint file). A checkpoint from before ``rl.update`` existed was
-    trained with torch autograd and continues with it, so that its run stays exact."""
+    trained with torch autograd and continues with it, so that its run stays exact; one from before
+    ``rl.eval_precision`` evaluated with the fp32 torch network and goes on doing so."""
     path = run / CHECKPOINT_NAME if run.is_dir() else run
     ckpt = load(path, CHECKPOINT_FORMAT)
     try:
         stored = stored_config(ckpt, path)
         if isinstance(stored.get("rl"), dict):
             stored["rl"].setdefault("update", "autograd")
+            stored["rl"].setdefault("eval_precision", "fp32")
         cfg = validate(stored)
         if steps is not None:
             cfg = cfg.replace(**{"rl.total_steps": steps})
@@ -99,7 +101,7 @@ def manifest(cfg: Config, res: dict) -> dict:
         "learning_curve": res["curve"], "eval_curve": res["evals"],
         "eval_protocol": {"cases": cfg.rl.cases, "reps": list(range(cfg.rl.eval_reps)), "seed": cfg.run.seed,
                           "steps": cfg.rl.eval_steps, "timer_s": cfg.controller.timer_s,
-                          "policy": "greedy, the folded fp32 torch network (load_policy precision=\"fp32\")",
+                          "policy": f"greedy, load_policy precision={cfg.rl.eval_precision!r}",
                           "metric": "mean over steps 1..T and reps"},
         "final_eval": {"rl": res.get("final_eval"), "sm": res["sm_eval"]},
         "check": res.get("check"),

@@ -50,7 +50,7 @@ from swarmwall.rl.checkpoint import save as save_file
 from swarmwall.rl.fused import FusedPolicy
 from swarmwall.rl.fused_update import ClipAdam, FusedUpdate
 from swarmwall.rl.network import QNetwork, build_network
-from swarmwall.rl.policy import GreedyPolicy, _fold, _folded_q
+from swarmwall.rl.policy import GreedyPolicy, _fold, _folded_q, make_policy
 from swarmwall.rl.replay import ReplayBuffer
 from swarmwall.simulation import Metrics, Session, run
 from swarmwall.world.layouts import initial_state
@@ -631,7 +631,7 @@ def train(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | 
                 if ts.step % rl.eval_every == 0 or (ts.step == rl.total_steps and rl.eval_every <= rl.total_steps):
                     if not ts.evals or ts.evals[-1]["step"] != ts.step:
                         ts.net.eval()
-                        ev = evaluate_controller(cfg, "rl", GreedyPolicy(ts.net))
+                        ev = evaluate_controller(cfg, "rl", make_policy(ts.net, rl.eval_precision))
                         last_ev = (ts.step, ev)
                         ts.evals.append(eval_row(ts.step, ev, sm_eval))
                         e = ts.evals[-1]
@@ -651,7 +651,7 @@ def train(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | 
         save_checkpoint(out, cfg, ts, wall)
         if final_eval and (last_ev is None or last_ev[0] != ts.step):
             ts.net.eval()
-            last_ev = (ts.step, evaluate_controller(cfg, "rl", GreedyPolicy(ts.net)))
+            last_ev = (ts.step, evaluate_controller(cfg, "rl", make_policy(ts.net, rl.eval_precision)))
         check = reproduction_check(cfg, GreedyPolicy(ts.net)) if final_eval else None
         return {"final_eval": last_ev[1] if final_eval else None, "check": check,
                 "step": ts.step, "total_steps": rl.total_steps, "finished": ts.step >= rl.total_steps,
