@@ -133,8 +133,8 @@ def agreement(net, pols: dict, tok: np.ndarray, mask: np.ndarray) -> dict:
 
 def inference(policy_path, sim_steps: int, onnx: bool) -> dict:
     net, _ = load_network(policy_path)
-    sm = 100 * 60 / time_steps("sm", 3, 100, 30, 50, 3, extra=False)
-    res: dict = {"sm_agent_steps_per_s": sm, "amx": has_amx()}
+    sm = 100 * 60 / time_steps("sm", 3, 100, 30, 50, 3, extra=True)  # every metric, as simulate_rate's runs
+    res: dict = {"sm_agent_steps_per_s_all_metrics": sm, "amx": has_amx()}
     n = inference_config(1).run.reps * inference_config(1).n_robots
     with tempfile.TemporaryDirectory() as d:
         pols = backends(net, Path(d), onnx)

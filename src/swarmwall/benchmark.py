@@ -23,14 +23,18 @@ PATHS = ("block", "step", "search")
 
 
 def time_steps(controller: str, case: int, reps: int, robots_per_swarm: int, steps: int, repeats: int,
-               arena: float | None = None, extra: bool = True, path: str = "block") -> float:
+               arena: float | None = None, extra: bool = True, path: str = "block", policy=None,
+               sets: tuple[str, ...] = ()) -> float:
     """Median seconds per step of ``reps`` replications (after a JIT warm-up); ``extra=False``
-    computes only the paper's metrics (coverage, mixing, state counts); ``path`` one of ``PATHS``."""
+    computes only the paper's metrics (coverage, mixing, state counts); ``path`` one of ``PATHS``
+    ("search" only for controllers without a policy); ``policy`` for the RL controller; ``sets``
+    further config overrides (``key=value``)."""
     n = 2 * robots_per_swarm
     arena = arena if arena is not None else 10.0 * math.sqrt(n / 60.0)
-    cfg = load_config().replace(**{"world.robots_a": robots_per_swarm, "world.robots_b": robots_per_swarm,
-                                    "world.arena": arena, "controller.name": controller, "run.case": case})
-    session = Session(cfg, reps, extra=extra)
+    cfg = load_config(None, list(sets)).replace(**{
+        "world.robots_a": robots_per_swarm, "world.robots_b": robots_per_swarm, "world.arena": arena,
+        "controller.name": controller, "run.case": case})
+    session = Session(cfg, reps, policy, extra=extra)
     session.run(2)  # compile / load the cache, both paths
     session.step()
     start = session.state

@@ -40,6 +40,10 @@ def register(app: typer.Typer) -> None:
                 from swarmwall.rl.benchmark import rl_benchmarks
 
                 res["rl"] = rl_benchmarks(train_steps=train_steps, echo=echo)
-                res["rl"]["share_of_sm_agent_steps"] = res["rl"]["robot_steps_per_s"] / res["agent_steps_per_s"]
+                # the same metrics on both sides: simulate computes every metric for either controller
+                rl_res = res["rl"]
+                rl_res["share_of_sm_agent_steps"] = rl_res["robot_steps_per_s_paper_metrics"] / res["agent_steps_per_s"]
+                rl_res["share_of_sm_agent_steps_all_metrics"] = (rl_res["robot_steps_per_s_all_metrics"]
+                                                                 / res["agent_steps_per_s_all_metrics"])
         if json_out:
             typer.echo(json.dumps(res))
