@@ -124,3 +124,26 @@ def test_chebyshev_transform_matches_brute_force():
     yy, xx = np.mgrid[:nc, :nc]
     want = np.min(np.maximum(np.abs(yy[..., None] - ys), np.abs(xx[..., None] - xs)), axis=-1)
     np.testing.assert_array_equal(got, want)
+
+
+@HYP
+@given(st.lists(st.tuples(coord, coord), min_size=2, max_size=80, unique=True), st.integers(1, 12))
+def test_the_knn_network_selects_what_insertion_selects_bit_for_bit(pts, knn):
+    from swarmwall.metrics.extra import _all_pairs_inserting, all_pairs_extras
+
+    pos = np.asarray(pts, float)[None]
+    n = pos.shape[1]
+    swarm = (np.arange(n) % 3 == 0).astype(np.int8)
+    got, want = np.full(n, -1.0), np.full(n, -1.0)
+    args = (knn, 0.5**2, 0.21**2)
+    assert all_pairs_extras(pos, 0, swarm, *args, got) == _all_pairs_inserting(pos, 0, swarm, *args, want)
+    assert np.array_equal(got, want)
+
+
+@pytest.mark.parametrize("knn", [1, 2, 5, 8, 9, 20])
+def test_knn_same_matches_direct_computation_for_every_knn(knn):
+    rng = np.random.default_rng(knn)
+    lat = np.round(rng.uniform(1.0, 7.0, (3, 60, 2)) * 10) / 10  # ties at equal distance are common
+    pos = np.concatenate([rng.uniform(0.5, 9.5, (3, 60, 2)), lat])
+    swarm = (np.arange(60) % 2).astype(np.int8)
+    _check(pos, swarm, noiseless_params(metrics__knn=knn))

@@ -296,12 +296,115 @@ def swarm_gap(pos, b, swarm, g, label=0):
     return np.sqrt(best)
 
 
+# the most neighbours that all_pairs_extras selects with its register network (more: by insertion)
+KNN_NETWORK = 8
+
+
 @njit(cache=True)
 def all_pairs_extras(pos, b, swarm, knn, c2, k2, knn_frac):
     """(clusters, contacts, gap) of row ``b`` and every robot's nestmate fraction among its ``knn``
-    nearest (into ``knn_frac`` (N,)), from one pass over all pairs: the small-N path, where one
-    O(N^2) sweep is cheaper than building cell lists. Robot i meets its candidates in increasing
-    index order, so keeping the earlier of equal distances is the (distance, index) order."""
+    nearest (into ``knn_frac`` (N,)), from all pairs: the small-N path, where O(N^2) work is cheaper
+    than building cell lists.
+
+    For knn <= KNN_NETWORK the nearest are not kept one by one (an insertion per candidate whose
+    branches the CPU mispredicts: 90% of this function's time at N = 60): a min/max network of
+    KNN_NETWORK registers gives the k-th smallest squared distance tau, then the nestmates closer
+    than tau are counted, and those at exactly tau in index order (ties are rare), which is the set
+    the (distance, index) order selects, so the fraction is the same to the last bit
+    (tests/test_extra_metrics.py)."""
+    n = pos.shape[1]
+    k = min(knn, n - 1)
+    if k > KNN_NETWORK:
+        return _all_pairs_inserting(pos, b, swarm, knn, c2, k2, knn_frac)
+    d2 = np.empty(n)
+    parent = np.arange(n)
+    contacts = 0
+    gap2 = np.inf
+    for i in range(n):
+        xi = pos[b, i, 0]
+        yi = pos[b, i, 1]
+        si = swarm[i]
+        for j in range(n):
+            dx = pos[b, j, 0] - xi
+            dy = pos[b, j, 1] - yi
+            d2[j] = dx * dx + dy * dy
+        for j in range(i + 1, n):
+            d = d2[j]
+            if swarm[j] == si:
+                if d < c2:
+                    _union(parent, i, j)
+            else:
+                if d < k2:
+                    contacts += 1
+                if d < gap2:
+                    gap2 = d
+        if k == 0:
+            knn_frac[i] = 0.0
+            continue
+        d2[i] = np.inf
+        b0 = b1 = b2 = b3 = b4 = b5 = b6 = b7 = np.inf  # the KNN_NETWORK smallest so far, in order
+        for j in range(n):
+            c = d2[j]
+            lo = min(b0, c)
+            c = max(b0, c)
+            b0 = lo
+            lo = min(b1, c)
+            c = max(b1, c)
+            b1 = lo
+            lo = min(b2, c)
+            c = max(b2, c)
+            b2 = lo
+            lo = min(b3, c)
+            c = max(b3, c)
+            b3 = lo
+            lo = min(b4, c)
+            c = max(b4, c)
+            b4 = lo
+            lo = min(b5, c)
+            c = max(b5, c)
+            b5 = lo
+            lo = min(b6, c)
+            c = max(b6, c)
+            b6 = lo
+            b7 = min(b7, c)
+        tau = (b0, b1, b2, b3, b4, b5, b6, b7)[k - 1]
+        below = 0
+        mates = 0
+        at = 0
+        mates_at = 0
+        for j in range(n):  # no branches: counts of the robots below and at tau, and their nestmates
+            c = d2[j]
+            mate = 1 if swarm[j] == si else 0
+            lt = 1 if c < tau else 0
+            eq = 1 if c == tau else 0
+            below += lt
+            mates += lt * mate
+            at += eq
+            mates_at += eq * mate
+        need = k - below
+        if need == at:
+            mates += mates_at
+        else:  # a tie at tau: the first of them by index
+            for j in range(n):
+                if need == 0:
+                    break
+                if d2[j] == tau:
+                    need -= 1
+                    if swarm[j] == si:
+                        mates += 1
+        knn_frac[i] = mates / k
+    clusters = 0
+    for i in range(n):
+        if _find(parent, i) == i:
+            clusters += 1
+    return clusters, contacts, np.sqrt(gap2)
+
+
+@njit(cache=True)
+def _all_pairs_inserting(pos, b, swarm, knn, c2, k2, knn_frac):
+    """``all_pairs_extras`` for any ``knn``: one pass over the pairs, each robot keeping its ``knn``
+    nearest by insertion. Robot i meets its candidates in increasing index order, so keeping the
+    earlier of equal distances is the (distance, index) order."""
     n = pos.shape[1]
     k = min(knn, n - 1)
     best_d2 = np.empty((n, max(k, 1)))
