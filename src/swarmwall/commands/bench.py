@@ -40,10 +40,27 @@ def register(app: typer.Typer) -> None:
                 from swarmwall.rl.benchmark import rl_benchmarks
 
                 res["rl"] = rl_benchmarks(train_steps=train_steps, echo=echo)
-                # the same metrics on both sides: simulate computes every metric for either controller
-                rl_res = res["rl"]
-                rl_res["share_of_sm_agent_steps"] = rl_res["robot_steps_per_s_paper_metrics"] / res["agent_steps_per_s"]
-                rl_res["share_of_sm_agent_steps_all_metrics"] = (rl_res["robot_steps_per_s_all_metrics"]
-                                                                 / res["agent_steps_per_s_all_metrics"])
+                res["rl"] |= rl_against_sm(res, repeats, echo or (lambda _m: None))
         if json_out:
             typer.echo(json.dumps(res))
+
+
+def rl_against_sm(res: dict, repeats: int, say) -> dict:
+    """The RL workload (case 3, 100 x 60, timer 0 s, the default policy) timed as ``run_benchmarks``
+    timed the SM in ``res`` (median of ``repeats`` runs of 100 steps), with the paper's metrics and
+    with every metric, and its share of the SM's rate for the same metrics on both sides (simulate
+    computes every metric for either controller)."""
+    from swarmwall.benchmark import time_steps
+    from swarmwall.rl.benchmark import TIMER_SETS
+    from swarmwall.rl.policy import load_policy
+
+    policy = load_policy(None)
+    out = {}
+    for extra, key, sm_key in ((False, "paper_metrics", "agent_steps_per_s"),
+                               (True, "all_metrics", "agent_steps_per_s_all_metrics")):
+        rate = 100 * 60 / time_steps("rl", 3, 100, 30, 100, repeats, extra=extra, policy=policy, sets=TIMER_SETS)
+        out[f"robot_steps_per_s_{key}"] = rate
+        out["share_of_sm_agent_steps" + ("_all_metrics" if extra else "")] = rate / res[sm_key]
+        say(f"  RL timed as the SM ({key.replace('_', ' ')}): {rate / 1e3:.0f} k robot-steps/s, "
+            f"{rate / res[sm_key]:.1%} of the SM")
+    return out

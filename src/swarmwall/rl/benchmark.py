@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmwall.benchmark import time_steps
 from swarmwall.config import Config, load_config
 from swarmwall.simulation import run
 
@@ -140,14 +139,11 @@ def train_breakdown(variants: dict[str, list[str]], steps: int = 200, blocks: in
             for name, (_, _, parts, tot) in runs.items()}
 
 
-def rl_benchmarks(sim_steps: int = 20, train_steps: int = 1000, echo: Callable[[str], None] | None = None,
-                  repeats: int = 5) -> dict:
+def rl_benchmarks(sim_steps: int = 20, train_steps: int = 1000, echo: Callable[[str], None] | None = None) -> dict:
     """The ``rl`` entry of ``swarmwall bench --json``: the default policy (``load_policy()``).
     ``robot_steps_per_s`` is ``simulate``'s workload as that command runs it (every metric, one run
-    of ``sim_steps`` steps from the initial layout); ``robot_steps_per_s_paper_metrics`` and
-    ``_all_metrics`` time the same workload as ``benchmark.run_benchmarks`` times the SM (median of
-    ``repeats`` runs of 100 steps from a stepped state), so that each compares with the SM's figure
-    for the same metrics."""
+    of ``sim_steps`` steps from the initial layout); ``swarmwall bench`` adds the same workload
+    timed as it times the SM."""
     from swarmwall.rl.policy import load_policy
 
     say = echo or (lambda _msg: None)
@@ -163,11 +159,6 @@ def rl_benchmarks(sim_steps: int = 20, train_steps: int = 1000, echo: Callable[[
     say(f"RL ({pol.backend}, {pol.precision}), case 3, timer 0 s, 100 reps x 60 robots: "
         f"{res['robot_steps_per_s'] / 1e3:.0f} k robot-steps/s; policy alone {res['decisions_per_s'] / 1e3:.0f} "
         "k decisions/s")
-    for extra, key in ((False, "paper_metrics"), (True, "all_metrics")):  # as the SM's figures are timed
-        dt = time_steps("rl", 3, 100, 30, 100, repeats, extra=extra, policy=pol, sets=TIMER_SETS)
-        res[f"robot_steps_per_s_{key}"] = 100 * 60 / dt
-        say(f"  the SM benchmark's harness (100 steps, median of {repeats}), {key.replace('_', ' ')}: "
-            f"{res[f'robot_steps_per_s_{key}'] / 1e3:.0f} k robot-steps/s")
     if pol.precision != "table":  # the GEMM-free projection, side by side in the same run
         table = load_policy(None, "table")
         t_sim, _ = simulate_rate(table, sim_steps)
