@@ -33,6 +33,10 @@ def wrap_angle(a):
     subtractions, cheaper than a float modulo; any larger angle costs one ``fmod``."""
     if abs(a) > _WRAP_LOOP_MAX:
         a = np.fmod(a, TWO_PI)
+    # the first turn each way as selects, not loop branches (an AoA is out of range about half the
+    # time, at random); the loops then take the same further turns the plain loops would
+    a = a - TWO_PI if a >= np.pi else a
+    a = a + TWO_PI if a < -np.pi else a
     while a >= np.pi:
         a -= TWO_PI
     while a < -np.pi:
@@ -48,20 +52,21 @@ _T = (0.99999934, -0.33329856, 0.19946536, -0.13908534, 0.09642004, -0.05590983,
 @njit(inline="always", cache=True)
 def fast_atan2(y, x):
     """atan2(y, x) in [-pi, pi], error < 2e-7 rad; exact 0 for y == 0, x > 0."""
+    # every choice a select, no branch: the octant of a neighbour is random, so branches here were
+    # mispredicted about half the time (docs/benchmarks.md); the arithmetic is the branchy form's
     ax = abs(x)
     ay = abs(y)
-    if ax == 0.0 and ay == 0.0:
-        return 0.0
     swap = ay > ax
-    z = ax / ay if swap else ay / ax
+    num = ax if swap else ay
+    den = ay if swap else ax
+    z = num / (den if den != 0.0 else 1.0)  # den == 0: both are 0, answered below
     z2 = z * z
     r = z * (_T[0] + z2 * (_T[1] + z2 * (_T[2] + z2 * (_T[3] + z2 * (_T[4] + z2 * (_T[5] + z2 * (
         _T[6] + z2 * _T[7])))))))
-    if swap:
-        r = 0.5 * np.pi - r
-    if x < 0.0:
-        r = np.pi - r
-    return -r if y < 0.0 else r
+    r = 0.5 * np.pi - r if swap else r
+    r = np.pi - r if x < 0.0 else r
+    r = -r if y < 0.0 else r
+    return 0.0 if ax == 0.0 and ay == 0.0 else r
 
 
 @njit(cache=True)
