@@ -278,7 +278,7 @@ def test_scratch_too_small_raises():
 
 def test_scratch_is_reusable():
     rng = np.random.default_rng(7)
-    n = 80  # > insertion-sort threshold: exercises heapsort
+    n = 300  # 150 a swarm, above the insertion-sort threshold: exercises heapsort
     pos = rng.uniform(0, 10, (6, n, 2))
     pos[2] = np.round(pos[2])  # duplicates and collinear points
     swarm = (np.arange(n) % 2).astype(np.int8)
@@ -292,6 +292,18 @@ def test_scratch_is_reusable():
         assert close(single[0], ha.area / ARENA) and close(single[1], hb.area / ARENA)
         inter = ha.intersection(hb).area
         assert close(single[2], inter / ha.union(hb).area, abs_=1e-9)
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 30, 127, 128, 129, 300])
+def test_both_sorts_give_the_lexicographic_order(n):
+    from swarmwall.metrics.hull import _INSERTION_MAX, _sort_rows
+
+    assert 30 <= _INSERTION_MAX < 300  # both paths are met below
+    rng = np.random.default_rng(n)
+    pts = np.round(rng.uniform(0, 5, (n, 2)), 1)  # duplicates and equal x
+    buf = pts.copy()
+    _sort_rows(buf, n)
+    assert np.array_equal(buf, pts[np.lexsort((pts[:, 1], pts[:, 0]))])
 
 
 # ------------------------------------------------------------------------------------- settling

@@ -25,9 +25,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-# Below this many points insertion sort beats heapsort; above it heapsort keeps the sort O(n log n)
-# for the 100-robot swarms of the size sweep.
-_INSERTION_MAX = 24
+# Up to this many points insertion sort beats heapsort (whose branches are mispredicted about half
+# the time); above it heapsort keeps the sort O(n log n) for large swarms (docs/benchmarks.md).
+_INSERTION_MAX = 128
 
 
 @njit(cache=True, inline="always")
