@@ -127,17 +127,20 @@ def test_chebyshev_transform_matches_brute_force():
 
 
 @HYP
-@given(st.lists(st.tuples(coord, coord), min_size=2, max_size=80, unique=True), st.integers(1, 12))
-def test_the_knn_network_selects_what_insertion_selects_bit_for_bit(pts, knn):
-    from swarmwall.metrics.extra import _all_pairs_inserting, all_pairs_extras
+@given(st.lists(st.tuples(coord, coord), min_size=2, max_size=80), st.integers(1, 12))
+def test_every_robots_knn_fraction_is_exactly_the_stable_sorts(pts, knn):
+    from swarmwall.metrics.extra import all_pairs_extras
 
-    pos = np.asarray(pts, float)[None]
+    pos = np.asarray(pts, float)[None]  # repeated points too: ties at distance 0
     n = pos.shape[1]
     swarm = (np.arange(n) % 3 == 0).astype(np.int8)
-    got, want = np.full(n, -1.0), np.full(n, -1.0)
-    args = (knn, 0.5**2, 0.21**2)
-    assert all_pairs_extras(pos, 0, swarm, *args, got) == _all_pairs_inserting(pos, 0, swarm, *args, want)
-    assert np.array_equal(got, want)
+    got = np.full(n, -1.0)
+    all_pairs_extras(pos, 0, swarm, knn, 0.5**2, 0.21**2, got)
+    d2 = ((pos[0, :, None] - pos[0, None]) ** 2).sum(-1) + np.diag(np.full(n, np.inf))
+    k = min(knn, n - 1)
+    order = np.argsort(d2, axis=1, kind="stable")[:, :k]  # (distance, index) order
+    want = [np.count_nonzero(swarm[order[i]] == swarm[i]) / k for i in range(n)]
+    assert got.tolist() == want
 
 
 @pytest.mark.parametrize("knn", [1, 2, 5, 8, 9, 20])

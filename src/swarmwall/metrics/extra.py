@@ -300,22 +300,26 @@ def swarm_gap(pos, b, swarm, g, label=0):
 KNN_NETWORK = 8
 
 
+@njit(inline="always", cache=True)
+def _ordered(a, c):
+    """(min, max) of a and c: one compare-exchange of the selection network."""
+    return min(a, c), max(a, c)
+
+
 @njit(cache=True)
 def all_pairs_extras(pos, b, swarm, knn, c2, k2, knn_frac):
     """(clusters, contacts, gap) of row ``b`` and every robot's nestmate fraction among its ``knn``
     nearest (into ``knn_frac`` (N,)), from all pairs: the small-N path, where O(N^2) work is cheaper
     than building cell lists.
 
-    For knn <= KNN_NETWORK the nearest are not kept one by one (an insertion per candidate whose
-    branches the CPU mispredicts: 90% of this function's time at N = 60): a min/max network of
-    KNN_NETWORK registers gives the k-th smallest squared distance tau, then the nestmates closer
-    than tau are counted, and those at exactly tau in index order (ties are rare), which is the set
-    the (distance, index) order selects, so the fraction is the same to the last bit
-    (tests/test_extra_metrics.py)."""
+    The nearest are not kept one by one (an insertion per candidate, whose branches the CPU
+    mispredicts, took 90% of this function's time at N = 60): a min/max network of KNN_NETWORK
+    registers gives the k-th smallest squared distance tau (for a larger knn, ``np.partition`` of
+    the row), then the nestmates closer than tau are counted, and those at exactly tau in index
+    order, which is the set the (distance, index) order selects (tests/test_extra_metrics.py
+    checks every robot's fraction exactly against a stable sort)."""
     n = pos.shape[1]
     k = min(knn, n - 1)
-    if k > KNN_NETWORK:
-        return _all_pairs_inserting(pos, b, swarm, knn, c2, k2, knn_frac)
     d2 = np.empty(n)
     parent = np.arange(n)
     contacts = 0
@@ -342,32 +346,20 @@ def all_pairs_extras(pos, b, swarm, knn, c2, k2, knn_frac):
             knn_frac[i] = 0.0
             continue
         d2[i] = np.inf
-        b0 = b1 = b2 = b3 = b4 = b5 = b6 = b7 = np.inf  # the KNN_NETWORK smallest so far, in order
-        for j in range(n):
-            c = d2[j]
-            lo = min(b0, c)
-            c = max(b0, c)
-            b0 = lo
-            lo = min(b1, c)
-            c = max(b1, c)
-            b1 = lo
-            lo = min(b2, c)
-            c = max(b2, c)
-            b2 = lo
-            lo = min(b3, c)
-            c = max(b3, c)
-            b3 = lo
-            lo = min(b4, c)
-            c = max(b4, c)
-            b4 = lo
-            lo = min(b5, c)
-            c = max(b5, c)
-            b5 = lo
-            lo = min(b6, c)
-            c = max(b6, c)
-            b6 = lo
-            b7 = min(b7, c)
-        tau = (b0, b1, b2, b3, b4, b5, b6, b7)[k - 1]
+        if k <= KNN_NETWORK:
+            b0 = b1 = b2 = b3 = b4 = b5 = b6 = b7 = np.inf  # the KNN_NETWORK smallest so far, in order
+            for j in range(n):
+                b0, c = _ordered(b0, d2[j])
+                b1, c = _ordered(b1, c)
+                b2, c = _ordered(b2, c)
+                b3, c = _ordered(b3, c)
+                b4, c = _ordered(b4, c)
+                b5, c = _ordered(b5, c)
+                b6, c = _ordered(b6, c)
+                b7 = min(b7, c)
+            tau = (b0, b1, b2, b3, b4, b5, b6, b7)[k - 1]
+        else:  # a larger knn than the network holds (never the default): a selection of the row
+            tau = np.partition(d2, k - 1)[k - 1]
         below = 0
         mates = 0
         at = 0
@@ -397,59 +389,6 @@ def all_pairs_extras(pos, b, swarm, knn, c2, k2, knn_frac):
     for i in range(n):
         if _find(parent, i) == i:
             clusters += 1
-    return clusters, contacts, np.sqrt(gap2)
-
-
-@njit(cache=True)
-def _all_pairs_inserting(pos, b, swarm, knn, c2, k2, knn_frac):
-    """``all_pairs_extras`` for any ``knn``: one pass over the pairs, each robot keeping its ``knn``
-    nearest by insertion. Robot i meets its candidates in increasing index order, so keeping the
-    earlier of equal distances is the (distance, index) order."""
-    n = pos.shape[1]
-    k = min(knn, n - 1)
-    best_d2 = np.empty((n, max(k, 1)))
-    best_s = np.empty((n, max(k, 1)), np.bool_)
-    cnt = np.zeros(n, np.int64)
-    parent = np.arange(n)
-    contacts = 0
-    gap2 = np.inf
-    for i in range(n):
-        xi = pos[b, i, 0]
-        yi = pos[b, i, 1]
-        for j in range(i + 1, n):
-            dx = pos[b, j, 0] - xi
-            dy = pos[b, j, 1] - yi
-            d2 = dx * dx + dy * dy
-            same = swarm[j] == swarm[i]
-            if same:
-                if d2 < c2:
-                    _union(parent, i, j)
-            else:
-                if d2 < k2:
-                    contacts += 1
-                if d2 < gap2:
-                    gap2 = d2
-            for a in (i, j):
-                if k == 0 or (cnt[a] == k and d2 >= best_d2[a, k - 1]):
-                    continue
-                s = cnt[a] if cnt[a] < k else k - 1
-                while s > 0 and best_d2[a, s - 1] > d2:
-                    best_d2[a, s] = best_d2[a, s - 1]
-                    best_s[a, s] = best_s[a, s - 1]
-                    s -= 1
-                best_d2[a, s] = d2
-                best_s[a, s] = same
-                if cnt[a] < k:
-                    cnt[a] += 1
-    clusters = 0
-    for i in range(n):
-        if _find(parent, i) == i:
-            clusters += 1
-        m = 0
-        for s in range(cnt[i]):
-            if best_s[i, s]:
-                m += 1
-        knn_frac[i] = m / cnt[i] if cnt[i] > 0 else 0.0
     return clusters, contacts, np.sqrt(gap2)
 
 
