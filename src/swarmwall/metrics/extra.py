@@ -296,7 +296,7 @@ def swarm_gap(pos, b, swarm, g, label=0):
     return np.sqrt(best)
 
 
-# the most neighbours that all_pairs_extras selects with its register network (more: by insertion)
+# the most neighbours that all_pairs_extras selects with its register network (more: np.partition)
 KNN_NETWORK = 8
 
 
