@@ -81,22 +81,41 @@ _C = (-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e00,
 _D = (7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e00, 3.754408661907416e00)
 
 
+_P_LOW = 0.02425  # below this (and above 1 - it) the tail formula
+
+
 @njit(inline="always", cache=True)
-def to_normal(h):
-    """Standard normal from one hash, by inverting the normal CDF."""
-    p = to_unit(h)
-    if p < 0.02425:
-        q = np.sqrt(-2.0 * np.log(p))
-        return (((((_C[0] * q + _C[1]) * q + _C[2]) * q + _C[3]) * q + _C[4]) * q + _C[5]) / (
-            (((_D[0] * q + _D[1]) * q + _D[2]) * q + _D[3]) * q + 1.0)
-    if p > 1.0 - 0.02425:
-        q = np.sqrt(-2.0 * np.log(1.0 - p))
-        return -(((((_C[0] * q + _C[1]) * q + _C[2]) * q + _C[3]) * q + _C[4]) * q + _C[5]) / (
-            (((_D[0] * q + _D[1]) * q + _D[2]) * q + _D[3]) * q + 1.0)
+def normal_central(p):
+    """The inverse normal CDF at p in [_P_LOW, 1 - _P_LOW]: a rational function, no branch."""
     q = p - 0.5
     r = q * q
     return (((((_A[0] * r + _A[1]) * r + _A[2]) * r + _A[3]) * r + _A[4]) * r + _A[5]) * q / (
         ((((_B[0] * r + _B[1]) * r + _B[2]) * r + _B[3]) * r + _B[4]) * r + 1.0)
+
+
+@njit(inline="always", cache=True)
+def _lower_tail(p):
+    q = np.sqrt(-2.0 * np.log(p))
+    return (((((_C[0] * q + _C[1]) * q + _C[2]) * q + _C[3]) * q + _C[4]) * q + _C[5]) / (
+        (((_D[0] * q + _D[1]) * q + _D[2]) * q + _D[3]) * q + 1.0)
+
+
+@njit(inline="always", cache=True)
+def in_tail(p):
+    return p < _P_LOW or p > 1.0 - _P_LOW
+
+
+@njit(inline="always", cache=True)
+def normal_tail(p):
+    """The inverse normal CDF at p where ``in_tail(p)``."""
+    return _lower_tail(p) if p < _P_LOW else -_lower_tail(1.0 - p)
+
+
+@njit(inline="always", cache=True)
+def to_normal(h):
+    """Standard normal from one hash, by inverting the normal CDF."""
+    p = to_unit(h)
+    return normal_tail(p) if in_tail(p) else normal_central(p)
 
 
 @njit(cache=True)

@@ -34,14 +34,14 @@ def table_rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl,
     for b_ in prange(nb):
         b = np.int64(b_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
         rep = reps[b]
-        best_d2, best_j, ref, nl = start_row(pos, b, p)
+        sc, ref, nl = start_row(pos, b, p)
         tok = np.zeros((n, k, 3), np.float32)
         msk = np.zeros((n, k), np.bool_)
         q = np.empty((n, n_act), np.float32)
         buf = robot_buffers(w.shape[1], b_q.shape[0], n_act)
         for s in range(steps + 1):
             t = step0 + s
-            nl = sense_row_listed(b, rep, seed, t, pos, heading, swarm, moving, p, nl, ref, best_d2, best_j,
+            nl = sense_row_listed(b, rep, seed, t, pos, heading, swarm, moving, p, nl, ref, sc,
                                   nbr, dist, aoa, same, mov, valid)
             if s == steps:
                 break  # the final state's readings stay in the buffers

@@ -21,7 +21,7 @@ from swarmwall.controllers import RL_ID
 from swarmwall.spatial import neighbours
 from swarmwall.world.obstacles import blocked
 from swarmwall.world.params import KernelParams
-from swarmwall.world.sensing import emit_readings, select_robot, sense_grid, sense_row
+from swarmwall.world.sensing import emit_readings, scratch, select_robot, sense_grid, sense_row
 from swarmwall.world.state import Readings, WorldState
 from swarmwall.world.step import N_METRICS, _launch, advance_row, advance_row_wide, wide_rows
 
@@ -30,36 +30,35 @@ _CHUNK = 64
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, lists, best_d2, best_j,
+def _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, lists, sc,
                   nbr, dist, aoa, same, mov, valid):
     start, items, d2 = lists
     r2 = p.uwb_range * p.uwb_range
+    best_d2, best_j, _ = sc
     cnt = neighbours.sort_robot(pos, b, i, start, items, d2, r2, best_d2, best_j)
     if p.line_of_sight and p.obstacle_sides.shape[0] > 0:
         cnt = _visible_from_list(pos, b, i, start, items, d2, r2, p, best_d2, best_j)
-    emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, best_d2, best_j, cnt,
+    emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, sc, cnt,
                   nbr, dist, aoa, same, mov, valid)
 
 
 @njit(inline="always", cache=True, error_model="numpy")
 def start_row(pos, b, p):
-    """A row's sensing scratch for the multi-step kernels: best_d2 (K,), best_j (K,), ref (N, 2) and
+    """A row's sensing scratch for the multi-step kernels: ``sensing.scratch(K)``, ref (N, 2) and
     its candidate lists built from the positions now (``neighbours.build``)."""
-    best_d2 = np.empty(p.k)
-    best_j = np.empty(p.k, np.int64)
     ref = np.empty((pos.shape[1], 2))
-    return best_d2, best_j, ref, neighbours.build(pos, b, p, neighbours.SKIN, ref)
+    return scratch(p.k), ref, neighbours.build(pos, b, p, neighbours.SKIN, ref)
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def sense_row_listed(b, rep, seed, step, pos, heading, swarm, moving, p, lists, ref, best_d2, best_j,
+def sense_row_listed(b, rep, seed, step, pos, heading, swarm, moving, p, lists, ref, sc,
                      nbr, dist, aoa, same, mov, valid):
     """Readings of every robot of row ``b`` from its candidate lists, rebuilt first (from the
     positions now, into ``ref``) when a robot may have crossed their skin; returns the lists."""
     if neighbours.needs_rebuild(pos, b, ref, neighbours.SKIN):
         lists = neighbours.build(pos, b, p, neighbours.SKIN, ref)
     for i in range(pos.shape[1]):
-        _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, lists, best_d2, best_j,
+        _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, lists, sc,
                       nbr, dist, aoa, same, mov, valid)
     return lists
 
@@ -122,11 +121,11 @@ def rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer
     for b_ in prange(nb):
         b = np.int64(b_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
         rep = reps[b]
-        best_d2, best_j, ref, nl = start_row(pos, b, p)
+        sc, ref, nl = start_row(pos, b, p)
         for s in range(steps + 1):
             t = step0 + s
             if lists:
-                nl = sense_row_listed(b, rep, seed, t, pos, heading, swarm, moving, p, nl, ref, best_d2, best_j,
+                nl = sense_row_listed(b, rep, seed, t, pos, heading, swarm, moving, p, nl, ref, sc,
                                       nbr, dist, aoa, same, mov, valid)
             else:
                 sense_row(b, rep, seed, t, pos, heading, swarm, moving, p, nbr, dist, aoa, same, mov, valid)
@@ -145,15 +144,14 @@ def _sense_row_wide(b, rep, seed, step, pos, heading, swarm, moving, p, lists, n
     k = p.k
     g = sense_grid(pos, b, p)
     for c in prange((n + _CHUNK - 1) // _CHUNK):
-        best_d2 = np.empty(k)
-        best_j = np.empty(k, np.int64)
+        sc = scratch(k)
         for i in range(c * _CHUNK, min(n, (c + 1) * _CHUNK)):
             if lists:
-                _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, nl, best_d2, best_j,
+                _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, nl, sc,
                                nbr, dist, aoa, same, mov, valid)
             else:
-                cnt = select_robot(pos, b, i, swarm, p, g, best_d2, best_j)
-                emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, best_d2, best_j, cnt,
+                cnt = select_robot(pos, b, i, swarm, p, g, sc[0], sc[1])
+                emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, sc, cnt,
                               nbr, dist, aoa, same, mov, valid)
 
 

@@ -143,37 +143,89 @@ def _knn_visible_grid(pos, b, i, g, r2, p, best_d2, best_j):
     return cnt
 
 
+@njit(cache=True)
+def scratch(k):
+    """Per-thread sensing scratch for K neighbours: (best_d2 (K,), best_j (K,) int64, work (5, 2K)
+    for ``emit_readings``)."""
+    return np.empty(k), np.empty(k, np.int64), np.empty((5, 2 * k))
+
+
 @njit(inline="always", cache=True, error_model="numpy")
-def emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, best_d2, best_j, cnt,
+def _normals(u, z, m):
+    """``rng.to_normal`` of the first ``m`` uniforms ``u`` into ``z``: the central branch on every
+    lane in a loop without branches (the compiler vectorises it), then the tails where they fall."""
+    for t in range(m):
+        z[t] = rng.normal_central(u[t])
+    for t in range(m):
+        if rng.in_tail(u[t]):
+            z[t] = rng.normal_tail(u[t])
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _bearings(dx, dy, out, m):
+    """``fast_atan2`` of the first ``m`` offsets (dx, dy) into ``out`` (vectorised)."""
+    for t in range(m):
+        out[t] = fast_atan2(dy[t], dx[t])
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, sc, cnt,
                   nbr, dist, aoa, same, mov, valid):
-    """Noisy readings of robot ``i`` of row ``b`` of its ``cnt`` chosen neighbours (``best_d2``/
-    ``best_j``, nearest first), after packet loss; writes ``[b, i]`` of the (B, N, K) outputs."""
+    """Noisy readings of robot ``i`` of row ``b`` of its ``cnt`` chosen neighbours (``sc``'s
+    best_d2/best_j, nearest first), after packet loss; writes ``[b, i]`` of the (B, N, K) outputs.
+    ``sc`` is ``scratch(K)``; best_d2/best_j are overwritten.
+
+    The same arithmetic as drawing and computing each reading in turn, arranged in passes over the
+    readings so that the normals' rational function and the bearings run as vector code: the
+    draws (two a reading, distance then angle, from ``rng.NOISE``), the normals' central branch on
+    every draw and then the tails where they fall (``rng.to_normal``), the bearings, the readings."""
+    best_d2, best_j, work = sc
     k = nbr.shape[2]
+    u = work[0]  # uniforms: the distance draws in [0, out), the angle draws in [k, k + out)
+    z = work[1]  # their normals
+    dx = work[2]  # offsets to the neighbours in [0, out)
+    dy = work[3]
+    bear = work[4]  # their bearings
     xi = pos[b, i, 0]
     yi = pos[b, i, 1]
     out = 0
     base = rng.key(seed, rep, step, i, rng.NOISE, 0)
     lbase = rng.key(seed, rep, step, i, rng.LOSS, 0) if p.p_loss > 0.0 else np.uint64(0)
-    for s in range(cnt):
+    for s in range(cnt):  # packet loss: the survivors are packed to the front of best_d2/best_j
         j = best_j[s]
         if p.p_loss > 0.0 and rng.to_unit(rng.derive(lbase, j)) < p.p_loss:
             continue
         h = rng.derive(base, j)
+        u[out] = rng.to_unit(rng.derive(h, 0))
+        u[k + out] = rng.to_unit(rng.derive(h, 1))
+        dx[out] = pos[b, j, 0] - xi
+        dy[out] = pos[b, j, 1] - yi
+        best_d2[out] = best_d2[s]
+        best_j[out] = j
+        out += 1
+    for s in range(out, k):  # the lanes past the readings hold harmless values for the vector passes
+        u[s] = 0.5
+        u[k + s] = 0.5
+        dx[s] = 1.0
+        dy[s] = 0.0
+    _normals(u, z, 2 * k)
+    _bearings(dx, dy, bear, k)
+    for s in range(out):
+        j = best_j[s]
         d = np.sqrt(best_d2[s])
         if p.sigma_d > 0.0:
-            d += p.sigma_d * rng.to_normal(rng.derive(h, 0))
+            d += p.sigma_d * z[s]
         if d < 0.0:
             d = 0.0
-        a = fast_atan2(pos[b, j, 1] - yi, pos[b, j, 0] - xi) - heading[b, i]
+        a = bear[s] - heading[b, i]
         if p.sigma_aoa > 0.0:
-            a += p.sigma_aoa * rng.to_normal(rng.derive(h, 1))
-        nbr[b, i, out] = j
-        dist[b, i, out] = d
-        aoa[b, i, out] = wrap_angle(a)
-        same[b, i, out] = 1 if swarm[j] == swarm[i] else 0
-        mov[b, i, out] = moving[b, j]
-        valid[b, i, out] = 1
-        out += 1
+            a += p.sigma_aoa * z[k + s]
+        nbr[b, i, s] = j
+        dist[b, i, s] = d
+        aoa[b, i, s] = wrap_angle(a)
+        same[b, i, s] = 1 if swarm[j] == swarm[i] else 0
+        mov[b, i, s] = moving[b, j]
+        valid[b, i, s] = 1
     for s in range(out, k):
         nbr[b, i, s] = -1
         dist[b, i, s] = 0.0
@@ -184,25 +236,22 @@ def emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, best_d2
 
 
 @njit(cache=True, error_model="numpy")
-def sense_robot(b, i, rep, seed, step, pos, heading, swarm, moving, p, g, best_d2, best_j,
+def sense_robot(b, i, rep, seed, step, pos, heading, swarm, moving, p, g, sc,
                 nbr, dist, aoa, same, mov, valid):
     """Readings of robot ``i`` of row ``b`` (writes ``[b, i]`` of the (B, N, K) outputs). ``g`` is
-    ``sense_grid``'s tuple; ``best_d2``/``best_j`` (K,) are scratch."""
-    cnt = select_robot(pos, b, i, swarm, p, g, best_d2, best_j)
-    emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, best_d2, best_j, cnt,
+    ``sense_grid``'s tuple; ``sc`` is ``scratch(K)``."""
+    cnt = select_robot(pos, b, i, swarm, p, g, sc[0], sc[1])
+    emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, sc, cnt,
                   nbr, dist, aoa, same, mov, valid)
 
 
 @njit(cache=True, error_model="numpy")
 def sense_row(b, rep, seed, step, pos, heading, swarm, moving, p, nbr, dist, aoa, same, mov, valid):
     """Readings of every robot of replication row ``b``; writes row ``b`` of the (B, N, K) outputs."""
-    k = nbr.shape[2]
-    best_d2 = np.empty(k)
-    best_j = np.empty(k, np.int64)
+    sc = scratch(nbr.shape[2])
     g = sense_grid(pos, b, p)
     for i in range(pos.shape[1]):
-        sense_robot(b, i, rep, seed, step, pos, heading, swarm, moving, p, g, best_d2, best_j,
-                    nbr, dist, aoa, same, mov, valid)
+        sense_robot(b, i, rep, seed, step, pos, heading, swarm, moving, p, g, sc, nbr, dist, aoa, same, mov, valid)
 
 
 @njit(parallel=True, cache=True)
@@ -222,7 +271,5 @@ def sense_kernel_wide(reps, seed, step, pos, heading, swarm, moving, p, nbr, dis
         g = sense_grid(pos, b, p)
         for i_ in prange(pos.shape[1]):
             i = np.int64(i_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
-            best_d2 = np.empty(k)
-            best_j = np.empty(k, np.int64)
-            sense_robot(b, i, reps[b], seed, step, pos, heading, swarm, moving, p, g, best_d2, best_j,
+            sense_robot(b, i, reps[b], seed, step, pos, heading, swarm, moving, p, g, scratch(k),
                         nbr, dist, aoa, same, mov, valid)
