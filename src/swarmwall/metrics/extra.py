@@ -306,11 +306,72 @@ def _ordered(a, c):
     return min(a, c), max(a, c)
 
 
+@njit(inline="always", cache=True)
+def _knn_frac_row(d2, i, swarm, k):
+    """The nestmate fraction among robot ``i``'s ``k`` >= 1 nearest, from its squared distances
+    ``d2`` (N,) to every robot (``d2[i]`` is overwritten): see ``all_pairs_extras``."""
+    n = d2.shape[0]
+    si = swarm[i]
+    d2[i] = np.inf
+    if k <= KNN_NETWORK:
+        b0 = b1 = b2 = b3 = b4 = b5 = b6 = b7 = np.inf  # the KNN_NETWORK smallest so far, in order
+        for j in range(n):
+            b0, c = _ordered(b0, d2[j])
+            b1, c = _ordered(b1, c)
+            b2, c = _ordered(b2, c)
+            b3, c = _ordered(b3, c)
+            b4, c = _ordered(b4, c)
+            b5, c = _ordered(b5, c)
+            b6, c = _ordered(b6, c)
+            b7 = min(b7, c)
+        tau = (b0, b1, b2, b3, b4, b5, b6, b7)[k - 1]
+    else:  # a larger knn than the network holds (never the default): a selection of the row
+        tau = np.partition(d2, k - 1)[k - 1]
+    below = 0
+    mates = 0
+    at = 0
+    mates_at = 0
+    for j in range(n):  # no branches: counts of the robots below and at tau, and their nestmates
+        c = d2[j]
+        mate = 1 if swarm[j] == si else 0
+        lt = 1 if c < tau else 0
+        eq = 1 if c == tau else 0
+        below += lt
+        mates += lt * mate
+        at += eq
+        mates_at += eq * mate
+    need = k - below
+    if need == at:
+        mates += mates_at
+    else:  # a tie at tau: the first of them by index
+        for j in range(n):
+            if need == 0:
+                break
+            if d2[j] == tau:
+                need -= 1
+                if swarm[j] == si:
+                    mates += 1
+    return mates / k
+
+
+@njit(cache=True)
+def knn_frac_all_pairs(pos, b, i, swarm, k, d2):
+    """``_knn_frac_row`` of robot ``i`` of row ``b`` with its distances computed here into ``d2``
+    (N,) scratch: one robot's share of ``all_pairs_extras``'s knn_same, the same value."""
+    xi = pos[b, i, 0]
+    yi = pos[b, i, 1]
+    for j in range(pos.shape[1]):
+        dx = pos[b, j, 0] - xi
+        dy = pos[b, j, 1] - yi
+        d2[j] = dx * dx + dy * dy
+    return _knn_frac_row(d2, i, swarm, k)
+
+
 @njit(cache=True)
 def all_pairs_extras(pos, b, swarm, knn, c2, k2, knn_frac):
     """(clusters, contacts, gap) of row ``b`` and every robot's nestmate fraction among its ``knn``
-    nearest (into ``knn_frac`` (N,)), from all pairs: the small-N path, where O(N^2) work is cheaper
-    than building cell lists.
+    nearest (into ``knn_frac`` (N,); 0 with ``knn`` 0), from all pairs: the small-N path, where
+    O(N^2) work is cheaper than building cell lists.
 
     The nearest are not kept one by one (an insertion per candidate, whose branches the CPU
     mispredicts, took 90% of this function's time at N = 60): a min/max network of KNN_NETWORK
@@ -342,49 +403,7 @@ def all_pairs_extras(pos, b, swarm, knn, c2, k2, knn_frac):
                     contacts += 1
                 if d < gap2:
                     gap2 = d
-        if k == 0:
-            knn_frac[i] = 0.0
-            continue
-        d2[i] = np.inf
-        if k <= KNN_NETWORK:
-            b0 = b1 = b2 = b3 = b4 = b5 = b6 = b7 = np.inf  # the KNN_NETWORK smallest so far, in order
-            for j in range(n):
-                b0, c = _ordered(b0, d2[j])
-                b1, c = _ordered(b1, c)
-                b2, c = _ordered(b2, c)
-                b3, c = _ordered(b3, c)
-                b4, c = _ordered(b4, c)
-                b5, c = _ordered(b5, c)
-                b6, c = _ordered(b6, c)
-                b7 = min(b7, c)
-            tau = (b0, b1, b2, b3, b4, b5, b6, b7)[k - 1]
-        else:  # a larger knn than the network holds (never the default): a selection of the row
-            tau = np.partition(d2, k - 1)[k - 1]
-        below = 0
-        mates = 0
-        at = 0
-        mates_at = 0
-        for j in range(n):  # no branches: counts of the robots below and at tau, and their nestmates
-            c = d2[j]
-            mate = 1 if swarm[j] == si else 0
-            lt = 1 if c < tau else 0
-            eq = 1 if c == tau else 0
-            below += lt
-            mates += lt * mate
-            at += eq
-            mates_at += eq * mate
-        need = k - below
-        if need == at:
-            mates += mates_at
-        else:  # a tie at tau: the first of them by index
-            for j in range(n):
-                if need == 0:
-                    break
-                if d2[j] == tau:
-                    need -= 1
-                    if swarm[j] == si:
-                        mates += 1
-        knn_frac[i] = mates / k
+        knn_frac[i] = _knn_frac_row(d2, i, swarm, k) if k > 0 else 0.0
     clusters = 0
     for i in range(n):
         if _find(parent, i) == i:

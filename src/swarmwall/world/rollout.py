@@ -5,7 +5,11 @@ thread, with no barrier between steps and no Python in the loop; the metrics of 
 preallocated (B, T, M) array. Sensing picks the K nearest robots from Verlet candidate lists
 (``spatial.neighbours``), which give exactly the robots the per-step search gives, so a block equals
 ``steps`` calls of ``step.sense`` + ``step.advance`` bit for bit (tests/test_rollout.py), with line of
-sight too: the visible robots are picked from the sorted lists (``_visible_from_list``).
+sight too: the visible robots are picked from the sorted lists (``_visible_from_list``). A step's
+knn_same metric is completed after the next step's sensing, which has just sorted the K nearest
+robots in range by true distance: where K of them are in range they are the metric's K nearest
+(``_knn_from_sensing``; ``knn_later`` says where this applies), so only the other robots need the
+all-pairs search.
 ``rollout_kernel_wide`` is the same for few rows of many robots, parallel over robots within a step.
 ``run_block`` is the Python entry point.
 """
@@ -18,12 +22,13 @@ import numpy as np
 from numba import njit, prange
 
 from swarmwall.controllers import RL_ID
+from swarmwall.metrics.extra import KNN_SAME, knn_frac_all_pairs
 from swarmwall.spatial import neighbours
 from swarmwall.world.obstacles import blocked
 from swarmwall.world.params import KernelParams
 from swarmwall.world.sensing import emit_readings, scratch, select_robot, sense_grid, sense_row
 from swarmwall.world.state import Readings, WorldState
-from swarmwall.world.step import N_METRICS, _launch, advance_row, advance_row_wide, wide_rows
+from swarmwall.world.step import EXTRA_COL, N_METRICS, _launch, advance_row, advance_row_wide, wide_rows
 
 # Robots per parallel task in the wide kernels' sensing (amortises the scratch allocation).
 _CHUNK = 64
@@ -31,15 +36,58 @@ _CHUNK = 64
 
 @njit(inline="always", cache=True, error_model="numpy")
 def _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, lists, sc,
-                  nbr, dist, aoa, same, mov, valid):
+                  nbr, dist, aoa, same, mov, valid, knn_out):
     start, items, d2 = lists
     r2 = p.uwb_range * p.uwb_range
     best_d2, best_j, _ = sc
     cnt = neighbours.sort_robot(pos, b, i, start, items, d2, r2, best_d2, best_j)
+    if knn_out.shape[0] > 0:
+        knn_out[i] = _knn_from_sensing(i, swarm, best_j, cnt)
     if p.line_of_sight and p.obstacle_sides.shape[0] > 0:
         cnt = _visible_from_list(pos, b, i, start, items, d2, r2, p, best_d2, best_j)
     emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, sc, cnt,
                   nbr, dist, aoa, same, mov, valid)
+
+
+@njit(inline="always", cache=True)
+def _knn_from_sensing(i, swarm, best_j, cnt):
+    """Robot ``i``'s knn_same fraction (``metrics.extra``) from the K nearest robots in range that
+    the sensing chose (true distances, before loss, ties by index), or -1 when it chose fewer
+    than K: then the K nearest of all may lie out of range. With K of them in range, every robot
+    out of range is farther, so they are exactly the K nearest of all (knn == K)."""
+    k = best_j.shape[0]
+    if cnt < k:
+        return -1.0
+    mates = 0
+    for s in range(k):
+        mates += 1 if swarm[best_j[s]] == swarm[i] else 0
+    return mates / k
+
+
+@njit(cache=True)
+def knn_later(p, n, extra, lists):
+    """Whether the multi-step kernel takes the knn_same metric of each step from the next step's
+    sensing (``_knn_from_sensing``) instead of its own search: every metric, candidate lists, the
+    all-pairs metrics (N < ``p.grid_min``), knn == K and no line of sight (which can skip a near
+    robot)."""
+    los = p.line_of_sight and p.obstacle_sides.shape[0] > 0
+    return extra and lists and n < p.grid_min and p.knn == p.k and not los
+
+
+@njit(cache=True, error_model="numpy")
+def finish_knn(b, pos, swarm, p, knn_out, d2, m):
+    """The knn_same metric of row ``b``'s last step into ``m[b]`` from ``knn_out`` (N,), as
+    ``sense_row_listed`` left it: the fractions that sensing could not give (-1) computed from all
+    pairs (``d2`` (N,) scratch), then their mean in index order, as ``metrics.extra.extra_row``
+    takes it."""
+    n = pos.shape[1]
+    k = min(p.knn, n - 1)
+    tot = 0.0
+    for i in range(n):
+        if knn_out[i] < 0.0:
+            knn_out[i] = knn_frac_all_pairs(pos, b, i, swarm, k, d2) if k > 0 else 0.0
+        tot += knn_out[i]
+    m[b, EXTRA_COL + KNN_SAME] = tot / n
 
 
 @njit(inline="always", cache=True, error_model="numpy")
@@ -52,14 +100,15 @@ def start_row(pos, b, p):
 
 @njit(inline="always", cache=True, error_model="numpy")
 def sense_row_listed(b, rep, seed, step, pos, heading, swarm, moving, p, lists, ref, sc,
-                     nbr, dist, aoa, same, mov, valid):
+                     nbr, dist, aoa, same, mov, valid, knn_out):
     """Readings of every robot of row ``b`` from its candidate lists, rebuilt first (from the
-    positions now, into ``ref``) when a robot may have crossed their skin; returns the lists."""
+    positions now, into ``ref``) when a robot may have crossed their skin; returns the lists.
+    ``knn_out`` (N,), unless empty, receives each robot's ``_knn_from_sensing``."""
     if neighbours.needs_rebuild(pos, b, ref, neighbours.SKIN):
         lists = neighbours.build(pos, b, p, neighbours.SKIN, ref)
     for i in range(pos.shape[1]):
         _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, lists, sc,
-                      nbr, dist, aoa, same, mov, valid)
+                      nbr, dist, aoa, same, mov, valid, knn_out)
     return lists
 
 
@@ -118,22 +167,28 @@ def rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer
     instead of candidate lists (same results; for benchmarks)."""
     nb, n = heading.shape
     actions, m = step_buffers(nb, n)
+    later = knn_later(p, n, extra, lists)
     for b_ in prange(nb):
         b = np.int64(b_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
         rep = reps[b]
         sc, ref, nl = start_row(pos, b, p)
+        knn_out = np.empty(n if later else 0)
+        d2 = np.empty(n)
         for s in range(steps + 1):
             t = step0 + s
             if lists:
                 nl = sense_row_listed(b, rep, seed, t, pos, heading, swarm, moving, p, nl, ref, sc,
-                                      nbr, dist, aoa, same, mov, valid)
+                                      nbr, dist, aoa, same, mov, valid, knn_out)
             else:
                 sense_row(b, rep, seed, t, pos, heading, swarm, moving, p, nbr, dist, aoa, same, mov, valid)
+            if s > 0:  # the previous step's metrics are complete once this step has sensed
+                if later:
+                    finish_knn(b, pos, swarm, p, knn_out, d2, m)
+                record_step(b, s - 1, pos, m, cols, metrics_out, save_every, pos_out)
             if s == steps:
                 break  # the final state's readings stay in the buffers
             advance_row(cid, b, rep, seed, t, pos, heading, vel, ctrl, timer, moving, still, swarm, target, trips,
-                        nbr, dist, aoa, same, mov, valid, actions, p, extra, m)
-            record_step(b, s, pos, m, cols, metrics_out, save_every, pos_out)
+                        nbr, dist, aoa, same, mov, valid, actions, p, extra, m, later)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
@@ -148,7 +203,7 @@ def _sense_row_wide(b, rep, seed, step, pos, heading, swarm, moving, p, lists, n
         for i in range(c * _CHUNK, min(n, (c + 1) * _CHUNK)):
             if lists:
                 _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, nl, sc,
-                               nbr, dist, aoa, same, mov, valid)
+                               nbr, dist, aoa, same, mov, valid, np.empty(0))
             else:
                 cnt = select_robot(pos, b, i, swarm, p, g, sc[0], sc[1])
                 emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, sc, cnt,

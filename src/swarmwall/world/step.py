@@ -225,14 +225,16 @@ def _metrics_row(b, pos, prev, has_prev, ctrl, swarm, p, extra, knn_frac, cluste
 
 
 @njit(cache=True, error_model="numpy")
-def _extras_serial(b, pos, swarm, p, extra):
-    """(knn_frac (N,), clusters, contacts, gap) of row ``b`` computed by one thread."""
+def _extras_serial(b, pos, swarm, p, extra, knn_later=False):
+    """(knn_frac (N,), clusters, contacts, gap) of row ``b`` computed by one thread; with
+    ``knn_later`` (N < ``p.grid_min`` only) knn_frac is left 0, for the caller to fill in
+    (``world.rollout``, from the next step's sensing)."""
     n = pos.shape[1]
     knn_frac = np.zeros(n)
     if not extra:
         return knn_frac, 0, 0, 0.0
     if n < p.grid_min:
-        clusters, contacts, gap = all_pairs_extras(pos, b, swarm, p.knn, p.cluster_dist ** 2,
+        clusters, contacts, gap = all_pairs_extras(pos, b, swarm, 0 if knn_later else p.knn, p.cluster_dist ** 2,
                                                    (2.0 * p.radius + p.contact_tol) ** 2, knn_frac)
         return knn_frac, clusters, contacts, gap
     g = metric_grid(pos, b, p)
@@ -263,10 +265,11 @@ def _task_row(b, pos, swarm, moving, moving0, target, trips, p, metrics):
 
 @njit(cache=True, error_model="numpy")
 def advance_row(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm, target, trips,
-                nbr, dist, aoa, same, mov, valid, actions, p, extra, metrics):
+                nbr, dist, aoa, same, mov, valid, actions, p, extra, metrics, knn_later=False):
     """Advance row ``b`` (replication ``rep``) one step in place from its readings; writes
-    ``metrics[b]`` (the extra metrics only when ``extra``). ``target`` and ``trips`` (B, N) are the
-    task state (``WorldState``), changed only with a task."""
+    ``metrics[b]`` (the extra metrics only when ``extra``; knn_same as 0 with ``knn_later``, see
+    ``_extras_serial``). ``target`` and ``trips`` (B, N) are the task state (``WorldState``),
+    changed only with a task."""
     n = heading.shape[1]
     vel0 = vel[b].copy()
     prev = pos[b].copy()
@@ -275,7 +278,7 @@ def advance_row(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, moving,
         _decide_robot(cid, b, i, rep, seed, step, pos, heading, vel, vel0, ctrl, timer, moving, still, swarm,
                       target, actions, nbr, dist, aoa, same, mov, valid, p)
     _physics_row(b, pos, heading, vel, p, prev)
-    knn_frac, clusters, contacts, gap = _extras_serial(b, pos, swarm, p, extra)
+    knn_frac, clusters, contacts, gap = _extras_serial(b, pos, swarm, p, extra, knn_later)
     _metrics_row(b, pos, prev, True, ctrl, swarm, p, extra, knn_frac, clusters, contacts, gap, metrics)
     _task_row(b, pos, swarm, moving, moving0, target, trips, p, metrics)
 
