@@ -150,3 +150,29 @@ def test_knn_same_matches_direct_computation_for_every_knn(knn):
     pos = np.concatenate([rng.uniform(0.5, 9.5, (3, 60, 2)), lat])
     swarm = (np.arange(60) % 2).astype(np.int8)
     _check(pos, swarm, noiseless_params(metrics__knn=knn))
+
+
+@HYP
+@given(st.lists(st.tuples(coord, coord), min_size=2, max_size=80), st.integers(0, 3), st.booleans(),
+       st.sampled_from([0.25, 0.5, 1.3]))
+def test_extras_from_sorted_candidate_lists_equal_all_pairs(pts, swarms, apart, cluster_dist):
+    # what world.rollout.finish_extras computes after a step's sensing, against all_pairs_extras
+    from swarmwall.metrics.extra import all_pairs_extras, listed_extras
+    from swarmwall.spatial import neighbours
+
+    pos = np.asarray(pts, float)[None]  # repeated points too: ties at distance 0
+    n = pos.shape[1]
+    swarm = (np.arange(n) % (swarms + 1) != 0).astype(np.int8) if swarms else np.zeros(n, np.int8)
+    if apart:  # swarms farther apart than the UWB range: the gap comes from all pairs
+        pos[0, swarm == 1, 0] += 20.0
+    p = noiseless_params(metrics__cluster_dist=cluster_dist, world__arena=40.0)
+    ref = np.empty((n, 2))
+    lists = neighbours.build(pos, 0, p, neighbours.SKIN, ref)
+    r2 = p.uwb_range**2
+    best_d2, best_j = np.empty(p.k), np.empty(p.k, np.int64)
+    for i in range(n):
+        neighbours.sort_robot(pos, 0, i, *lists, r2, best_d2, best_j)
+    c2, k2 = cluster_dist**2, (2 * p.radius + p.contact_tol) ** 2
+    got = listed_extras(pos, 0, swarm, lists, r2, c2, k2, np.empty(n, np.int64))
+    want = all_pairs_extras(pos, 0, swarm, p.knn, c2, k2, np.empty(n))
+    assert got == want

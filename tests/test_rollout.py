@@ -16,7 +16,7 @@ from swarmwall.simulation import make_state
 from swarmwall.spatial import neighbours
 from swarmwall.world import step as step_module
 from swarmwall.world.params import kernel_params
-from swarmwall.world.rollout import knn_later, run_block
+from swarmwall.world.rollout import extras_later, run_block
 from swarmwall.world.state import Readings
 from swarmwall.world.step import N_METRICS, advance, metric_columns, sense
 
@@ -49,12 +49,13 @@ def _assert_same_state(a, b):
     ("crw", 3, [], True),
     ("potential", 2, ["sensing.p_loss=0.1"], True),
     ("minimal", 4, [], True),
-    # knn_same from the next step's sensing: sparse (most robots fall back to all pairs), K = knn = 3,
-    # knn != K (its own search), two robots
+    # extras from the next step's sensing: sparse (knn_same and the gap fall back to all pairs),
+    # K = knn = 3, knn != K (the all-pairs pass), two robots, a cluster distance near the range
     ("sm", 1, ["world.arena=40.0"], True),
     ("sm", 3, ["sensing.k=3", "metrics.knn=3"], True),
     ("crw", 3, ["metrics.knn=4"], True),
     ("sm", 3, ["world.robots_a=1", "world.robots_b=1"], True),
+    ("crw", 2, ["metrics.cluster_dist=2.9"], True),
     # cell lists (N >= grid_min): lists built from the grid, overlaps and metrics on grids
     ("sm", 3, ["world.robots_a=100", "world.robots_b=100", "world.arena=12.0"], True),
     # obstacles with line of sight: the doorway's walls, plus one more on a grid
@@ -81,15 +82,15 @@ def test_block_equals_step_by_step(controller, case, sets, extra):
     assert start.step == 0 and not np.array_equal(start.pos, got.pos)  # the input is left unchanged
 
 
-def test_knn_same_comes_from_the_sensing_where_it_can():
+def test_extras_come_from_the_sensing_where_they_can():
     n = 60
     for sets, want in [([], True), (["sensing.k=3", "metrics.knn=3"], True), (["metrics.knn=4"], False),
-                       (["run.case=21", "sensing.line_of_sight=true"], False)]:
+                       (["run.case=21", "sensing.line_of_sight=true"], False), (["metrics.cluster_dist=3.0"], False)]:
         _, p, _ = _setting("sm", sets)
-        assert knn_later(p, n, True, True) == want, sets
+        assert extras_later(p, n, True, True) == want, sets
     _, p, _ = _setting("sm", [])
-    assert not knn_later(p, n, False, True) and not knn_later(p, n, True, False)
-    assert not knn_later(p, p.grid_min, True, True)
+    assert not extras_later(p, n, False, True) and not extras_later(p, n, True, False)
+    assert not extras_later(p, p.grid_min, True, True)
 
 
 def test_blocks_compose_and_do_not_depend_on_threads_or_batch():

@@ -368,6 +368,61 @@ def knn_frac_all_pairs(pos, b, i, swarm, k, d2):
 
 
 @njit(cache=True)
+def cross_gap2_all_pairs(pos, b, swarm):
+    """The smallest squared distance between robots of different swarms of row ``b`` (inf if none)."""
+    n = pos.shape[1]
+    gap2 = np.inf
+    for i in range(n):
+        for j in range(i + 1, n):
+            if swarm[j] != swarm[i]:
+                dx = pos[b, j, 0] - pos[b, i, 0]
+                dy = pos[b, j, 1] - pos[b, i, 1]
+                gap2 = min(gap2, dx * dx + dy * dy)
+    return gap2
+
+
+@njit(cache=True)
+def listed_extras(pos, b, swarm, lists, r2, c2, k2, parent):
+    """(clusters, contacts, gap) of row ``b``, as ``all_pairs_extras`` gives them, from candidate
+    lists (``spatial.neighbours``) sorted at these positions that hold every pair closer than
+    sqrt(``r2``), with c2, k2 < r2: every pair a cluster link or a contact needs is in them, and
+    so is the closest pair of different swarms when it is closer than sqrt(r2) (else the gap comes
+    from all pairs). Components and counts do not depend on the order pairs are met in.
+    ``parent`` (N,) int64 scratch."""
+    start, items, d2 = lists
+    n = pos.shape[1]
+    reach = max(c2, k2)
+    for i in range(n):
+        parent[i] = i
+    contacts = 0
+    gap2 = np.inf
+    for i in range(n):
+        si = swarm[i]
+        cross = False
+        for t in range(start[i], start[i + 1]):  # nearest first: stop past the links, contacts and gap
+            e = d2[t]
+            if e >= reach and cross:
+                break
+            j = items[t]
+            if swarm[j] == si:
+                if e < c2 and j > i:
+                    _union(parent, i, j)
+            else:
+                if not cross:
+                    gap2 = min(gap2, e)
+                    cross = True
+                if e < k2 and j > i:
+                    contacts += 1
+    if gap2 >= r2:
+        gap2 = cross_gap2_all_pairs(pos, b, swarm)
+    clusters = 0
+    for i in range(n):
+        if _find(parent, i) == i:
+            clusters += 1
+    return clusters, contacts, np.sqrt(gap2)
+
+
+@njit(cache=True)
 def all_pairs_extras(pos, b, swarm, knn, c2, k2, knn_frac):
     """(clusters, contacts, gap) of row ``b`` and every robot's nestmate fraction among its ``knn``
     nearest (into ``knn_frac`` (N,); 0 with ``knn`` 0), from all pairs: the small-N path, where

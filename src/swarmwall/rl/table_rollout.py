@@ -15,7 +15,15 @@ import numpy as np
 from numba import njit, prange
 
 from swarmwall.rl.fused_table import robot_buffers, robot_q
-from swarmwall.world.rollout import finish_knn, knn_later, record_step, sense_row_listed, start_row, step_buffers
+from swarmwall.world.rollout import (
+    extras_later,
+    finish_extras,
+    later_buffers,
+    record_step,
+    sense_row_listed,
+    start_row,
+    step_buffers,
+)
 from swarmwall.world.step import advance_row
 
 
@@ -31,13 +39,12 @@ def table_rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl,
     k = p.k
     n_act = b_head.shape[0]
     actions, m = step_buffers(nb, n)
-    later = knn_later(p, n, extra, True)
+    later = extras_later(p, n, extra, True)
     for b_ in prange(nb):
         b = np.int64(b_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
         rep = reps[b]
         sc, ref, nl = start_row(pos, b, p)
-        knn_out = np.empty(n if later else 0)
-        d2 = np.empty(n)
+        knn_out, d2, parent = later_buffers(n, later)
         tok = np.zeros((n, k, 3), np.float32)
         msk = np.zeros((n, k), np.bool_)
         q = np.empty((n, n_act), np.float32)
@@ -48,7 +55,7 @@ def table_rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl,
                                   nbr, dist, aoa, same, mov, valid, knn_out)
             if s > 0:  # the previous step's metrics are complete once this step has sensed
                 if later:
-                    finish_knn(b, pos, swarm, p, knn_out, d2, m)
+                    finish_extras(b, pos, swarm, p, nl, knn_out, d2, parent, m)
                 record_step(b, s - 1, pos, m, cols, metrics_out, save_every, pos_out)
             if s == steps:
                 break  # the final state's readings stay in the buffers

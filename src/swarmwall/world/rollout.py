@@ -6,10 +6,10 @@ preallocated (B, T, M) array. Sensing picks the K nearest robots from Verlet can
 (``spatial.neighbours``), which give exactly the robots the per-step search gives, so a block equals
 ``steps`` calls of ``step.sense`` + ``step.advance`` bit for bit (tests/test_rollout.py), with line of
 sight too: the visible robots are picked from the sorted lists (``_visible_from_list``). A step's
-knn_same metric is completed after the next step's sensing, which has just sorted the K nearest
-robots in range by true distance: where K of them are in range they are the metric's K nearest
-(``_knn_from_sensing``; ``knn_later`` says where this applies), so only the other robots need the
-all-pairs search.
+extra metrics are completed after the next step's sensing (``finish_extras``; ``extras_later``
+says where): its lists hold every pair the cluster links and contacts need, sorted by true
+distance, and where a robot has K robots in range they are the knn_same metric's K nearest
+(``_knn_from_sensing``), so only the other robots need an all-pairs search.
 ``rollout_kernel_wide`` is the same for few rows of many robots, parallel over robots within a step.
 ``run_block`` is the Python entry point.
 """
@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit, prange
 
 from swarmwall.controllers import RL_ID
-from swarmwall.metrics.extra import KNN_SAME, knn_frac_all_pairs
+from swarmwall.metrics.extra import GAP, KNN_SAME, N_CLUSTERS, N_CONTACTS, knn_frac_all_pairs, listed_extras
 from swarmwall.spatial import neighbours
 from swarmwall.world.obstacles import blocked
 from swarmwall.world.params import KernelParams
@@ -65,29 +65,43 @@ def _knn_from_sensing(i, swarm, best_j, cnt):
 
 
 @njit(cache=True)
-def knn_later(p, n, extra, lists):
-    """Whether the multi-step kernel takes the knn_same metric of each step from the next step's
-    sensing (``_knn_from_sensing``) instead of its own search: every metric, candidate lists, the
-    all-pairs metrics (N < ``p.grid_min``), knn == K and no line of sight (which can skip a near
-    robot)."""
+def extras_later(p, n, extra, lists):
+    """Whether the multi-step kernel completes each step's extra metrics after the next step's
+    sensing, from its candidate lists (``finish_extras``), instead of the all-pairs pass: every
+    metric, candidate lists, the all-pairs regime (N < ``p.grid_min``), knn == K, cluster and
+    contact distances below the UWB range, and no line of sight (which can skip a near robot)."""
     los = p.line_of_sight and p.obstacle_sides.shape[0] > 0
-    return extra and lists and n < p.grid_min and p.knn == p.k and not los
+    near = max(p.cluster_dist, 2.0 * p.radius + p.contact_tol) < p.uwb_range
+    return extra and lists and n < p.grid_min and p.knn == p.k and near and not los
+
+
+@njit(cache=True)
+def later_buffers(n, later):
+    """Scratch of ``finish_extras``: knn_out (N,) (empty unless ``later``), d2 (N,), parent (N,) int64."""
+    return np.empty(n if later else 0), np.empty(n), np.empty(n, np.int64)
 
 
 @njit(cache=True, error_model="numpy")
-def finish_knn(b, pos, swarm, p, knn_out, d2, m):
-    """The knn_same metric of row ``b``'s last step into ``m[b]`` from ``knn_out`` (N,), as
-    ``sense_row_listed`` left it: the fractions that sensing could not give (-1) computed from all
-    pairs (``d2`` (N,) scratch), then their mean in index order, as ``metrics.extra.extra_row``
-    takes it."""
+def finish_extras(b, pos, swarm, p, lists, knn_out, d2, parent, m):
+    """The extra metrics of row ``b``'s last step that ``advance_row`` left to this (``later``)
+    into ``m[b]``, after this step's ``sense_row_listed``: clusters, contacts and gap from its
+    lists (``metrics.extra.listed_extras``); knn_same from ``knn_out`` (N,) as sensing left it, the
+    fractions it could not give (-1) from all pairs (``d2`` (N,) scratch), then their mean in
+    index order, as ``metrics.extra.extra_row`` takes it. ``parent`` (N,) int64 scratch."""
     n = pos.shape[1]
+    r2 = p.uwb_range * p.uwb_range
+    clusters, contacts, gap = listed_extras(pos, b, swarm, lists, r2, p.cluster_dist ** 2,
+                                            (2.0 * p.radius + p.contact_tol) ** 2, parent)
     k = min(p.knn, n - 1)
     tot = 0.0
     for i in range(n):
         if knn_out[i] < 0.0:
             knn_out[i] = knn_frac_all_pairs(pos, b, i, swarm, k, d2) if k > 0 else 0.0
         tot += knn_out[i]
+    m[b, EXTRA_COL + N_CLUSTERS] = clusters
     m[b, EXTRA_COL + KNN_SAME] = tot / n
+    m[b, EXTRA_COL + N_CONTACTS] = contacts
+    m[b, EXTRA_COL + GAP] = gap
 
 
 @njit(inline="always", cache=True, error_model="numpy")
@@ -167,13 +181,12 @@ def rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer
     instead of candidate lists (same results; for benchmarks)."""
     nb, n = heading.shape
     actions, m = step_buffers(nb, n)
-    later = knn_later(p, n, extra, lists)
+    later = extras_later(p, n, extra, lists)
     for b_ in prange(nb):
         b = np.int64(b_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
         rep = reps[b]
         sc, ref, nl = start_row(pos, b, p)
-        knn_out = np.empty(n if later else 0)
-        d2 = np.empty(n)
+        knn_out, d2, parent = later_buffers(n, later)
         for s in range(steps + 1):
             t = step0 + s
             if lists:
@@ -183,7 +196,7 @@ def rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer
                 sense_row(b, rep, seed, t, pos, heading, swarm, moving, p, nbr, dist, aoa, same, mov, valid)
             if s > 0:  # the previous step's metrics are complete once this step has sensed
                 if later:
-                    finish_knn(b, pos, swarm, p, knn_out, d2, m)
+                    finish_extras(b, pos, swarm, p, nl, knn_out, d2, parent, m)
                 record_step(b, s - 1, pos, m, cols, metrics_out, save_every, pos_out)
             if s == steps:
                 break  # the final state's readings stay in the buffers

@@ -225,16 +225,16 @@ def _metrics_row(b, pos, prev, has_prev, ctrl, swarm, p, extra, knn_frac, cluste
 
 
 @njit(cache=True, error_model="numpy")
-def _extras_serial(b, pos, swarm, p, extra, knn_later=False):
+def _extras_serial(b, pos, swarm, p, extra, later=False):
     """(knn_frac (N,), clusters, contacts, gap) of row ``b`` computed by one thread; with
-    ``knn_later`` (N < ``p.grid_min`` only) knn_frac is left 0, for the caller to fill in
-    (``world.rollout``, from the next step's sensing)."""
+    ``later`` all four are left 0, for the caller to fill in (``world.rollout``, from the next
+    step's sensing)."""
     n = pos.shape[1]
     knn_frac = np.zeros(n)
-    if not extra:
+    if not extra or later:
         return knn_frac, 0, 0, 0.0
     if n < p.grid_min:
-        clusters, contacts, gap = all_pairs_extras(pos, b, swarm, 0 if knn_later else p.knn, p.cluster_dist ** 2,
+        clusters, contacts, gap = all_pairs_extras(pos, b, swarm, p.knn, p.cluster_dist ** 2,
                                                    (2.0 * p.radius + p.contact_tol) ** 2, knn_frac)
         return knn_frac, clusters, contacts, gap
     g = metric_grid(pos, b, p)
@@ -265,10 +265,10 @@ def _task_row(b, pos, swarm, moving, moving0, target, trips, p, metrics):
 
 @njit(cache=True, error_model="numpy")
 def advance_row(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm, target, trips,
-                nbr, dist, aoa, same, mov, valid, actions, p, extra, metrics, knn_later=False):
+                nbr, dist, aoa, same, mov, valid, actions, p, extra, metrics, later=False):
     """Advance row ``b`` (replication ``rep``) one step in place from its readings; writes
-    ``metrics[b]`` (the extra metrics only when ``extra``; knn_same as 0 with ``knn_later``, see
-    ``_extras_serial``). ``target`` and ``trips`` (B, N) are the task state (``WorldState``),
+    ``metrics[b]`` (the extra metrics only when ``extra``; with ``later`` those of
+    ``world.rollout.finish_extras`` as 0). ``target`` and ``trips`` (B, N) are the task state (``WorldState``),
     changed only with a task."""
     n = heading.shape[1]
     vel0 = vel[b].copy()
@@ -278,7 +278,7 @@ def advance_row(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, moving,
         _decide_robot(cid, b, i, rep, seed, step, pos, heading, vel, vel0, ctrl, timer, moving, still, swarm,
                       target, actions, nbr, dist, aoa, same, mov, valid, p)
     _physics_row(b, pos, heading, vel, p, prev)
-    knn_frac, clusters, contacts, gap = _extras_serial(b, pos, swarm, p, extra, knn_later)
+    knn_frac, clusters, contacts, gap = _extras_serial(b, pos, swarm, p, extra, later)
     _metrics_row(b, pos, prev, True, ctrl, swarm, p, extra, knn_frac, clusters, contacts, gap, metrics)
     _task_row(b, pos, swarm, moving, moving0, target, trips, p, metrics)
 
