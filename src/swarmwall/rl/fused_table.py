@@ -190,6 +190,16 @@ def robot_q(x, m, r, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_h
         q_out[r, t] += acc[t]
 
 
+# Without the runtime's reference counting (``_nrt=False``; it allocates nothing): the table's arrays
+# pass through inlined helpers for every token, and each pass counted every one of them up and down
+# atomically (docs/benchmarks.md).
+@numba.njit(cache=True, _nrt=False)
+def robots_q(x, m, lo, hi, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head, heads, q_out, buf):
+    """``robot_q`` of robots lo .. hi - 1."""
+    for r in range(lo, hi):
+        robot_q(x, m, r, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head, heads, q_out, buf)
+
+
 @numba.njit(parallel=True, cache=True)
 def attend(x, m, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head, heads, q_out, n_chunks):
     """Q-values q_out (M, A) of the tokens x (M, K, 3) with mask m (M, K), K <= LANES: ``robot_q``
@@ -198,5 +208,5 @@ def attend(x, m, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head,
     n_chunks = max(1, min(mm, n_chunks))
     for ch in prange(n_chunks):
         buf = robot_buffers(w.shape[1], b_q.shape[0], b_head.shape[0])
-        for r in range(ch * mm // n_chunks, (ch + 1) * mm // n_chunks):
-            robot_q(x, m, r, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head, heads, q_out, buf)
+        robots_q(x, m, ch * mm // n_chunks, (ch + 1) * mm // n_chunks, w_e, b_e, w, table, cross_ptr, cross_idx,
+                 grid, b_q, c, b_head, heads, q_out, buf)

@@ -27,6 +27,37 @@ from swarmwall.world.rollout import (
 from swarmwall.world.step import advance_row
 
 
+# without reference counting (see world.step.decide_row): the table's arrays pass through inlined
+# helpers for every token
+@njit(cache=True, error_model="numpy", _nrt=False)
+def decide_modes(b, timer, dist, aoa, same, valid, p, tok, msk, q, buf, actions,
+                 w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head, heads):
+    """The modes ``actions[b]`` of row ``b``'s robots free to decide (timer 0; 0 for the others),
+    chosen by the table policy from their readings; ``tok`` (N, K, 3), ``msk`` (N, K), ``q`` (N, A)
+    and ``buf`` (``robot_buffers``) are scratch."""
+    n, k = msk.shape
+    n_act = b_head.shape[0]
+    for i in range(n):
+        actions[b, i] = 0
+        if timer[b, i] != 0:
+            continue
+        for j in range(k):  # Readings.tokens: (d / range, AoA / pi, same bit), empty slots 0
+            present = valid[b, i, j] != 0
+            msk[i, j] = present
+            tok[i, j, 0] = np.float32(dist[b, i, j] / p.uwb_range) if present else np.float32(0.0)
+            tok[i, j, 1] = np.float32(aoa[b, i, j] / np.pi) if present else np.float32(0.0)
+            tok[i, j, 2] = np.float32(same[b, i, j]) if present else np.float32(0.0)
+        robot_q(tok, msk, i, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head, heads, q, buf)
+        best = 0
+        for a in range(n_act):  # numpy's argmax: the first maximum, or the first NaN
+            if q[i, a] != q[i, a]:
+                best = a
+                break
+            if q[i, a] > q[i, best]:
+                best = a
+        actions[b, i] = best
+
+
 @njit(parallel=True, cache=True, error_model="numpy")
 def table_rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer, moving, still, swarm,
                          target, trips, p, extra, cols, metrics_out, save_every, pos_out,
@@ -59,24 +90,7 @@ def table_rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl,
                 record_step(b, s - 1, pos, m, cols, metrics_out, save_every, pos_out)
             if s == steps:
                 break  # the final state's readings stay in the buffers
-            for i in range(n):
-                actions[b, i] = 0
-                if timer[b, i] != 0:
-                    continue
-                for j in range(k):  # Readings.tokens: (d / range, AoA / pi, same bit), empty slots 0
-                    present = valid[b, i, j] != 0
-                    msk[i, j] = present
-                    tok[i, j, 0] = np.float32(dist[b, i, j] / p.uwb_range) if present else np.float32(0.0)
-                    tok[i, j, 1] = np.float32(aoa[b, i, j] / np.pi) if present else np.float32(0.0)
-                    tok[i, j, 2] = np.float32(same[b, i, j]) if present else np.float32(0.0)
-                robot_q(tok, msk, i, w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head, heads, q, buf)
-                best = 0
-                for a in range(n_act):  # numpy's argmax: the first maximum, or the first NaN
-                    if q[i, a] != q[i, a]:
-                        best = a
-                        break
-                    if q[i, a] > q[i, best]:
-                        best = a
-                actions[b, i] = best
+            decide_modes(b, timer, dist, aoa, same, valid, p, tok, msk, q, buf, actions,
+                         w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head, heads)
             advance_row(cid, b, rep, seed, t, pos, heading, vel, ctrl, timer, moving, still, swarm, target, trips,
                         nbr, dist, aoa, same, mov, valid, actions, p, extra, m, later)

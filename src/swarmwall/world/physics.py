@@ -140,7 +140,9 @@ def push_apart(b, pos, i, j, dx, dy, d2, dmin):
     return dmin - d
 
 
-@njit(cache=True, error_model="numpy")
+# without reference counting (see world.step.decide_row): ``pos`` passes through ``push_apart``
+# for every overlapping pair
+@njit(cache=True, error_model="numpy", _nrt=False)
 def resolve_overlaps_row(b, pos, radius, arena, iters):
     """Push overlapping pairs apart, each by half the overlap, up to ``iters`` sweeps.
 

@@ -120,10 +120,18 @@ def sense_row_listed(b, rep, seed, step, pos, heading, swarm, moving, p, lists, 
     ``knn_out`` (N,), unless empty, receives each robot's ``_knn_from_sensing``."""
     if neighbours.needs_rebuild(pos, b, ref, neighbours.SKIN):
         lists = neighbours.build(pos, b, p, neighbours.SKIN, ref)
+    _sense_robots(b, rep, seed, step, pos, heading, swarm, moving, p, lists, sc, nbr, dist, aoa, same, mov, valid,
+                  knn_out)
+    return lists
+
+
+# without reference counting: see world.step.decide_row
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _sense_robots(b, rep, seed, step, pos, heading, swarm, moving, p, lists, sc, nbr, dist, aoa, same, mov, valid,
+                  knn_out):
     for i in range(pos.shape[1]):
         _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, lists, sc,
                       nbr, dist, aoa, same, mov, valid, knn_out)
-    return lists
 
 
 @njit(cache=True, error_model="numpy")

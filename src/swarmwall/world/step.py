@@ -194,6 +194,18 @@ def _decide_robot(cid, b, i, rep, seed, step, pos, heading, vel, vel0, ctrl, tim
         still[b, i] = 0
 
 
+# Per-robot loops run without the runtime's reference counting (``_nrt=False``: they allocate
+# nothing): every array an inlined helper takes is otherwise counted up and down atomically on
+# each call, per robot, which cost more than many of the helpers' own work (docs/benchmarks.md).
+@njit(cache=True, error_model="numpy", _nrt=False)
+def decide_row(cid, b, rep, seed, step, pos, heading, vel, vel0, ctrl, timer, moving, still, swarm, target,
+               actions, nbr, dist, aoa, same, mov, valid, p):
+    """Every robot of row ``b`` decides (``_decide_robot``); ``vel0`` (N, 2) as there."""
+    for i in range(heading.shape[1]):
+        _decide_robot(cid, b, i, rep, seed, step, pos, heading, vel, vel0, ctrl, timer, moving, still, swarm,
+                      target, actions, nbr, dist, aoa, same, mov, valid, p)
+
+
 @njit(cache=True, error_model="numpy")
 def _physics_row(b, pos, heading, vel, p, start):
     """Move, walls, obstacles, overlaps for row ``b``; ``start`` (N, 2) is the row's positions at
@@ -270,13 +282,11 @@ def advance_row(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, moving,
     ``metrics[b]`` (the extra metrics only when ``extra``; with ``later`` those of
     ``world.rollout.finish_extras`` as 0). ``target`` and ``trips`` (B, N) are the task state (``WorldState``),
     changed only with a task."""
-    n = heading.shape[1]
     vel0 = vel[b].copy()
     prev = pos[b].copy()
     moving0 = moving[b].copy()
-    for i in range(n):
-        _decide_robot(cid, b, i, rep, seed, step, pos, heading, vel, vel0, ctrl, timer, moving, still, swarm,
-                      target, actions, nbr, dist, aoa, same, mov, valid, p)
+    decide_row(cid, b, rep, seed, step, pos, heading, vel, vel0, ctrl, timer, moving, still, swarm, target,
+               actions, nbr, dist, aoa, same, mov, valid, p)
     _physics_row(b, pos, heading, vel, p, prev)
     knn_frac, clusters, contacts, gap = _extras_serial(b, pos, swarm, p, extra, later)
     _metrics_row(b, pos, prev, True, ctrl, swarm, p, extra, knn_frac, clusters, contacts, gap, metrics)
