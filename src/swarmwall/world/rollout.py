@@ -120,16 +120,17 @@ def sense_row_listed(b, rep, seed, step, pos, heading, swarm, moving, p, lists, 
     ``knn_out`` (N,), unless empty, receives each robot's ``_knn_from_sensing``."""
     if neighbours.needs_rebuild(pos, b, ref, neighbours.SKIN):
         lists = neighbours.build(pos, b, p, neighbours.SKIN, ref)
-    _sense_robots(b, rep, seed, step, pos, heading, swarm, moving, p, lists, sc, nbr, dist, aoa, same, mov, valid,
-                  knn_out)
+    _sense_robots(b, 0, pos.shape[1], rep, seed, step, pos, heading, swarm, moving, p, lists, sc,
+                  nbr, dist, aoa, same, mov, valid, knn_out)
     return lists
 
 
 # without reference counting: see world.step.decide_row
 @njit(cache=True, error_model="numpy", _nrt=False)
-def _sense_robots(b, rep, seed, step, pos, heading, swarm, moving, p, lists, sc, nbr, dist, aoa, same, mov, valid,
-                  knn_out):
-    for i in range(pos.shape[1]):
+def _sense_robots(b, lo, hi, rep, seed, step, pos, heading, swarm, moving, p, lists, sc,
+                  nbr, dist, aoa, same, mov, valid, knn_out):
+    """``_sense_listed`` for robots lo .. hi - 1 of row ``b``."""
+    for i in range(lo, hi):
         _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, lists, sc,
                       nbr, dist, aoa, same, mov, valid, knn_out)
 
@@ -221,14 +222,14 @@ def _sense_row_wide(b, rep, seed, step, pos, heading, swarm, moving, p, lists, n
     g = sense_grid(pos, b, p)
     for c in prange((n + _CHUNK - 1) // _CHUNK):
         sc = scratch(k)
+        if lists:
+            _sense_robots(b, c * _CHUNK, min(n, (c + 1) * _CHUNK), rep, seed, step, pos, heading, swarm, moving, p,
+                          nl, sc, nbr, dist, aoa, same, mov, valid, np.empty(0))
+            continue
         for i in range(c * _CHUNK, min(n, (c + 1) * _CHUNK)):
-            if lists:
-                _sense_listed(b, i, rep, seed, step, pos, heading, swarm, moving, p, nl, sc,
-                               nbr, dist, aoa, same, mov, valid, np.empty(0))
-            else:
-                cnt = select_robot(pos, b, i, swarm, p, g, sc[0], sc[1])
-                emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, sc, cnt,
-                              nbr, dist, aoa, same, mov, valid)
+            cnt = select_robot(pos, b, i, swarm, p, g, sc[0], sc[1])
+            emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, sc, cnt,
+                          nbr, dist, aoa, same, mov, valid)
 
 
 @njit(cache=True, error_model="numpy")

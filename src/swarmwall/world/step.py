@@ -194,14 +194,18 @@ def _decide_robot(cid, b, i, rep, seed, step, pos, heading, vel, vel0, ctrl, tim
         still[b, i] = 0
 
 
+# Robots per parallel task in the wide kernels' decisions.
+DECIDE_CHUNK = 64
+
+
 # Per-robot loops run without the runtime's reference counting (``_nrt=False``: they allocate
 # nothing): every array an inlined helper takes is otherwise counted up and down atomically on
 # each call, per robot, which cost more than many of the helpers' own work (docs/benchmarks.md).
 @njit(cache=True, error_model="numpy", _nrt=False)
-def decide_row(cid, b, rep, seed, step, pos, heading, vel, vel0, ctrl, timer, moving, still, swarm, target,
+def decide_row(cid, b, lo, hi, rep, seed, step, pos, heading, vel, vel0, ctrl, timer, moving, still, swarm, target,
                actions, nbr, dist, aoa, same, mov, valid, p):
-    """Every robot of row ``b`` decides (``_decide_robot``); ``vel0`` (N, 2) as there."""
-    for i in range(heading.shape[1]):
+    """Robots lo .. hi - 1 of row ``b`` decide (``_decide_robot``); ``vel0`` (N, 2) as there."""
+    for i in range(lo, hi):
         _decide_robot(cid, b, i, rep, seed, step, pos, heading, vel, vel0, ctrl, timer, moving, still, swarm,
                       target, actions, nbr, dist, aoa, same, mov, valid, p)
 
@@ -285,8 +289,8 @@ def advance_row(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, moving,
     vel0 = vel[b].copy()
     prev = pos[b].copy()
     moving0 = moving[b].copy()
-    decide_row(cid, b, rep, seed, step, pos, heading, vel, vel0, ctrl, timer, moving, still, swarm, target,
-               actions, nbr, dist, aoa, same, mov, valid, p)
+    decide_row(cid, b, 0, heading.shape[1], rep, seed, step, pos, heading, vel, vel0, ctrl, timer, moving, still,
+               swarm, target, actions, nbr, dist, aoa, same, mov, valid, p)
     _physics_row(b, pos, heading, vel, p, prev)
     knn_frac, clusters, contacts, gap = _extras_serial(b, pos, swarm, p, extra, later)
     _metrics_row(b, pos, prev, True, ctrl, swarm, p, extra, knn_frac, clusters, contacts, gap, metrics)
@@ -326,10 +330,10 @@ def advance_row_wide(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, mo
     vel0 = vel[b].copy()
     prev = pos[b].copy()
     moving0 = moving[b].copy()
-    for i_ in prange(n):
-        i = np.int64(i_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
-        _decide_robot(cid, b, i, rep, seed, step, pos, heading, vel, vel0, ctrl, timer, moving, still, swarm,
-                      target, actions, nbr, dist, aoa, same, mov, valid, p)
+    for c_ in prange((n + DECIDE_CHUNK - 1) // DECIDE_CHUNK):
+        c = np.int64(c_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
+        decide_row(cid, b, c * DECIDE_CHUNK, min(n, (c + 1) * DECIDE_CHUNK), rep, seed, step, pos, heading, vel,
+                   vel0, ctrl, timer, moving, still, swarm, target, actions, nbr, dist, aoa, same, mov, valid, p)
     _physics_row(b, pos, heading, vel, p, prev)
     knn_frac = np.zeros(n)
     clusters = 0
