@@ -174,28 +174,35 @@ def sort_robot(pos, b, i, start, items, d2, r2, best_d2, best_j):
     """Re-sort robot ``i``'s candidates by (squared distance, index) at the current positions and
     copy the first K = len(best_d2) of them closer than sqrt(r2) into ``best_d2``/``best_j``;
     returns how many (what ``cell_list.knn`` returns for the same positions)."""
-    xi = pos[b, i, 0]
-    yi = pos[b, i, 1]
-    lo = start[i]
-    hi = start[i + 1]
+    # every index here is >= 0: as unsigned ones, numba leaves out its negative-index fix-up, which
+    # was most of this loop's instructions (docs/benchmarks.md)
+    bu = np.uint64(b)
+    xi = pos[bu, np.uint64(i), 0]
+    yi = pos[bu, np.uint64(i), 1]
+    lo = start[np.uint64(i)]
+    hi = start[np.uint64(i + 1)]
     for t in range(lo, hi):
-        j = items[t]
-        dx = pos[b, j, 0] - xi
-        dy = pos[b, j, 1] - yi
+        j = items[np.uint64(t)]
+        ju = np.uint64(j)
+        dx = pos[bu, ju, 0] - xi
+        dy = pos[bu, ju, 1] - yi
         e = dx * dx + dy * dy
         s = t
-        while s > lo and (d2[s - 1] > e or (d2[s - 1] == e and items[s - 1] > j)):
-            d2[s] = d2[s - 1]
-            items[s] = items[s - 1]
+        while s > lo:
+            sm = np.uint64(s - 1)
+            if not (d2[sm] > e or (d2[sm] == e and items[sm] > j)):
+                break
+            d2[np.uint64(s)] = d2[sm]
+            items[np.uint64(s)] = items[sm]
             s -= 1
-        d2[s] = e
-        items[s] = j
+        d2[np.uint64(s)] = e
+        items[np.uint64(s)] = j
     k = best_d2.shape[0]
     cnt = 0
     for t in range(lo, min(hi, lo + k)):
-        if d2[t] >= r2:
+        if d2[np.uint64(t)] >= r2:
             break
-        best_d2[cnt] = d2[t]
-        best_j[cnt] = items[t]
+        best_d2[cnt] = d2[np.uint64(t)]
+        best_j[cnt] = items[np.uint64(t)]
         cnt += 1
     return cnt
