@@ -7,7 +7,6 @@ import json
 import os
 import re
 import shutil
-import time
 
 import numpy as np
 import pyarrow as pa
@@ -247,8 +246,10 @@ def test_cpu_time_resolves_a_few_milliseconds():
     # os.times counts 10 ms clock ticks: a chunk of a small cell then recorded 0 s of CPU time
     from swarmwall.experiments.chunks import cpu_seconds
 
+    # the first change of the clock seen while spinning is its resolution (a busy loop measured in
+    # wall time fails on a loaded machine, where the process is descheduled within it)
     for _ in range(5):
-        c0, t0 = cpu_seconds(), time.perf_counter()
-        while time.perf_counter() - t0 < 0.002:
+        c0 = cpu_seconds()
+        while (c1 := cpu_seconds()) == c0:
             pass
-        assert 0.0005 < cpu_seconds() - c0 < 0.5
+        assert 0.0 < c1 - c0 < 0.002
