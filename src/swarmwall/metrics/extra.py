@@ -307,6 +307,17 @@ def _ordered(a, c):
 
 
 @njit(inline="always", cache=True)
+def _row_d2(pos, b, i, d2):
+    """Squared distances (N,) from robot ``i`` of row ``b`` to every robot, into ``d2``."""
+    xi = pos[b, i, 0]
+    yi = pos[b, i, 1]
+    for j in range(pos.shape[1]):
+        dx = pos[b, j, 0] - xi
+        dy = pos[b, j, 1] - yi
+        d2[j] = dx * dx + dy * dy
+
+
+@njit(inline="always", cache=True)
 def _knn_frac_row(d2, i, swarm, k):
     """The nestmate fraction among robot ``i``'s ``k`` >= 1 nearest, from its squared distances
     ``d2`` (N,) to every robot (``d2[i]`` is overwritten): see ``all_pairs_extras``."""
@@ -358,12 +369,7 @@ def _knn_frac_row(d2, i, swarm, k):
 def knn_frac_all_pairs(pos, b, i, swarm, k, d2):
     """``_knn_frac_row`` of robot ``i`` of row ``b`` with its distances computed here into ``d2``
     (N,) scratch: one robot's share of ``all_pairs_extras``'s knn_same, the same value."""
-    xi = pos[b, i, 0]
-    yi = pos[b, i, 1]
-    for j in range(pos.shape[1]):
-        dx = pos[b, j, 0] - xi
-        dy = pos[b, j, 1] - yi
-        d2[j] = dx * dx + dy * dy
+    _row_d2(pos, b, i, d2)
     return _knn_frac_row(d2, i, swarm, k)
 
 
@@ -441,13 +447,8 @@ def all_pairs_extras(pos, b, swarm, knn, c2, k2, knn_frac):
     contacts = 0
     gap2 = np.inf
     for i in range(n):
-        xi = pos[b, i, 0]
-        yi = pos[b, i, 1]
         si = swarm[i]
-        for j in range(n):
-            dx = pos[b, j, 0] - xi
-            dy = pos[b, j, 1] - yi
-            d2[j] = dx * dx + dy * dy
+        _row_d2(pos, b, i, d2)
         for j in range(i + 1, n):
             d = d2[j]
             if swarm[j] == si:

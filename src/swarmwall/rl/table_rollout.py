@@ -15,15 +15,7 @@ import numpy as np
 from numba import njit, prange
 
 from swarmwall.rl.fused_table import robot_buffers, robot_q
-from swarmwall.world.rollout import (
-    extras_later,
-    finish_extras,
-    later_buffers,
-    record_step,
-    sense_row_listed,
-    start_row,
-    step_buffers,
-)
+from swarmwall.world.rollout import close_step, extras_later, later_buffers, sense_row_listed, start_row, step_buffers
 from swarmwall.world.step import advance_row
 
 
@@ -85,9 +77,8 @@ def table_rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl,
             nl = sense_row_listed(b, rep, seed, t, pos, heading, swarm, moving, p, nl, ref, sc,
                                   nbr, dist, aoa, same, mov, valid, knn_out)
             if s > 0:  # the previous step's metrics are complete once this step has sensed
-                if later:
-                    finish_extras(b, pos, swarm, p, nl, knn_out, d2, parent, m)
-                record_step(b, s - 1, pos, m, cols, metrics_out, save_every, pos_out)
+                close_step(b, s - 1, pos, swarm, p, later, nl, knn_out, d2, parent, m, cols, metrics_out, save_every,
+                           pos_out)
             if s == steps:
                 break  # the final state's readings stay in the buffers
             decide_modes(b, timer, dist, aoa, same, valid, p, tok, msk, q, buf, actions,

@@ -26,12 +26,9 @@ from swarmwall.metrics.extra import GAP, KNN_SAME, N_CLUSTERS, N_CONTACTS, knn_f
 from swarmwall.spatial import neighbours
 from swarmwall.world.obstacles import blocked
 from swarmwall.world.params import KernelParams
-from swarmwall.world.sensing import emit_readings, scratch, select_robot, sense_grid, sense_row
+from swarmwall.world.sensing import ROBOT_CHUNK, emit_readings, scratch, sense_grid, sense_robots, sense_row
 from swarmwall.world.state import Readings, WorldState
 from swarmwall.world.step import EXTRA_COL, N_METRICS, _launch, advance_row, advance_row_wide, wide_rows
-
-# Robots per parallel task in the wide kernels' sensing (amortises the scratch allocation).
-_CHUNK = 64
 
 
 @njit(inline="always", cache=True, error_model="numpy")
@@ -102,6 +99,15 @@ def finish_extras(b, pos, swarm, p, lists, knn_out, d2, parent, m):
     m[b, EXTRA_COL + KNN_SAME] = tot / n
     m[b, EXTRA_COL + N_CONTACTS] = contacts
     m[b, EXTRA_COL + GAP] = gap
+
+
+@njit(cache=True, error_model="numpy")
+def close_step(b, s, pos, swarm, p, later, lists, knn_out, d2, parent, m, cols, metrics_out, save_every, pos_out):
+    """Step ``s`` of the block of row ``b``, once the next step has sensed: its extra metrics
+    completed (``finish_extras``, when ``later``) and recorded (``record_step``)."""
+    if later:
+        finish_extras(b, pos, swarm, p, lists, knn_out, d2, parent, m)
+    record_step(b, s, pos, m, cols, metrics_out, save_every, pos_out)
 
 
 @njit(inline="always", cache=True, error_model="numpy")
@@ -204,9 +210,8 @@ def rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer
             else:
                 sense_row(b, rep, seed, t, pos, heading, swarm, moving, p, nbr, dist, aoa, same, mov, valid)
             if s > 0:  # the previous step's metrics are complete once this step has sensed
-                if later:
-                    finish_extras(b, pos, swarm, p, nl, knn_out, d2, parent, m)
-                record_step(b, s - 1, pos, m, cols, metrics_out, save_every, pos_out)
+                close_step(b, s - 1, pos, swarm, p, later, nl, knn_out, d2, parent, m, cols, metrics_out, save_every,
+                           pos_out)
             if s == steps:
                 break  # the final state's readings stay in the buffers
             advance_row(cid, b, rep, seed, t, pos, heading, vel, ctrl, timer, moving, still, swarm, target, trips,
@@ -216,20 +221,19 @@ def rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer
 @njit(parallel=True, cache=True, error_model="numpy")
 def _sense_row_wide(b, rep, seed, step, pos, heading, swarm, moving, p, lists, nl,
                     nbr, dist, aoa, same, mov, valid):
-    """Readings of every robot of row ``b``, robots in parallel (chunks of ``_CHUNK``)."""
+    """Readings of every robot of row ``b``, robots in parallel (chunks of ``ROBOT_CHUNK``)."""
     n = pos.shape[1]
-    k = p.k
     g = sense_grid(pos, b, p)
-    for c in prange((n + _CHUNK - 1) // _CHUNK):
-        sc = scratch(k)
+    for c_ in prange((n + ROBOT_CHUNK - 1) // ROBOT_CHUNK):
+        c = np.int64(c_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
+        lo, hi = c * ROBOT_CHUNK, min(n, (c + 1) * ROBOT_CHUNK)
+        sc = scratch(p.k)
         if lists:
-            _sense_robots(b, c * _CHUNK, min(n, (c + 1) * _CHUNK), rep, seed, step, pos, heading, swarm, moving, p,
-                          nl, sc, nbr, dist, aoa, same, mov, valid, np.empty(0))
-            continue
-        for i in range(c * _CHUNK, min(n, (c + 1) * _CHUNK)):
-            cnt = select_robot(pos, b, i, swarm, p, g, sc[0], sc[1])
-            emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, sc, cnt,
-                          nbr, dist, aoa, same, mov, valid)
+            _sense_robots(b, lo, hi, rep, seed, step, pos, heading, swarm, moving, p, nl, sc,
+                          nbr, dist, aoa, same, mov, valid, np.empty(0))
+        else:
+            sense_robots(b, lo, hi, rep, seed, step, pos, heading, swarm, moving, p, g, sc,
+                         nbr, dist, aoa, same, mov, valid)
 
 
 @njit(cache=True, error_model="numpy")

@@ -21,6 +21,9 @@ from swarmwall.world.obstacles import blocked
 
 TWO_PI = 2.0 * np.pi
 
+# Robots per parallel task in the robot-parallel (wide) kernels: amortises a task's scratch and start.
+ROBOT_CHUNK = 64
+
 
 # Beyond this the subtraction loop of ``wrap_angle`` would take more than a few turns (or forever,
 # for inf), so the exact float remainder takes over.
@@ -235,23 +238,23 @@ def emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, sc, cnt
         valid[b, i, s] = 0
 
 
-@njit(cache=True, error_model="numpy")
-def sense_robot(b, i, rep, seed, step, pos, heading, swarm, moving, p, g, sc,
-                nbr, dist, aoa, same, mov, valid):
-    """Readings of robot ``i`` of row ``b`` (writes ``[b, i]`` of the (B, N, K) outputs). ``g`` is
-    ``sense_grid``'s tuple; ``sc`` is ``scratch(K)``."""
-    cnt = select_robot(pos, b, i, swarm, p, g, sc[0], sc[1])
-    emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, sc, cnt,
-                  nbr, dist, aoa, same, mov, valid)
+# without the runtime's reference counting: see world.step.decide_row
+@njit(cache=True, error_model="numpy", _nrt=False)
+def sense_robots(b, lo, hi, rep, seed, step, pos, heading, swarm, moving, p, g, sc,
+                 nbr, dist, aoa, same, mov, valid):
+    """Readings of robots lo .. hi - 1 of row ``b`` (writes their ``[b, i]`` of the (B, N, K)
+    outputs) by the per-step search. ``g`` is ``sense_grid``'s tuple; ``sc`` is ``scratch(K)``."""
+    for i in range(lo, hi):
+        cnt = select_robot(pos, b, i, swarm, p, g, sc[0], sc[1])
+        emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, sc, cnt,
+                      nbr, dist, aoa, same, mov, valid)
 
 
 @njit(cache=True, error_model="numpy")
 def sense_row(b, rep, seed, step, pos, heading, swarm, moving, p, nbr, dist, aoa, same, mov, valid):
     """Readings of every robot of replication row ``b``; writes row ``b`` of the (B, N, K) outputs."""
-    sc = scratch(nbr.shape[2])
-    g = sense_grid(pos, b, p)
-    for i in range(pos.shape[1]):
-        sense_robot(b, i, rep, seed, step, pos, heading, swarm, moving, p, g, sc, nbr, dist, aoa, same, mov, valid)
+    sense_robots(b, 0, pos.shape[1], rep, seed, step, pos, heading, swarm, moving, p, sense_grid(pos, b, p),
+                 scratch(nbr.shape[2]), nbr, dist, aoa, same, mov, valid)
 
 
 @njit(parallel=True, cache=True)
@@ -266,10 +269,10 @@ def sense_kernel(reps, seed, step, pos, heading, swarm, moving, p, nbr, dist, ao
 def sense_kernel_wide(reps, seed, step, pos, heading, swarm, moving, p, nbr, dist, aoa, same, mov, valid):
     """``sense_kernel`` for few replications of many robots: rows in turn, robots in parallel. Each
     robot's readings depend only on the snapshot, so the result is the same as ``sense_kernel``'s."""
-    k = nbr.shape[2]
+    n = pos.shape[1]
     for b in range(pos.shape[0]):
         g = sense_grid(pos, b, p)
-        for i_ in prange(pos.shape[1]):
-            i = np.int64(i_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
-            sense_robot(b, i, reps[b], seed, step, pos, heading, swarm, moving, p, g, scratch(k),
-                        nbr, dist, aoa, same, mov, valid)
+        for c_ in prange((n + ROBOT_CHUNK - 1) // ROBOT_CHUNK):
+            c = np.int64(c_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
+            sense_robots(b, c * ROBOT_CHUNK, min(n, (c + 1) * ROBOT_CHUNK), reps[b], seed, step, pos, heading, swarm,
+                         moving, p, g, scratch(nbr.shape[2]), nbr, dist, aoa, same, mov, valid)

@@ -66,7 +66,7 @@ from swarmwall.metrics.hull import (
 )
 from swarmwall.world.params import TASK_NONE, KernelParams
 from swarmwall.world.physics import move_row, obstacles_row, resolve_overlaps, restore_inside, walls_row
-from swarmwall.world.sensing import sense_kernel, sense_kernel_wide, wrap_angle
+from swarmwall.world.sensing import ROBOT_CHUNK, sense_kernel, sense_kernel_wide, wrap_angle
 from swarmwall.world.state import MAX_SWARMS, SWARM_LETTERS, Readings, WorldState
 from swarmwall.world.task import N_TASK, TASK_METRICS, arrivals_row, beacon_bearing, task_metrics_row
 
@@ -192,10 +192,6 @@ def _decide_robot(cid, b, i, rep, seed, step, pos, heading, vel, vel0, ctrl, tim
         still[b, i] += 1
     else:
         still[b, i] = 0
-
-
-# Robots per parallel task in the wide kernels' decisions.
-DECIDE_CHUNK = 64
 
 
 # Per-robot loops run without the runtime's reference counting (``_nrt=False``: they allocate
@@ -330,9 +326,9 @@ def advance_row_wide(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, mo
     vel0 = vel[b].copy()
     prev = pos[b].copy()
     moving0 = moving[b].copy()
-    for c_ in prange((n + DECIDE_CHUNK - 1) // DECIDE_CHUNK):
+    for c_ in prange((n + ROBOT_CHUNK - 1) // ROBOT_CHUNK):
         c = np.int64(c_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
-        decide_row(cid, b, c * DECIDE_CHUNK, min(n, (c + 1) * DECIDE_CHUNK), rep, seed, step, pos, heading, vel,
+        decide_row(cid, b, c * ROBOT_CHUNK, min(n, (c + 1) * ROBOT_CHUNK), rep, seed, step, pos, heading, vel,
                    vel0, ctrl, timer, moving, still, swarm, target, actions, nbr, dist, aoa, same, mov, valid, p)
     _physics_row(b, pos, heading, vel, p, prev)
     knn_frac = np.zeros(n)
