@@ -12,7 +12,7 @@ torch = pytest.importorskip("torch")
 from helpers import tiny_config  # noqa: E402
 from swarmwall.config import load_config  # noqa: E402
 from swarmwall.rl import checkpoint as ck  # noqa: E402
-from swarmwall.rl.train import epsilon, target_copy_at, train, updates_at  # noqa: E402
+from swarmwall.rl.train import TrainState, act, epsilon, target_copy_at, train, training_step, updates_at  # noqa: E402
 
 # A small world (8 + 8 robots) and short episodes keep every run here to a few seconds.
 SMALL = ["rl.episode_steps=100", "rl.buffer_size=3000",
@@ -82,6 +82,23 @@ def test_resume_ends_where_an_uninterrupted_run_does(tmp_path, update):
         assert torch.equal(a["replay"][k], b["replay"][k]), k
     assert a["curve"] == b["curve"]
     assert torch.equal(a["rng"]["sample"], b["rng"]["sample"])
+
+
+def test_acting_for_the_free_robots_alone_gives_their_actions_in_the_whole_batch():
+    """``act`` computes the greedy actions of the robots free to decide only; each is what the
+    whole batch would give it (simd's projection rounds a row alike in any batch)."""
+    cfg = small_cfg('rl.update="simd"', "rl.num_envs=3")
+    ts = TrainState.fresh(cfg)
+    for _ in range(130):  # past learning_starts: the weights have moved, some robots stand still
+        training_step(cfg, ts)
+    tokens, mask = ts.session.observation()
+    free = ts.session.state.timer == 0
+    assert free.any() and not free.all()
+    every = act(ts, tokens, mask, np.ones_like(free), own_gemm=True)
+    some = act(ts, tokens, mask, free, own_gemm=True)
+    np.testing.assert_array_equal(some[free], every[free])
+    assert (some[~free] == 0).all()
+    assert (act(ts, tokens, mask, np.zeros_like(free), own_gemm=True) == 0).all()
 
 
 def test_pickled_object_in_checkpoint_is_refused(tmp_path):

@@ -495,19 +495,27 @@ class TrainingDiverged(UserError):
 
 # --- the run ---------------------------------------------------------------------------------------
 
-def act(ts: TrainState, tokens: np.ndarray, mask: np.ndarray, own_gemm: bool = False) -> np.ndarray:
-    """Greedy actions of the online network (its eval-mode function) for the acting step: folded
-    afresh (its weights change every update; ``ts.acting`` keeps the fused policy, so the
-    network's train/eval mode is never toggled for it) and run through the fused fp32 kernels,
-    the network's function at ~60% of the cost of its own forward for one 60-robot world
-    (benchmarks/bench_rl.py), with at most one numba thread per world (the actions do not depend
-    on the thread count). ``own_gemm``: the projection through ``rl.gemm`` (``rl.update = "simd"``)."""
+def act(ts: TrainState, tokens: np.ndarray, mask: np.ndarray, free: np.ndarray, own_gemm: bool = False) -> np.ndarray:
+    """Greedy actions (B, N) int8 of the online network (its eval-mode function) for the robots
+    ``free`` (B, N) to decide, 0 for the others (a robot whose timer runs ignores its action, and
+    most of them stand still early in training). The network is folded afresh (its weights change
+    every update; ``ts.acting`` keeps the fused policy, so the network's train/eval mode is never
+    toggled for it) and run through the fused fp32 kernels, the network's function at ~60% of the
+    cost of its own forward for one 60-robot world (benchmarks/bench_rl.py), with at most one
+    numba thread per world. A robot's action depends on its own tokens only, not on which robots
+    are beside it in the batch nor on the thread count (with ``own_gemm``, ``rl.update = "simd"``,
+    the projection through ``rl.gemm`` rounds each row alike in any batch; torch's GEMM may round a
+    row by the batch's size, as it rounds by the CPU)."""
+    greedy = np.zeros(free.shape, np.int8)
+    if not free.any():
+        return greedy
     if ts.acting is None:
         ts.acting = FusedPolicy(ts.net, "fp32", own_gemm=own_gemm)
     else:
         ts.acting.refold()
     with runtime.row_threads(tokens.shape[0]):
-        return ts.acting(tokens, mask)
+        greedy[free] = ts.acting(tokens[free], mask[free])
+    return greedy
 
 
 def _no_mark(part: str) -> None:
@@ -527,7 +535,7 @@ def training_step(cfg: Config, ts: TrainState, mark: Callable[[str], None] = _no
     ts.open.close(ts.open.has & free, tokens, mask, ts.replay)
     mark("observe, close transitions into the replay")
     eps = epsilon(rl, ts.step)
-    greedy = act(ts, tokens, mask, own_gemm=rl.update == "simd")
+    greedy = act(ts, tokens, mask, free, own_gemm=rl.update == "simd")
     mark("act: refold + fused greedy actions")
     actions = explore(cfg.run.seed, session.state, greedy, eps)
     ts.open.start(free, tokens, mask, actions)
