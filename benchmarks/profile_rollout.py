@@ -104,7 +104,8 @@ def annotate(out: Path, perf_data: Path, function: str, block: int) -> None:
     symbols = json.loads((out / "symbols.json").read_text())
     sizes = _sizes(out)
     names = [n for n in symbols if n in sizes]
-    offset = dict(zip(names, itertools.accumulate([0] + [sizes[n] for n in names]), strict=False))  # one more start
+    # each function's start in code.bin (accumulate yields one offset more than there are names)
+    offset = dict(zip(names, itertools.accumulate([0] + [sizes[n] for n in names]), strict=False))
     name = max((n for n in names if function in n), key=lambda n: sizes[n])
     addr, size = symbols[name], sizes[name]
     code = (out / "code.bin").read_bytes()[offset[name]:offset[name] + size]
