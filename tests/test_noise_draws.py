@@ -13,16 +13,15 @@ from swarmwall.world.sensing import _normals
 
 
 def _hashes():
-    """Random hashes, and hashes whose uniform falls at and around both tail boundaries and near
-    the extremes (the uniform is the hash's 53 high bits). Not the very largest: its uniform
-    rounds to 1.0, where the kernels' normal is nan and the robot's log raises (odds 2**-53)."""
+    """Random hashes, and hashes whose uniform falls at and around both tail boundaries and at
+    the extremes (the uniform is the hash's 53 high bits)."""
     gen = np.random.default_rng(3)
     h = [int(x) * f for f in (1, 2) for x in gen.integers(0, 2**63, 4000, dtype=np.uint64)]
     top = 2**53
     for p in (0.02425, 1.0 - 0.02425):
         m = int(p * top)
         h += [(m + dm) << 11 for dm in range(-3, 4)]
-    h += [0, 1 << 11, (top - 2) << 11]
+    h += [0, 1 << 11, (top - 2) << 11, (top - 1) << 11, 2**64 - 1]
     return np.array(h, np.uint64)
 
 
@@ -46,3 +45,16 @@ def test_vector_normals_equal_to_normal_lane_by_lane():
         for start in range(0, len(u) - width + 1, max(width, 997)):
             np.testing.assert_array_equal(_vector_normals(u[start:start + width].copy()), want[start:start + width])
     assert sum(rng.in_tail(x) for x in u) > 300  # the boundary hashes and the random ones in the tails
+
+
+def test_no_hash_gives_a_uniform_of_0_or_1():
+    """(2**53 - 0.5) * 2**-53 rounds to 1.0, whose normal is nan in the kernels (and a log of 0 on a
+    robot): the largest hash takes the largest float below 1 instead, on both sides, and its
+    neighbour keeps its own value."""
+    top = 2**64 - 1
+    for to_unit in (rng.to_unit, branchy.to_unit):
+        assert to_unit(np.uint64(top) if to_unit is rng.to_unit else top) == rng.ONE_BELOW < 1.0
+        assert 0.0 < to_unit(np.uint64(0) if to_unit is rng.to_unit else 0) == 2.0**-54
+    below = (2**53 - 2) << 11
+    assert rng.to_unit(np.uint64(below)) == branchy.to_unit(below) == (2**53 - 1.5) * 2.0**-53
+    assert np.isfinite(rng.to_normal(np.uint64(top))) and rng.to_normal(np.uint64(top)) == branchy.to_normal(top)

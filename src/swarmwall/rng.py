@@ -64,10 +64,16 @@ def derive(h, sub):
     return _absorb(h, sub)
 
 
+# The largest float64 below 1. The largest hash's (2**53 - 0.5) * 2**-53 rounds to 1.0 (a tie,
+# to even), whose normal would be NaN: it takes this value instead, every other hash its own.
+ONE_BELOW = 1.0 - 2.0**-53
+
+
 @njit(inline="always", cache=True)
 def to_unit(h):
-    """Uniform in (0, 1): 53 high bits, shifted by half an ulp so 0 and 1 never occur."""
-    return (np.float64(h >> _S11) + 0.5) * _INV53
+    """Uniform in (0, 1): 53 high bits, shifted by half an ulp so 0 never occurs, and at most
+    ``ONE_BELOW``, so 1 never occurs either."""
+    return min((np.float64(h >> _S11) + 0.5) * _INV53, ONE_BELOW)
 
 
 # Acklam's rational approximation of the inverse normal CDF (relative error < 1.2e-9); the central

@@ -17,6 +17,7 @@ _GOLDEN = 0x9E3779B97F4A7C15
 _M1 = 0xBF58476D1CE4E5B9
 _M2 = 0x94D049BB133111EB
 _INV53 = 1.0 / 9007199254740992.0  # 2**-53
+_ONE_BELOW = 1.0 - 2.0**-53  # the largest float below 1
 
 _A = (-3.969683028665376e01, 2.209460984245205e02, -2.759285104469687e02,
       1.383577518672690e02, -3.066479806614716e01, 2.506628277459239e00)
@@ -46,8 +47,9 @@ def key(seed: int, rep: int, step: int, robot: int, purpose: int, sub: int) -> i
 
 
 def to_unit(h: int) -> float:
-    """Uniform in (0, 1) from the 53 high bits of ``h``."""
-    return (float(h >> 11) + 0.5) * _INV53
+    """Uniform in (0, 1) from the 53 high bits of ``h``, at most the largest float below 1 (as
+    ``swarmwall.rng``)."""
+    return min((float(h >> 11) + 0.5) * _INV53, _ONE_BELOW)
 
 
 def to_normal(h: int) -> float:
