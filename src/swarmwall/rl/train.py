@@ -497,15 +497,14 @@ class TrainingDiverged(UserError):
 
 def act(ts: TrainState, tokens: np.ndarray, mask: np.ndarray, free: np.ndarray, own_gemm: bool = False) -> np.ndarray:
     """Greedy actions (B, N) int8 of the online network (its eval-mode function) for the robots
-    ``free`` (B, N) to decide, 0 for the others (a robot whose timer runs ignores its action, and
-    most of them stand still early in training). The network is folded afresh (its weights change
-    every update; ``ts.acting`` keeps the fused policy, so the network's train/eval mode is never
-    toggled for it) and run through the fused fp32 kernels, the network's function at ~60% of the
-    cost of its own forward for one 60-robot world (benchmarks/bench_rl.py), with at most one
-    numba thread per world. A robot's action depends on its own tokens only, not on which robots
-    are beside it in the batch nor on the thread count (with ``own_gemm``, ``rl.update = "simd"``,
-    the projection through ``rl.gemm`` rounds each row alike in any batch; torch's GEMM may round a
-    row by the batch's size, as it rounds by the CPU)."""
+    ``free`` (B, N) to decide, 0 for the others (a robot whose timer runs ignores its action).
+    Folded afresh (its weights change every update; ``ts.acting`` keeps the fused policy, so the
+    network's train/eval mode is never toggled for it) and run through the fused fp32 kernels, the
+    network's function at ~60% of the cost of its own forward for one 60-robot world
+    (benchmarks/bench_rl.py), with at most one numba thread per world. A robot's action depends on
+    its own tokens only: with ``own_gemm`` (``rl.update = "simd"``: the projection through
+    ``rl.gemm``) a row rounds alike in any batch; torch's GEMM may round a row by the batch's size,
+    as it does by the CPU."""
     greedy = np.zeros(free.shape, np.int8)
     if not free.any():
         return greedy
