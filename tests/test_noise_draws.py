@@ -52,9 +52,8 @@ def test_no_hash_gives_a_uniform_of_0_or_1():
     robot): the largest hash takes the largest float below 1 instead, on both sides, and its
     neighbour keeps its own value."""
     top = 2**64 - 1
-    for to_unit in (rng.to_unit, branchy.to_unit):
-        assert to_unit(np.uint64(top) if to_unit is rng.to_unit else top) == rng.ONE_BELOW < 1.0
-        assert 0.0 < to_unit(np.uint64(0) if to_unit is rng.to_unit else 0) == 2.0**-54
+    assert rng.to_unit(np.uint64(top)) == branchy.to_unit(top) == rng.ONE_BELOW < 1.0
+    assert rng.to_unit(np.uint64(0)) == branchy.to_unit(0) == 2.0**-54
     below = (2**53 - 2) << 11
     assert rng.to_unit(np.uint64(below)) == branchy.to_unit(below) == (2**53 - 1.5) * 2.0**-53
     assert np.isfinite(rng.to_normal(np.uint64(top))) and rng.to_normal(np.uint64(top)) == branchy.to_normal(top)
