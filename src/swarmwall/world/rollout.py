@@ -26,7 +26,7 @@ from swarmwall.metrics.extra import GAP, KNN_SAME, N_CLUSTERS, N_CONTACTS, knn_f
 from swarmwall.spatial import neighbours
 from swarmwall.world.obstacles import blocked
 from swarmwall.world.params import KernelParams
-from swarmwall.world.sensing import ROBOT_CHUNK, emit_readings, scratch, sense_grid, sense_robots, sense_row
+from swarmwall.world.sensing import chunk_span, emit_readings, n_chunks, scratch, sense_grid, sense_robots, sense_row
 from swarmwall.world.state import Readings, WorldState
 from swarmwall.world.step import EXTRA_COL, N_METRICS, _launch, advance_row, advance_row_wide, wide_rows
 
@@ -221,12 +221,11 @@ def rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer
 @njit(parallel=True, cache=True, error_model="numpy")
 def _sense_row_wide(b, rep, seed, step, pos, heading, swarm, moving, p, lists, nl,
                     nbr, dist, aoa, same, mov, valid):
-    """Readings of every robot of row ``b``, robots in parallel (chunks of ``ROBOT_CHUNK``)."""
+    """Readings of every robot of row ``b``, robots in parallel (chunks of ``sensing.ROBOT_CHUNK``)."""
     n = pos.shape[1]
     g = sense_grid(pos, b, p)
-    for c_ in prange((n + ROBOT_CHUNK - 1) // ROBOT_CHUNK):
-        c = np.int64(c_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
-        lo, hi = c * ROBOT_CHUNK, min(n, (c + 1) * ROBOT_CHUNK)
+    for c in prange(n_chunks(n)):
+        lo, hi = chunk_span(c, n)
         sc = scratch(p.k)
         if lists:
             _sense_robots(b, lo, hi, rep, seed, step, pos, heading, swarm, moving, p, nl, sc,

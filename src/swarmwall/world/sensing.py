@@ -25,6 +25,19 @@ TWO_PI = 2.0 * np.pi
 ROBOT_CHUNK = 64
 
 
+@njit(inline="always", cache=True)
+def n_chunks(n):
+    """How many chunks of ``ROBOT_CHUNK`` robots hold n robots."""
+    return (n + ROBOT_CHUNK - 1) // ROBOT_CHUNK
+
+
+@njit(inline="always", cache=True)
+def chunk_span(c_, n):
+    """(lo, hi): the robots lo .. hi - 1 of chunk ``c_`` (a prange index) of n robots."""
+    c = np.int64(c_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
+    return c * ROBOT_CHUNK, min(n, (c + 1) * ROBOT_CHUNK)
+
+
 # Beyond this the subtraction loop of ``wrap_angle`` would take more than a few turns (or forever,
 # for inf), so the exact float remainder takes over.
 _WRAP_LOOP_MAX = 8.0 * np.pi
@@ -272,7 +285,7 @@ def sense_kernel_wide(reps, seed, step, pos, heading, swarm, moving, p, nbr, dis
     n = pos.shape[1]
     for b in range(pos.shape[0]):
         g = sense_grid(pos, b, p)
-        for c_ in prange((n + ROBOT_CHUNK - 1) // ROBOT_CHUNK):
-            c = np.int64(c_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
-            sense_robots(b, c * ROBOT_CHUNK, min(n, (c + 1) * ROBOT_CHUNK), reps[b], seed, step, pos, heading, swarm,
-                         moving, p, g, scratch(nbr.shape[2]), nbr, dist, aoa, same, mov, valid)
+        for c in prange(n_chunks(n)):
+            lo, hi = chunk_span(c, n)
+            sense_robots(b, lo, hi, reps[b], seed, step, pos, heading, swarm, moving, p, g, scratch(nbr.shape[2]),
+                         nbr, dist, aoa, same, mov, valid)

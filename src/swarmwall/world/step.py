@@ -66,7 +66,7 @@ from swarmwall.metrics.hull import (
 )
 from swarmwall.world.params import TASK_NONE, KernelParams
 from swarmwall.world.physics import move_row, obstacles_row, resolve_overlaps, restore_inside, walls_row
-from swarmwall.world.sensing import ROBOT_CHUNK, sense_kernel, sense_kernel_wide, wrap_angle
+from swarmwall.world.sensing import chunk_span, n_chunks, sense_kernel, sense_kernel_wide, wrap_angle
 from swarmwall.world.state import MAX_SWARMS, SWARM_LETTERS, Readings, WorldState
 from swarmwall.world.task import N_TASK, TASK_METRICS, arrivals_row, beacon_bearing, task_metrics_row
 
@@ -326,10 +326,10 @@ def advance_row_wide(cid, b, rep, seed, step, pos, heading, vel, ctrl, timer, mo
     vel0 = vel[b].copy()
     prev = pos[b].copy()
     moving0 = moving[b].copy()
-    for c_ in prange((n + ROBOT_CHUNK - 1) // ROBOT_CHUNK):
-        c = np.int64(c_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
-        decide_row(cid, b, c * ROBOT_CHUNK, min(n, (c + 1) * ROBOT_CHUNK), rep, seed, step, pos, heading, vel,
-                   vel0, ctrl, timer, moving, still, swarm, target, actions, nbr, dist, aoa, same, mov, valid, p)
+    for c in prange(n_chunks(n)):
+        lo, hi = chunk_span(c, n)
+        decide_row(cid, b, lo, hi, rep, seed, step, pos, heading, vel, vel0, ctrl, timer, moving, still, swarm,
+                   target, actions, nbr, dist, aoa, same, mov, valid, p)
     _physics_row(b, pos, heading, vel, p, prev)
     knn_frac = np.zeros(n)
     clusters = 0
