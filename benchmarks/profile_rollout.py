@@ -55,32 +55,24 @@ def run(out: Path, seconds: float, extra: bool, rl: bool) -> None:
     session.run(300)
     (lib,) = [cres.library for cres in kernel.overloads.values()]
     (out / "kernel.o").write_bytes(lib._get_compiled_object())
-    symbols = {}
-    for f in lib.get_defined_functions():
-        try:
-            symbols[f.name] = lib.get_pointer_to_function(f.name)
-        except Exception:  # declarations without code
-            pass
-    (out / "symbols.json").write_text(json.dumps(symbols))
     sizes = _sizes(out)
-    with open(out / "code.bin", "wb") as f:  # the loaded code, as it runs, for `annotate`
+    symbols = {f.name: lib.get_pointer_to_function(f.name) for f in lib.get_defined_functions() if f.name in sizes}
+    (out / "symbols.json").write_text(json.dumps(symbols))
+    with open(out / "code.bin", "wb") as f:  # the loaded code, as it runs, in the order of symbols.json
         for name, addr in symbols.items():
-            if name in sizes:
-                f.write(ctypes.string_at(addr, sizes[name]))
+            f.write(ctypes.string_at(addr, sizes[name]))
     t0 = time.time()
     while time.time() - t0 < seconds:
         session.run(200)
 
 
 def report(out: Path, perf_data: Path, top: int) -> None:
-    symbols = json.loads((out / "symbols.json").read_text())
-    sizes = _sizes(out)
-    ranges = sorted((a, a + sizes[n], n) for n, a in symbols.items() if n in sizes)
+    symbols, sizes = _library(out)
+    ranges = sorted((a, a + sizes[n], n) for n, a in symbols.items())
     starts = [r[0] for r in ranges]
-    ips = subprocess.run(["perf", "script", "-i", str(perf_data), "-F", "ip"], capture_output=True, text=True,
-                         check=True).stdout.split()
+    ips = _samples(perf_data)
     counts: collections.Counter = collections.Counter()
-    for ip in map(lambda s: int(s, 16), ips):
+    for ip in ips:
         k = bisect.bisect_right(starts, ip) - 1
         if k >= 0 and ip < ranges[k][1]:
             counts[ranges[k][2]] += 1
@@ -97,22 +89,30 @@ def _sizes(out: Path) -> dict[str, int]:
     return {p[3]: int(p[1], 16) for p in (line.split() for line in nm.splitlines()) if len(p) == 4}
 
 
+def _library(out: Path) -> tuple[dict[str, int], dict[str, int]]:
+    """The functions `run` found: their addresses in its process, and their sizes."""
+    return json.loads((out / "symbols.json").read_text()), _sizes(out)
+
+
+def _samples(perf_data: Path) -> list[int]:
+    """The sampled instruction addresses."""
+    out = subprocess.run(["perf", "script", "-i", str(perf_data), "-F", "ip"], capture_output=True, text=True,
+                         check=True).stdout
+    return [int(ip, 16) for ip in out.split()]
+
+
 def annotate(out: Path, perf_data: Path, function: str, block: int) -> None:
     """The largest compiled function whose name contains ``function``, disassembled as it was
     loaded, in blocks of ``block`` instructions with each block's share of the function's samples
     (inlined helpers have no names in the code: the blocks locate them)."""
-    symbols = json.loads((out / "symbols.json").read_text())
-    sizes = _sizes(out)
-    names = [n for n in symbols if n in sizes]
+    symbols, sizes = _library(out)
     # each function's start in code.bin (accumulate yields one offset more than there are names)
-    offset = dict(zip(names, itertools.accumulate([0] + [sizes[n] for n in names]), strict=False))
-    name = max((n for n in names if function in n), key=lambda n: sizes[n])
+    offset = dict(zip(symbols, itertools.accumulate([0] + [sizes[n] for n in symbols]), strict=False))
+    name = max((n for n in symbols if function in n), key=lambda n: sizes[n])
     addr, size = symbols[name], sizes[name]
     code = (out / "code.bin").read_bytes()[offset[name]:offset[name] + size]
     (out / "function.bin").write_bytes(code)
-    ips = subprocess.run(["perf", "script", "-i", str(perf_data), "-F", "ip"], capture_output=True, text=True,
-                         check=True).stdout.split()
-    hits = collections.Counter(ip for ip in map(lambda s: int(s, 16), ips) if addr <= ip < addr + size)
+    hits = collections.Counter(ip for ip in _samples(perf_data) if addr <= ip < addr + size)
     dis = subprocess.run(["objdump", "-D", "-b", "binary", "-m", "i386:x86-64", "--no-show-raw-insn",
                           f"--adjust-vma={addr}", str(out / "function.bin")], capture_output=True, text=True,
                          check=True).stdout
