@@ -96,6 +96,16 @@ def make_state(cfg: Config, reps: np.ndarray | int, case: int | str | None = Non
                          cfg.run.seed, reps, more=more, obstacles=w.obstacles)
 
 
+def free_actions(policy: Policy, tokens: np.ndarray, mask: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """Modes (B, N) int8 of ``policy`` for the robots ``free`` (B, N) bool, from their tokens
+    (B, N, K, 3) and mask (B, N, K), and 0 for the others (a committed robot ignores its mode). The
+    policy is asked once, for the free robots alone, or not at all when none is free."""
+    actions = np.zeros(free.shape, np.int8)
+    if free.any():
+        actions[free] = np.asarray(policy(tokens[free][None], mask[free][None])).reshape(-1)
+    return actions
+
+
 class Session:
     """B replications of ``cfg`` (``cfg.controller.name`` on layout ``cfg.run.case``) stepped together.
 
@@ -167,13 +177,9 @@ class Session:
     def _policy_actions(self) -> np.ndarray:
         """Modes from the policy for the robots free to decide (timer == 0); others get 0 (ignored)."""
         tokens, mask = self.observation()
-        free = self.state.timer == 0
-        actions = np.zeros(self.state.timer.shape, np.int8)
-        if free.any():
-            # one world: one torch thread (a pool of them would only spin against the kernels)
-            with runtime.threads(torch=runtime.POLICY_THREADS if self.batch == 1 else None):
-                actions[free] = np.asarray(self.policy(tokens[free][None], mask[free][None])).reshape(-1)
-        return actions
+        # one world: one torch thread (a pool of them would only spin against the kernels)
+        with runtime.threads(torch=runtime.POLICY_THREADS if self.batch == 1 else None):
+            return free_actions(self.policy, tokens, mask, self.state.timer == 0)
 
     def _advance(self, actions: np.ndarray | None) -> np.ndarray:
         """Step once; returns (and keeps) the step's (B, M) metric row in ``names`` order."""

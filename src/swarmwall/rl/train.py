@@ -52,7 +52,7 @@ from swarmwall.rl.fused_update import ClipAdam, FusedUpdate
 from swarmwall.rl.network import QNetwork, build_network
 from swarmwall.rl.policy import GreedyPolicy, _fold, _folded_q, make_policy
 from swarmwall.rl.replay import ReplayBuffer
-from swarmwall.simulation import Metrics, Session, run
+from swarmwall.simulation import Metrics, Session, free_actions, run
 from swarmwall.world.layouts import initial_state
 from swarmwall.world.reward import reward
 from swarmwall.world.state import MAX_SWARMS, WorldState, coverage_names
@@ -505,16 +505,14 @@ def act(ts: TrainState, tokens: np.ndarray, mask: np.ndarray, free: np.ndarray, 
     its own tokens only: with ``own_gemm`` (``rl.update = "simd"``: the projection through
     ``rl.gemm``) a row rounds alike in any batch; torch's GEMM may round a row by the batch's size,
     as it does by the CPU."""
-    greedy = np.zeros(free.shape, np.int8)
-    if not free.any():
-        return greedy
+    if not free.any():  # nothing to fold for
+        return np.zeros(free.shape, np.int8)
     if ts.acting is None:
         ts.acting = FusedPolicy(ts.net, "fp32", own_gemm=own_gemm)
     else:
         ts.acting.refold()
     with runtime.row_threads(tokens.shape[0]):
-        greedy[free] = ts.acting(tokens[free], mask[free])
-    return greedy
+        return free_actions(ts.acting, tokens, mask, free)
 
 
 def _no_mark(part: str) -> None:
