@@ -65,6 +65,22 @@ def test_bad_input_one_line_exit_2(tmp_path, args, message):
     assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0], res.output
 
 
+@pytest.mark.parametrize("argv", [
+    ["simulate", "--case", "9", "--steps", "5", "--reps", "1"],
+    ["reproduce", "--cases", "9", "--quick", "--controllers", "sm"],
+    ["sweep", "--param", "sensing.sigma_d", "--values", "0", "--cases", "9", "--controllers", "sm"],
+    ["train", "--set", "rl.cases=[9]", "--steps", "10"],
+    ["train", "--seeds", "0-1", "--set", "rl.cases=[9]", "--steps", "10"],
+])
+def test_an_unknown_layout_fails_before_anything_is_written(tmp_path, argv):
+    out = tmp_path / "o"
+    res = invoke(*argv, "--out", str(out))
+    assert res.exit_code == 2, res.output
+    assert res.output.strip().startswith("error: unknown layout 9"), res.output
+    # nothing a rerun with the right layout would have to overwrite (a manifest, a seed directory)
+    assert not out.exists() or not any(out.rglob("*")), sorted(out.rglob("*"))
+
+
 def test_unwritable_output_is_a_one_line_error(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")

@@ -30,7 +30,7 @@ from swarmwall.io import git_commit, versions, write_json, write_npz, write_tabl
 from swarmwall.metrics.task import task_summary
 from swarmwall.simulation import Rollout, run
 from swarmwall.viz.draw import frames_figure
-from swarmwall.world.layouts import obstacle_polygons
+from swarmwall.world.layouts import get_layout, obstacle_polygons
 from swarmwall.world.step import hull_metric_names, metric_label
 
 SUMMARY_STEPS = (0, 100, 300, 1000, 5000)
@@ -112,6 +112,8 @@ def register(app: typer.Typer) -> None:
             raise UserError(f"--save-every must be in 1..{MAX_STEPS}")
         # positions are always kept for the snapshot (every save_every steps, plus the last)
         budget.check_run(cfg, frames=cfg.run.steps // save_every + 2)
+        get_layout(cfg.run.case)
+        pol = _policy(cfg)  # a bad layout or policy fails here, before the output directory is made
         claim_output_dir(out, "simulate", force)
         console = Console(stderr=True)
         t0 = time.perf_counter()
@@ -120,7 +122,6 @@ def register(app: typer.Typer) -> None:
         with Progress(*columns, console=console, transient=True) as bar:
             task = bar.add_task(f"{cfg.controller.name} case {cfg.run.case}", total=cfg.run.steps)
             # positions are always kept for the snapshot; only written when asked
-            pol = _policy(cfg)
             roll = run(cfg, policy=pol, save_every=save_every, progress=lambda k: bar.advance(task, k))
         wall = time.perf_counter() - t0
         info = None if pol is None else {"precision": pol.precision, "backend": pol.backend}

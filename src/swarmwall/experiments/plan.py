@@ -23,6 +23,7 @@ import numpy as np
 
 from swarmwall.config import Config
 from swarmwall.errors import ExperimentError
+from swarmwall.world.layouts import get_layout
 
 GRID = "grid"
 SWEEP = "sweep"
@@ -188,12 +189,14 @@ def build_plan(base: Config, *, controllers: tuple[str, ...] = DEFAULT_CONTROLLE
 
 
 def check_budget(plan: Plan) -> Plan:
-    """Validate every cell's config (fail now, not after an hour, if some override is invalid) and
-    refuse a plan whose chunk memory or total work is over the limits of ``swarmwall.budget``."""
+    """Validate every cell's config and layout (fail now, before the output directory holds a
+    manifest, not after an hour) and refuse a plan whose chunk memory or total work is over the
+    limits of ``swarmwall.budget``."""
     from swarmwall import budget
 
     chunk_bytes = 0.0
     for cell in plan.cells:
+        get_layout(cell.case)
         chunk_bytes = max(chunk_bytes, budget.run_bytes(cell.config(plan.base), min(plan.chunk_reps, cell.reps)))
     work = float(sum(c.reps * c.steps * (c.robots_a + c.robots_b) for c in plan.cells))
     budget.check("this plan", chunk_bytes, work)
