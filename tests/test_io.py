@@ -34,6 +34,13 @@ def test_a_failed_write_keeps_the_old_file(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["a.json"]
 
 
+def test_a_write_into_a_missing_directory_names_the_file_asked_for(tmp_path):
+    target = tmp_path / "missing" / "a.json"
+    with pytest.raises(FileNotFoundError) as err:
+        io.write_json(target, {"ok": 1})
+    assert err.value.filename == str(target)
+
+
 def test_csv_header_order_and_empty_fields(tmp_path):
     rows = [{"step": 0, "value": 0.25, "lo": None}, {"step": 10, "value": 1.5, "lo": 1.0}]
     io.write_csv(tmp_path / "t.csv", rows, ["step", "value", "lo"])

@@ -38,7 +38,10 @@ def _publish(tmp: str, path: Path) -> None:
 def _atomic(path: Path, write: Callable[[str], None], suffix: str = ".tmp") -> None:
     """Call ``write(tmp)`` on a temporary file beside ``path``, fsync it and rename it to ``path``."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    except OSError as err:  # named by the file asked for, not by the temporary one
+        raise OSError(err.errno, err.strerror, str(path)) from None
     os.close(fd)
     try:
         write(tmp)
