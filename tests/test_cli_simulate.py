@@ -81,6 +81,11 @@ def test_an_unknown_layout_fails_before_anything_is_written(tmp_path, argv):
     assert not out.exists() or not any(out.rglob("*")), sorted(out.rglob("*"))
 
 
+def test_the_viewer_refuses_an_unknown_layout_before_opening_a_window():
+    res = invoke("view", "--case", "9")
+    assert res.exit_code == 2 and res.output.strip().startswith("error: unknown layout 9"), res.output
+
+
 def test_unwritable_output_is_a_one_line_error(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
