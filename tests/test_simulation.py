@@ -28,6 +28,25 @@ def test_steps_one_at_a_time_equal_run():
         roll.metric("speed")
 
 
+@pytest.mark.parametrize("steps, save_every, progress", [(50, 7, True), (50, 7, False), (40, 10, True),
+                                                         (9, 20, True)])
+def test_positions_saved_inside_the_kernel_blocks_equal_stepping(steps, save_every, progress):
+    cfg = tiny_config("run.case=1", f"run.steps={steps}")
+    ticks = []
+    roll = Session(cfg, np.array([2, 5])).run(save_every=save_every, progress=ticks.append if progress else None)
+    session = Session(cfg, np.array([2, 5]))
+    want_frames, want = [0], [session.state.pos.astype(np.float32)]
+    for t in range(1, steps + 1):
+        session.step()
+        if t % save_every == 0 or t == steps:
+            want_frames.append(t)
+            want.append(session.state.pos.astype(np.float32))
+    assert list(roll.frames) == want_frames
+    np.testing.assert_array_equal(roll.positions, np.stack(want, axis=1))
+    np.testing.assert_array_equal(roll.final.pos, session.state.pos)
+    assert sum(ticks) == (steps if progress else 0)
+
+
 def test_without_extra_metrics_the_paper_metrics_and_trajectory_are_unchanged():
     cfg = tiny_config("run.case=3", "run.steps=20")
     full = Session(cfg, 2).run()

@@ -197,8 +197,11 @@ class Session:
         return self._row
 
     # --- whole rollouts -------------------------------------------------------------------------
-    def _advance_many(self, n: int, out: np.ndarray) -> None:
-        """Take ``n`` steps without actions, their metrics into ``out`` (B, n, M).
+    def _advance_many(self, n: int, out: np.ndarray, save_every: int = 0,
+                      positions_out: np.ndarray | None = None) -> None:
+        """Take ``n`` steps without actions, their metrics into ``out`` (B, n, M), and with
+        ``save_every`` > 0 the positions after every ``save_every`` steps of the block into
+        ``positions_out`` (B, n // save_every, N, 2) float32.
 
         The one place a whole-rollout kernel plugs in: for controllers without a policy, one call of
         ``world.rollout.run_block`` (all ``n`` steps in one kernel call, bit-identical to stepping);
@@ -208,17 +211,20 @@ class Session:
         """
         t0 = time.perf_counter()
         readings = Readings.empty(self.batch, self.state.n_robots, self.params.k)
+        saving = {"save_every": save_every, "positions_out": positions_out}
         if self.spec.needs_policy:
             block = getattr(self.policy, "run_block", None)
             nxt = None if block is None else block(self.state, self.params, self.spec.id, n, out, self._cols,
-                                                   self.extra, readings)
+                                                   self.extra, readings, **saving)
             if nxt is None:
                 for j in range(n):
                     out[:, j] = self._advance(None)
+                    if save_every > 0 and (j + 1) % save_every == 0:
+                        positions_out[:, (j + 1) // save_every - 1] = self.state.pos
                 return
         else:
             nxt = run_block(self.state, self.params, self.spec.id, n, out, self._cols, extra=self.extra,
-                            readings_out=readings)
+                            readings_out=readings, **saving)
         self.state = nxt
         self.readings = readings
         self.seconds["advance"] += time.perf_counter() - t0
@@ -239,22 +245,28 @@ class Session:
         frames: list[int] = []
         saved: list[np.ndarray] = []
         # progress about 20 times a run: every mark ends a kernel block, i.e. a barrier for the threads
-        # and a rebuild of the candidate lists (docs/benchmarks.md)
+        # and a rebuild of the candidate lists (docs/benchmarks.md); the kernels save the positions
+        # inside a block, so blocks start on multiples of save_every
         tick = max(1, steps // 20)
+        if save_every > 0:
+            tick = max(save_every, tick - tick % save_every)
         marks = {steps}  # the steps after which run() looks: the blocks of _advance_many end there
         if progress is not None:
             marks |= set(range(tick, steps + 1, tick))
         if save_every > 0:
-            marks |= set(range(save_every, steps + 1, save_every))
             frames.append(0)
             saved.append(self.state.pos.astype(np.float32))
         done = 0
         for t in sorted(marks):
             if t == 0:
                 continue
-            self._advance_many(t - done, out[:, done + 1:t + 1])
+            n_saved = (t - done) // save_every if save_every > 0 else 0
+            pos_out = np.empty((self.batch, n_saved, self.state.n_robots, 2), np.float32)
+            self._advance_many(t - done, out[:, done + 1:t + 1], save_every, pos_out)
+            frames += [done + (f + 1) * save_every for f in range(n_saved)]
+            saved += [pos_out[:, f] for f in range(n_saved)]
             done = t
-            if save_every > 0 and (t % save_every == 0 or t == steps) and frames[-1] != t:
+            if save_every > 0 and t == steps and frames[-1] != t:
                 frames.append(t)
                 saved.append(self.state.pos.astype(np.float32))
             if progress is not None and (t % tick == 0 or t == steps):

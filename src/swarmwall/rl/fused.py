@@ -346,7 +346,7 @@ class FusedPolicy:
                 f["c"], f["b_head"], np.int64(self._heads))
 
     def run_block(self, state, p, controller_id: int, steps: int, metrics_out: np.ndarray, cols: np.ndarray,
-                  extra: bool, readings_out):
+                  extra: bool, readings_out, save_every: int = 0, positions_out: np.ndarray | None = None):
         """``steps`` RL steps of ``state`` deciding inside one kernel call (``rl.table_rollout``): the
         ``world.rollout.run_block`` of this policy, bit-identical to stepping with it. None where it
         cannot (another precision than "table", more than LANES neighbour slots, rows of many
@@ -354,7 +354,8 @@ class FusedPolicy:
         if self.precision != "table" or p.k > LANES or wide_rows(state, p):
             return None
         return run_block(state, p, controller_id, steps, metrics_out, cols, extra=extra, readings_out=readings_out,
-                         policy_kernel=table_rollout_kernel, policy_args=self._table_args())
+                         save_every=save_every, positions_out=positions_out, policy_kernel=table_rollout_kernel,
+                         policy_args=self._table_args())
 
     def _gemm(self, h: np.ndarray, h16: np.ndarray, v: int) -> tuple[np.ndarray, np.ndarray]:
         """The Q/K projection of the embedded tokens, through torch (``own_gemm``: ``rl.gemm``):
