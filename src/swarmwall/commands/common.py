@@ -54,10 +54,16 @@ def guarded(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 def build_config(config: Path | None, overrides: list[str] | None, **fields: Any) -> Config:
     """Load ``config`` with ``--set`` overrides, then the command's own options
-    (``section__key=value``; None means "not given")."""
+    (``section__key=value``; None means "not given"); its layouts (``run.case``, ``rl.cases``)
+    must exist."""
+    from swarmwall.world.layouts import get_layout
+
     cfg = load_config(config, list(overrides or []))
     given = {k.replace("__", "."): v for k, v in fields.items() if v is not None}
-    return cfg.replace(**given) if given else cfg
+    cfg = cfg.replace(**given) if given else cfg
+    for case in {cfg.run.case, *cfg.rl.cases}:  # an unknown layout fails before anything is written
+        get_layout(case)
+    return cfg
 
 
 def option_list(text: str | None, cast, what: str) -> tuple | None:

@@ -37,10 +37,8 @@ def register(app: typer.Typer) -> None:
         cfg = build_config(config, set_, controller__name=controller, run__case=case,
                            controller__timer_s=timer, run__seed=seed, controller__policy=policy)
         from swarmwall.controllers import get_controller
-        from swarmwall.world.layouts import get_layout
 
         get_controller(cfg.controller.name)
-        get_layout(cfg.run.case)
         os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
         try:
             import imageio  # noqa: F401

@@ -30,7 +30,7 @@ from swarmwall.io import git_commit, versions, write_json, write_npz, write_tabl
 from swarmwall.metrics.task import task_summary
 from swarmwall.simulation import Rollout, run
 from swarmwall.viz.draw import frames_figure
-from swarmwall.world.layouts import get_layout, obstacle_polygons
+from swarmwall.world.layouts import obstacle_polygons
 from swarmwall.world.step import hull_metric_names, metric_label
 
 SUMMARY_STEPS = (0, 100, 300, 1000, 5000)
@@ -112,8 +112,7 @@ def register(app: typer.Typer) -> None:
             raise UserError(f"--save-every must be in 1..{MAX_STEPS}")
         # positions are always kept for the snapshot (every save_every steps, plus the last)
         budget.check_run(cfg, frames=cfg.run.steps // save_every + 2)
-        get_layout(cfg.run.case)
-        pol = _policy(cfg)  # a bad layout or policy fails here, before the output directory is made
+        pol = _policy(cfg)  # a bad policy fails here, before the output directory is made
         claim_output_dir(out, "simulate", force)
         console = Console(stderr=True)
         t0 = time.perf_counter()

@@ -67,7 +67,6 @@ def _train_seeds(cfg, seeds: str, out: Path, executor: str, jobs, stop_after, ad
 
     chosen = parse_seeds(seeds)
     budget.check_training(cfg)
-    _check_layouts(cfg)
     ensure_writable_dir(out)
     for s in chosen:  # a seed directory with a checkpoint is a run of its own, checked against the config
         if not (seed_dir(out, s) / CHECKPOINT_NAME).is_file():
@@ -98,21 +97,11 @@ def _train_one(out, resume, steps, stop_after, seed, timer, quiet, force, config
     out = out or (resume if resume.is_dir() else resume.parent)
     cfg = None if resume is not None else build_config(config, set_, rl__total_steps=steps, run__seed=seed,
                                                        controller__timer_s=timer)
-    if cfg is not None:
-        _check_layouts(cfg)
     claim_output_dir(out, "train", force or resume is not None)  # before the lock writes its file there
     # held from before the checkpoint is read until the manifest is written: a second trainer on the
     # same directory would overwrite this one's checkpoints with its own
     with dir_lock(out, "training"):
         _train_locked(out, cfg, resume, steps, stop_after, quiet)
-
-
-def _check_layouts(cfg) -> None:
-    """Fail on an unknown training layout before anything is written."""
-    from swarmwall.world.layouts import get_layout
-
-    for case in cfg.rl.cases:
-        get_layout(case)
 
 
 def _train_locked(out, cfg, resume, steps, stop_after, quiet) -> None:
