@@ -81,7 +81,7 @@ def decide(w, i, rd, p, seed, rep, t):
     """The SM transitions of robot i: (state, timer, heading, speed)."""
     state, timer, heading = w["ctrl"][i], w["timer"][i], w["heading"][i]
     if state == sm.WALLING:
-        if any(same and d < p.r_enc and mov == 1 for d, _, same, mov in rd):
+        if p.nestmate_reset and any(same and d < p.r_enc and mov == 1 for d, _, same, mov in rd):
             timer = p.timer_steps
         else:
             timer -= 1

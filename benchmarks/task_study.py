@@ -34,6 +34,8 @@ CELLS = {
     "crw": ("crw", 3.0, [], "CRW + task (no walling)"),
     "sm0": ("sm", 0.0, [], "SM, timer 0 s"),
     "sm3": ("sm", 3.0, [], "SM, timer 3 s"),
+    "sm0_nr": ("sm", 0.0, ["--set", "controller.nestmate_reset=false"], "SM without the nestmate reset, timer 0 s"),
+    "sm3_nr": ("sm", 3.0, ["--set", "controller.nestmate_reset=false"], "SM without the nestmate reset, timer 3 s"),
     "potential": ("potential", 3.0, [], "potential"),
     "rl": ("rl", 3.0, ["--policy", "crossing-trails"], "RL (crossing-trails policy), timer 3 s"),
     "rl_paper": ("rl", 3.0, ["--policy", "paper"], "RL (the paper's policy, trained without a task), timer 3 s"),

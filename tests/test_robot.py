@@ -4,6 +4,7 @@ numba-free generator against ``swarmwall.rng``, and its import without numba or 
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import subprocess
@@ -50,6 +51,12 @@ def test_codes_and_params_match_the_simulator(tmp_path):
     assert all(getattr(p, f.name) == getattr(kp, f.name) for f in fields(p)) and p.timer_steps == 20
     p.save(tmp_path / "p.json")
     assert RobotParams.load(tmp_path / "p.json") == p
+    older = {k: v for k, v in json.loads((tmp_path / "p.json").read_text()).items() if k != "nestmate_reset"}
+    (tmp_path / "older.json").write_text(json.dumps(older))  # written before the field existed
+    assert RobotParams.load(tmp_path / "older.json") == p
+    off = RobotParams.from_config(load_config(None, ["controller.nestmate_reset=false"]))
+    off.save(tmp_path / "off.json")
+    assert RobotParams.load(tmp_path / "off.json").nestmate_reset is False
     (tmp_path / "bad.json").write_text('{"dt": 0.1}')
     with pytest.raises(ValueError, match="lack"):
         RobotParams.load(tmp_path / "bad.json")
@@ -103,18 +110,19 @@ def replay(frames, controllers, cfg) -> dict[str, int]:
     return seen
 
 
-@pytest.mark.parametrize(("case", "timer"), [(3, 3.0), (4, 3.0), (5, 0.0)])
-def test_sm_replay_robot_by_robot(case, timer):
+@pytest.mark.parametrize(("case", "timer", "reset"), [(3, 3.0, True), (4, 3.0, True), (5, 0.0, True),
+                                                     (3, 3.0, False)])
+def test_sm_replay_robot_by_robot(case, timer, reset):
     cfg = load_config(None, [f"run.case={case}", 'controller.name="sm"', f"controller.timer_s={timer}",
-                             "run.seed=5"])
+                             "run.seed=5", f"controller.nestmate_reset={str(reset).lower()}"])
     frames = record(cfg, rep=2, steps=250)
     params = RobotParams.from_config(cfg)
     ctrls = [SMController(params, robot=i, seed=5, rep=2) for i in range(cfg.n_robots)]
     seen = replay(frames, ctrls, cfg)
     assert seen["decisions"] == 250 * cfg.n_robots
     assert seen["modes"] == set(SM_STATES) and seen["reflected"] > 0  # the wall path was exercised too
-    if timer > 0:
-        assert seen["timer_resets"] > 0  # moving nestmates did reset walling timers
+    if timer > 0:  # moving nestmates did reset walling timers, unless told not to
+        assert (seen["timer_resets"] > 0) == reset
 
 
 def test_rl_replay_robot_by_robot_with_the_onnx_policy(tmp_path):

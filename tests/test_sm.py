@@ -36,9 +36,9 @@ def test_beyond_encounter_distance_keeps_moving():
     assert list(s1.ctrl[0]) == [MOVING, MOVING]
 
 
-@pytest.mark.parametrize("nestmate_moving, expected", [(1, 30), (0, 9)])
-def test_moving_nestmate_resets_the_timer(nestmate_moving, expected):
-    p = noiseless_params()
+@pytest.mark.parametrize("nestmate_moving, reset, expected", [(1, True, 30), (0, True, 9), (1, False, 9)])
+def test_moving_nestmate_resets_the_timer(nestmate_moving, reset, expected):
+    p = noiseless_params()._replace(nestmate_reset=reset)  # False: controller.nestmate_reset = false
     # robot 0 (A) walls with 10 steps left; robot 1 is a nestmate 0.5 m away; robot 2 (B) is far
     # enough not to matter but keeps robot 0 from being alone.
     s = hand_state([[5.0, 5.0], [5.5, 5.0], [2.0, 2.0]], [A, A, B], ctrl=[WALLING, MOVING, MOVING],

@@ -167,11 +167,23 @@ class ControllerConfig(_Section):
     name: str = Field("sm", description="controller: sm, crw, rl, potential, minimal")
     # with dt >= 1e-4 s the timer is at most 3.6e7 steps, an int64 for the kernels
     timer_s: float = Field(3.0, ge=0, le=3600, description="walling timer, s")
+    nestmate_reset: bool = Field(
+        True, description="sm: a moving nestmate within r_enc resets a walling robot's timer (the paper's "
+        "MovingNestmateEncounter); false: the timer only runs down, so every wall dissolves after it "
+        "(an experiment beyond the paper, docs/tasks.md)")
     policy: str | None = Field(None, description="RL policy checkpoint; None = the shipped policy")
     precision: Literal["auto", "fp32", "bf16", "table"] = Field(
         "auto", description="RL policy arithmetic: auto = the fused kernels with a bfloat16 Q/K projection on "
         "CPUs with AMX, the table elsewhere; fp32 = the exact fp32 torch network; bf16 = fused, bfloat16 Q/K; "
         "table = fused fp32, the tokens' query, key and value terms from a piecewise-affine table (rl.fused_table)")
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler: Any) -> dict[str, Any]:
+        # left out when on (the paper's rule, the default): default dumps, digests and fingerprints stay as before
+        data = handler(self)
+        if self.nestmate_reset:
+            data.pop("nestmate_reset", None)
+        return data
 
 
 class RunConfig(_Section):

@@ -3,7 +3,9 @@
 States: MOVING (start), WALLING, AVOIDING (the paper's Avoid Non-Nestmate). Transitions are
 evaluated in chain order within a step (WALLING -> AVOIDING -> MOVING), and the robot acts in the
 state it ends in. Entering WALLING ends the chain: the robot stands still on the step it meets a
-non-nestmate, so a timer of T steps holds it still for max(1, T) steps.
+non-nestmate, so a timer of T steps holds it still for max(1, T) steps. With
+``controller.nestmate_reset = false`` the MovingNestmateEncounter transition is left out: a wall
+always ends when its timer does (not the paper's rule; docs/tasks.md).
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ def decide(b, i, rep, seed, step, heading, beacon, state, timer, dist, aoa, same
     """Returns (state, timer, heading, speed) of robot ``i`` of row ``b`` after this step's
     transitions. ``beacon``: the sensed task bearing (NaN without a task), followed in MOVING."""
     if state == WALLING:
-        if any_within(b, i, dist, same, valid, SAME, p.r_enc, True, mov):
+        if p.nestmate_reset and any_within(b, i, dist, same, valid, SAME, p.r_enc, True, mov):
             timer = p.timer_steps  # MovingNestmateEncounter: hold the wall
         else:
             timer -= 1

@@ -98,7 +98,7 @@ class SMController(_Controller):
         p = self.params
         state, timer = self.mode, self.timer
         if state == SM_WALLING:
-            if any_within(rd, SAME, p.r_enc, True):
+            if p.nestmate_reset and any_within(rd, SAME, p.r_enc, True):
                 timer = p.timer_steps  # MovingNestmateEncounter: hold the wall
             else:
                 timer -= 1

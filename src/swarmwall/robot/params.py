@@ -8,7 +8,7 @@ has neither pydantic nor the rest of the package's dependencies.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, fields
+from dataclasses import MISSING, asdict, dataclass, fields
 from pathlib import Path
 
 
@@ -25,6 +25,7 @@ class RobotParams:
     safe_dist: float  # SafeDist
     r_avoid: float  # collision-avoidance trigger distance
     timer_steps: int  # walling timer, round(timer_s / dt)
+    nestmate_reset: bool = True  # SM: moving nestmates reset the walling timer (the paper's rule)
 
     @classmethod
     def from_config(cls, cfg=None) -> RobotParams:
@@ -41,7 +42,8 @@ class RobotParams:
     @classmethod
     def load(cls, path: str | Path) -> RobotParams:
         data = json.loads(Path(path).read_text())
-        missing = [f.name for f in fields(cls) if f.name not in data]
+        missing = [f.name for f in fields(cls) if f.name not in data and f.default is MISSING]
         if missing:
             raise ValueError(f"{path}: robot parameters lack {', '.join(missing)}")
-        return cls(**{f.name: (int if f.type == "int" else float)(data[f.name]) for f in fields(cls)})
+        cast = {"int": int, "bool": bool}
+        return cls(**{f.name: cast.get(f.type, float)(data[f.name]) for f in fields(cls) if f.name in data})

@@ -35,6 +35,7 @@ class KernelParams(NamedTuple):
     safe_dist: float
     r_avoid: float
     timer_steps: int
+    nestmate_reset: bool  # sm: moving nestmates reset the walling timer (the paper's rule)
     # cell lists, metrics and the baseline controllers
     grid_min: int
     cluster_dist: float
@@ -114,6 +115,7 @@ def kernel_params(cfg: Config) -> KernelParams:
         safe_dist=float(s.safe_dist),
         r_avoid=float(s.r_avoid),
         timer_steps=int(cfg.timer_steps),
+        nestmate_reset=bool(cfg.controller.nestmate_reset),
         grid_min=int(w.grid_min),
         cluster_dist=float(cfg.metrics.cluster_dist),
         knn=int(cfg.metrics.knn),
