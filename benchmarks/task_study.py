@@ -56,11 +56,11 @@ def seed_cells(seeds_dir: Path) -> dict[str, tuple]:
     return cells
 
 
-def simulate(out: Path, case: int, label: str, reps: int, steps: int) -> Path:
+def simulate(out: Path, case: int, label: str, spec: tuple, reps: int, steps: int) -> Path:
     cell = out / f"{LAYOUTS[case]}-{label}"
     if (cell / "manifest.json").is_file():
         return cell
-    controller, timer, extra, _ = CELLS[label]
+    controller, timer, extra, _ = spec
     cmd = [sys.executable, "-m", "swarmwall.cli", "simulate", "--out", str(cell), "--controller", controller,
            "--case", str(case), "--timer", str(timer), "--reps", str(reps), "--steps", str(steps),
            "--set", 'task.kind="forage"', "--force", *extra]
@@ -130,23 +130,24 @@ def main() -> None:
     args = ap.parse_args()
     labels = [c for c in args.controllers.split(",") if c]
     seeded = seed_cells(args.rl_seeds) if args.rl_seeds else {}
-    CELLS.update(seeded)
+    cells = {**CELLS, **seeded}
     labels += list(seeded)
+    row_of = {label: r for r, label in enumerate(seeded)}  # the seeds' rows of ``means``
     cases = [int(c) for c in args.layouts.split(",") if c]
     results: dict[str, dict] = {}
     means: dict[str, np.ndarray] = {k: np.full((len(seeded), len(cases)), np.nan) for k in SCORES}
     lines = ["| layout | controller | round trips per robot A | B | mixing % | standing still % first 10% | "
              "last 10% | wall lifetime, steps |", "|---|---|---|---|---|---|---|---|"]
-    what = f"RL (task policy), IQM over seeds {', '.join(lab[4:] for lab in seeded)}"
+    what = f"RL (task policy), IQM over seeds {', '.join(lab.removeprefix('rl_s') for lab in seeded)}"
     for c, case in enumerate(cases):
         for label in labels:
-            cell = simulate(args.out, case, label, args.reps, args.steps)
+            cell = simulate(args.out, case, label, cells[label], args.reps, args.steps)
             sc = {k: ci(v) for k, v in scores(cell).items() if k in SCORES}
             results[f"{LAYOUTS[case]}/{label}"] = sc
-            if label in seeded:
+            if label in row_of:
                 for k in SCORES:
-                    means[k][list(seeded).index(label), c] = sc[k][0]
-            lines.append(_row(LAYOUTS[case], CELLS[label][3], sc))
+                    means[k][row_of[label], c] = sc[k][0]
+            lines.append(_row(LAYOUTS[case], cells[label][3], sc))
             print(lines[-1], flush=True)
         if seeded:
             agg = {k: across_seeds(means[k][:, c:c + 1]) for k in SCORES}

@@ -11,7 +11,7 @@ import json
 import math
 import tomllib
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 import annotated_types
 from pydantic import (
@@ -47,9 +47,23 @@ MAX_VERTICES = 16
 class _Section(BaseModel):
     # Every float must be finite: inf and nan are refused by the model, whatever the field.
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    # Fields added after configs were first stored: left out of a dump while at their default, so
+    # that dumped configs, and with them manifests, plan digests and checkpoint fingerprints, stay
+    # as they were before the field.
+    _omit_at_default: ClassVar[tuple[str, ...]] = ()
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler: Any) -> dict[str, Any]:
+        data = handler(self)
+        for name in self._omit_at_default:
+            if getattr(self, name) == type(self).model_fields[name].get_default(call_default_factory=True):
+                data.pop(name, None)
+        return data
 
 
 class WorldConfig(_Section):
+    _omit_at_default = ("swarm_sizes", "obstacles")
+
     arena: float = Field(10.0, gt=0, le=MAX_LENGTH, description="side of the square arena, m")
     dt: float = Field(0.1, ge=1e-4, le=10, description="time step, s")
     robots_a: int = Field(30, ge=1, le=MAX_SWARM_SIZE, description="robots in swarm A (orange)")
@@ -85,17 +99,6 @@ class WorldConfig(_Section):
                 if n not in (default, sizes[j]):
                     raise ValueError(f"{name} = {n} disagrees with swarm_sizes {sizes}: set only swarm_sizes")
         return self
-
-    @model_serializer(mode="wrap")
-    def _dump(self, handler: Any) -> dict[str, Any]:
-        # An empty swarm_sizes (two swarms, the default) is left out, so that the dumped config, and
-        # with it manifests, plan digests and checkpoint fingerprints, stays as it was before the field.
-        data = handler(self)
-        if not self.swarm_sizes:
-            data.pop("swarm_sizes", None)
-        if not self.obstacles:  # likewise for no obstacles
-            data.pop("obstacles", None)
-        return data
 
     @property
     def sizes(self) -> tuple[int, ...]:
@@ -143,6 +146,8 @@ def convex_polygon(vertices: list[list[float]], arena: float, what: str = "obsta
 
 
 class SensingConfig(_Section):
+    _omit_at_default = ("line_of_sight",)
+
     k: int = Field(7, ge=1, le=32, description="nearest neighbours sensed")
     uwb_range: float = Field(3.0, gt=0, le=MAX_LENGTH, description="UWB range, m")
     sigma_d: float = Field(0.05, ge=0, le=MAX_LENGTH, description="distance noise std, m")
@@ -154,16 +159,11 @@ class SensingConfig(_Section):
     line_of_sight: bool = Field(False, description="obstacles block UWB readings: a robot senses the K nearest "
                                 "robots in range whose centre-to-centre segment crosses no obstacle")
 
-    @model_serializer(mode="wrap")
-    def _dump(self, handler: Any) -> dict[str, Any]:
-        # left out when off (the default), so that default dumps, digests and fingerprints stay as before
-        data = handler(self)
-        if not self.line_of_sight:
-            data.pop("line_of_sight", None)
-        return data
 
 
 class ControllerConfig(_Section):
+    _omit_at_default = ("nestmate_reset",)
+
     name: str = Field("sm", description="controller: sm, crw, rl, potential, minimal")
     # with dt >= 1e-4 s the timer is at most 3.6e7 steps, an int64 for the kernels
     timer_s: float = Field(3.0, ge=0, le=3600, description="walling timer, s")
@@ -176,14 +176,6 @@ class ControllerConfig(_Section):
         "auto", description="RL policy arithmetic: auto = the fused kernels with a bfloat16 Q/K projection on "
         "CPUs with AMX, the table elsewhere; fp32 = the exact fp32 torch network; bf16 = fused, bfloat16 Q/K; "
         "table = fused fp32, the tokens' query, key and value terms from a piecewise-affine table (rl.fused_table)")
-
-    @model_serializer(mode="wrap")
-    def _dump(self, handler: Any) -> dict[str, Any]:
-        # left out when on (the paper's rule, the default): default dumps, digests and fingerprints stay as before
-        data = handler(self)
-        if self.nestmate_reset:
-            data.pop("nestmate_reset", None)
-        return data
 
 
 class RunConfig(_Section):
