@@ -109,21 +109,25 @@ def test_one_damaged_file_is_refused_then_repaired_by_the_same_command(reference
     assert cli(["verify", str(copy)]).exit_code == 0
 
 
-def test_metas_without_checksums_are_verified_by_reading_then_get_them(reference, copy):
+def test_metas_without_checksums_are_unverifiable_and_recomputed_never_sealed(reference, copy):
+    """A directory written before checksums existed cannot prove its bytes: a flipped byte in it
+    would otherwise be read (and sealed with its checksum by a rerun)."""
     metas = sorted((copy / "cells").rglob("r*.json"))
     for m in metas:
         d = json.loads(m.read_text())
         d.pop("files")
         m.write_text(json.dumps(d))
-    assert cli(["verify", str(copy)]).exit_code == 0
-    p = copy / f"cells/{CELL_SM}/r00002-00004.parquet"
-    shutil.copy(Path(str(p).replace(CELL_SM, CELL_CRW)), p)  # rows of another cell: caught by reading
-    assert cli(["verify", str(copy)]).exit_code == 1
+    _flip(copy / f"cells/{CELL_SM}/r00002-00004.parquet")
+    res = cli(["verify", str(copy)])
+    assert res.exit_code == 1 and "written before checksums" in res.output, res.output
+    res = cli(["figures", str(copy), "--format", "png"])
+    assert res.exit_code == 2 and len(res.output.strip().splitlines()) == 1, res.output
     res = cli(args(copy))
-    assert res.exit_code == 0 and "rows of another cell" in res.output, res.output
+    assert res.exit_code == 0 and "written before checksums" in res.output, res.output
     assert all("files" in json.loads(m.read_text()) for m in metas)
     ta, tb = tables(reference), tables(copy)
-    assert all(ta[k].equals(tb[k]) for k in ta)
+    assert ta.keys() == tb.keys() and all(ta[k].equals(tb[k]) for k in ta)
+    assert cli(["verify", str(copy)]).exit_code == 0
 
 
 def test_cleaning_never_reaches_what_the_runner_did_not_write(reference, copy, tmp_path):

@@ -18,6 +18,7 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    SerializationInfo,
     ValidationError,
     ValidationInfo,
     field_validator,
@@ -53,8 +54,10 @@ class _Section(BaseModel):
     _omit_at_default: ClassVar[tuple[str, ...]] = ()
 
     @model_serializer(mode="wrap")
-    def _dump(self, handler: Any) -> dict[str, Any]:
+    def _dump(self, handler: Any, info: SerializationInfo) -> dict[str, Any]:
         data = handler(self)
+        if info.context and info.context.get("complete"):
+            return data
         for name in self._omit_at_default:
             if getattr(self, name) == type(self).model_fields[name].get_default(call_default_factory=True):
                 data.pop(name, None)
@@ -370,6 +373,11 @@ class Config(_Section):
 
     def to_dict(self) -> dict[str, Any]:
         return self.model_dump(mode="json")
+
+    def complete_dict(self) -> dict[str, Any]:
+        """Every field, those :meth:`to_dict` leaves out at their default included: the config as the
+        code resolves it, for comparing two configs (never for digests, which use :meth:`to_dict`)."""
+        return self.model_dump(mode="json", context={"complete": True})
 
     def replace(self, **changes: Any) -> Config:
         """A validated copy with dotted keys set, e.g. ``cfg.replace(**{"run.case": 3,

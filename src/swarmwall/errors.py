@@ -39,3 +39,8 @@ class ExperimentError(SwarmwallError):
 
 class VideoError(SwarmwallError, ValueError):
     """A bad render request (unknown extension, bad sizes)."""
+
+
+class RecordError(ExperimentError, ValueError):
+    """A file read back (manifest, chunk meta, plan, seed manifest) that is not what swarmwall wrote:
+    missing keys, wrong types, out-of-range values, not JSON."""

@@ -206,24 +206,40 @@ def check_budget(plan: Plan) -> Plan:
     return plan
 
 
+MODEL_REVISION = 1
+"""The revision of the model's arithmetic that a chunk's rows come from. A change that alters
+trajectories (the golden tests fail) raises it, so stored chunks of the old arithmetic are recomputed
+instead of being mixed with new ones; a chunk stored without it is of revision 1."""
+
+
 def _sha(obj: Any) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()
 
 
+def plan_digest_of(config: dict[str, Any], plan: dict[str, Any], policy_fingerprint: str | None) -> str:
+    """The digest of a plan given as the dumps a manifest stores (its ``config`` and ``plan``)."""
+    return _sha({"config": config, "plan": plan, "policy": policy_fingerprint})
+
+
 def plan_digest(plan: Plan, policy_fingerprint: str | None) -> str:
     """Digest of everything that determines the results of ``plan`` (config, cells, chunking, policy)."""
-    return _sha({"config": plan.base.to_dict(), "plan": plan.to_dict(), "policy": policy_fingerprint})
+    return plan_digest_of(plan.base.to_dict(), plan.to_dict(), policy_fingerprint)
 
 
 def chunk_identity(plan: Plan, chunk: Chunk, policy_fingerprint: str | None) -> dict[str, Any]:
     """What determines one chunk's rows (stored in its meta; a stored chunk is reused only when
-    :func:`identity_matches` says so)."""
+    :func:`identity_difference` finds none): the cell's config (the seed is ``run.seed``), the
+    replications, the policy's fingerprint where the controller needs one, the snapshot frames
+    where the chunk stores them, and the model revision."""
     from swarmwall.controllers import get_controller
 
     fp = policy_fingerprint if get_controller(chunk.cell.controller).needs_policy else None
     snap = list(plan.snapshot_frames(chunk.cell.steps)) if chunk.has_snapshot else None
-    return {"config": chunk.cell.config(plan.base).to_dict(), "reps": [chunk.start, chunk.stop],
-            "policy": fp, "snapshot": snap}
+    identity = {"config": chunk.cell.config(plan.base).to_dict(), "reps": [chunk.start, chunk.stop],
+                "policy": fp, "snapshot": snap}
+    if MODEL_REVISION != 1:  # left out at 1, so the digests of chunks stored before it stay
+        identity["model"] = MODEL_REVISION
+    return identity
 
 
 def chunk_digest(plan: Plan, chunk: Chunk, policy_fingerprint: str | None) -> str:
@@ -243,23 +259,39 @@ def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def config_diff(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
-    """Keys whose setting differs between a stored config and the current one.
+    """Keys whose setting differs between a stored config dump and the current one, compared as
+    complete, resolved configs.
 
-    The config schema grows as the code does (a new section, a new field with its default): a key
-    present only in the current config counts as unchanged when it holds its default, because
-    the old results were made with that behaviour. A key present only in the stored config no
-    longer exists and cannot affect the current code. (Code changes themselves are not visible
-    here; the manifest records the commit of every run.)
+    A dump leaves some fields out at their default (``config._Section._omit_at_default``), and a
+    dump stored before a field existed lacks it; either way the field held its default, so a key
+    missing from one side reads as the default, and a key set to something else on the other side
+    is a difference (a run with ``controller.nestmate_reset=false`` differs from one without). A
+    key of the stored dump that the schema no longer has cannot affect the current code. (Code
+    changes themselves are not visible here: ``MODEL_REVISION`` and the commit in the manifest are.)
     """
-    defaults = flatten(Config().to_dict())
+    defaults = flatten(Config().complete_dict())
     fo, fn = flatten(old), flatten(new)
-    diff = [k for k in fn if k in fo and fo[k] != fn[k]]
-    diff += [k for k in fn if k not in fo and fn[k] != defaults.get(k, object())]
-    return diff
+    return [k for k in defaults if fo.get(k, defaults[k]) != fn.get(k, defaults[k])]
 
 
-def identity_matches(old: dict[str, Any] | None, new: dict[str, Any]) -> bool:
-    if not old:
-        return False
-    return (all(old.get(k) == new[k] for k in ("reps", "policy", "snapshot"))
-            and not config_diff(old.get("config", {}), new["config"]))
+def identity_difference(old: Any, new: dict[str, Any]) -> str | None:
+    """What differs between a stored chunk identity (a typed ``ChunkIdentity``, a dict, or None)
+    and the one this plan expects, as text (None: nothing, the chunk is this plan's)."""
+    if old is None:
+        return "its meta records no identity"
+    old = old.model_dump() if hasattr(old, "model_dump") else old
+    if not isinstance(old, dict) or not isinstance(old.get("config"), dict):
+        return "its meta records no valid identity"
+    for key, what in (("reps", "replications"), ("policy", "RL policy"), ("snapshot", "snapshot steps")):
+        if _norm(old.get(key)) != _norm(new[key]):
+            return f"other {what}"
+    if (old.get("model") or 1) != new.get("model", 1):
+        return f"model revision {old.get('model') or 1}, not {new.get('model', 1)}"
+    diff = config_diff(old["config"], new["config"])
+    if diff:
+        return "config differs in " + ", ".join(diff[:4]) + (" ..." if len(diff) > 4 else "")
+    return None
+
+
+def _norm(value: Any) -> Any:
+    return list(value) if isinstance(value, tuple | list) else value

@@ -4,13 +4,12 @@ Layout of ``DIR``::
 
     manifest.json                     config, plan, digest, policy, versions, commit, wall times
     cells/<cell id>/<chunk id>.parquet  tidy rows (one per replication and step) of one chunk
-    cells/<cell id>/<chunk id>.json     the chunk's digest and wall time
+    cells/<cell id>/<chunk id>.json     the chunk's meta: what made it, its files' checksums, wall time
     cells/<cell id>/snapshot.npz        positions of replication 0 at the snapshot steps (grid cells)
 """
 
 from __future__ import annotations
 
-import json
 import re
 from pathlib import Path
 from typing import Any
@@ -62,15 +61,6 @@ class OutputDir:
 
     def read_manifest(self) -> dict[str, Any] | None:
         return read_manifest(self.root)
-
-    def chunk_meta(self, chunk: Chunk) -> dict[str, Any] | None:
-        parquet, meta = self.chunk_paths(chunk)
-        if not parquet.exists() or meta.is_symlink():
-            return None
-        try:
-            return json.loads(meta.read_text())
-        except (OSError, ValueError):
-            return None
 
 
 def read_cell(out: Path, cell_id: str, columns: list[str] | None = None) -> pa.Table:

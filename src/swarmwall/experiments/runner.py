@@ -24,9 +24,20 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, Protocol
 
+from swarmwall import records
 from swarmwall.controllers import get_controller
+from swarmwall.errors import RecordError
 from swarmwall.experiments.chunks import ChunkResult, cpu_seconds
-from swarmwall.experiments.integrity import chunk_problem, manifest_problem, npz_bytes, record, table_bytes
+from swarmwall.experiments.integrity import (
+    ChunkMeta,
+    Manifest,
+    chunk_problem,
+    npz_bytes,
+    record,
+    stored_meta,
+    stored_plan,
+    table_bytes,
+)
 from swarmwall.experiments.plan import (
     Chunk,
     ExperimentError,
@@ -34,7 +45,7 @@ from swarmwall.experiments.plan import (
     chunk_digest,
     chunk_identity,
     config_diff,
-    identity_matches,
+    identity_difference,
     plan_digest,
 )
 from swarmwall.experiments.policy_id import PolicyLoader, default_policy_loader, policy_fingerprint, policy_info
@@ -134,12 +145,12 @@ class Runner:
             done, pending = [], []
             self.redone = []
             for ch in self.plan.all_chunks():
-                meta = self.dir.chunk_meta(ch)
+                meta = stored_meta(self.dir, ch)
                 ok = self._usable(ch, meta, note=True)
                 (done if ok else pending).append(ch)
                 if ok:
-                    self._walls[(ch.cell.id, ch.id)] = meta.get("wall_time_s")
-                    self._cpus[(ch.cell.id, ch.id)] = meta.get("cpu_time_s")
+                    self._walls[(ch.cell.id, ch.id)] = meta.wall_time_s
+                    self._cpus[(ch.cell.id, ch.id)] = meta.cpu_time_s
             self.write_manifest(done, executor=None)
         except OSError as err:
             raise _write_failed(err, root, 0) from None
@@ -159,51 +170,45 @@ class Runner:
         return None
 
     def _stored_manifest(self) -> dict[str, Any] | None:
-        """The stored manifest, or None when there is none or it is damaged (a damaged one is
-        rebuilt from the chunk metas, which are the record)."""
+        """The stored manifest, or None when there is none or it is damaged: not a results manifest
+        (``integrity.Manifest``), or not bound to its own plan (``integrity.stored_plan``: edited).
+        A damaged one is rebuilt from the chunk metas, which are the record."""
         try:
-            old = self.dir.read_manifest()
-        except ExperimentError:
+            raw = records.load_json(self.dir.manifest_path, MANIFEST)
+            if raw is None:
+                return None
+            stored_plan(records.parse(Manifest, raw, MANIFEST), raw)
+        except RecordError:
             return None
-        return None if old is None or manifest_problem(old) else old
+        return raw
 
     def _reusable(self, ch: Chunk, meta: Any) -> bool:
-        """Whether a stored meta is of this plan's chunk ``ch`` (digest, or an identity that
-        still matches after the config schema grew)."""
-        if not isinstance(meta, dict):
+        """Whether a stored meta is of this plan's chunk ``ch`` (its digest, or an identity with no
+        difference from this plan's after the config schema grew)."""
+        if not isinstance(meta, ChunkMeta):
             return False
         key = (ch.cell.id, ch.id)
-        if meta.get("digest") == self.chunk_digests[key]:
+        if meta.digest == self.chunk_digests[key]:
             return True
-        return identity_matches(meta.get("identity"), self.identities[key])
+        return identity_difference(meta.identity, self.identities[key]) is None
 
     def _usable(self, ch: Chunk, meta: Any = False, note: bool = False) -> bool:
         """Whether the stored chunk ``ch`` may be skipped: its meta is this plan's and its files
         verify (``integrity.chunk_problem``). With ``note``, a stored chunk that fails is recorded
-        in ``redone`` (it will be simulated again), and a verified chunk of a directory written
-        before checksums gets them added to its meta."""
+        in ``redone`` (it will be simulated again). A chunk that cannot be verified (a meta
+        without checksums) is never usable: it is recomputed, never sealed."""
         if meta is False:
-            meta = self.dir.chunk_meta(ch)
-        parquet, meta_path = self.dir.chunk_paths(ch)
+            meta = stored_meta(self.dir, ch)
+        parquet, _ = self.dir.chunk_paths(ch)
         if meta is None and not parquet.exists() and not parquet.is_symlink():
             return False  # never written: simply pending
-        why = chunk_problem(self.dir, ch, meta)
-        if why is None and not self._reusable(ch, meta):
-            why = f"{CELLS}/{ch.cell.id}/{meta_path.name}: of another configuration"
+        key = (ch.cell.id, ch.id)
+        why = chunk_problem(self.dir, ch, meta, self.chunk_digests[key], self.identities[key])
         if why is not None:
             if note:
                 self.redone.append(f"{ch.id} of {ch.cell.id} ({why})")
             return False
-        if note and "files" not in meta:
-            meta = dict(meta, files=self._records(ch))
-            write_json(meta_path, meta)
         return True
-
-    def _records(self, ch: Chunk) -> dict[str, Any]:
-        files = {"parquet": record(self.dir.chunk_paths(ch)[0].read_bytes())}
-        if ch.has_snapshot:
-            files["snapshot"] = record(self.dir.snapshot_path(ch.cell.id).read_bytes())
-        return files
 
     def _clean(self, force: bool) -> None:
         """Remove temporaries a kill left behind, and chunk files of a plan cell that are no chunk
@@ -234,7 +239,7 @@ class Runner:
                 if f.name == SNAPSHOT:
                     continue
                 ch = wanted[d.name].get(f.name.split(".")[0])
-                if ch is None or (force and not f.is_symlink() and not self._reusable(ch, self.dir.chunk_meta(ch))):
+                if ch is None or (force and not f.is_symlink() and not self._reusable(ch, stored_meta(self.dir, ch))):
                     f.unlink(missing_ok=True)
 
     # -- running ----------------------------------------------------------------------------
