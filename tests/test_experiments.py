@@ -282,15 +282,18 @@ def test_policy_is_only_consulted_by_rl_cells():
 
 
 def _age(out: Path, section: str) -> None:
-    """Make DIR look written by an older swarmwall whose config had no ``section``."""
+    """Make DIR look written by an older swarmwall whose config had no ``section`` (its digests are
+    those of its own dumps, as that version computed them)."""
+    from swarmwall.experiments.plan import _sha, plan_digest_of
+
     m = json.loads((out / "manifest.json").read_text())
     m["config"].pop(section, None)
-    m["digest"] = "older"
+    m["digest"] = plan_digest_of(m["config"], m["plan"], None)
     (out / "manifest.json").write_text(json.dumps(m))
     for meta in (out / "cells").rglob("r*.json"):
         d = json.loads(meta.read_text())
         d["identity"]["config"].pop(section, None)
-        d["digest"] = "older"
+        d["digest"] = _sha(d["identity"])
         meta.write_text(json.dumps(d))
 
 

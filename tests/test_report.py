@@ -226,12 +226,20 @@ def test_publish_refuses_an_incomplete_or_stale_run(out, tmp_path):
     copy = tmp_path / "copy"
     shutil.copytree(out, copy)
     m = json.loads((copy / "manifest.json").read_text())
+    full = json.loads(json.dumps(m))
     cell = next(iter(m["cells"]))
+    # a run stopped before its last chunk: neither the chunk's files nor its listing are there
+    last = sorted(m["cells"][cell]["chunks"])[-1]
+    del m["cells"][cell]["chunks"][last]
     m["complete"], m["cells"][cell]["complete"] = False, False
     (copy / "manifest.json").write_text(json.dumps(m))
+    for f in (copy / "cells" / cell).glob(f"{last}.*"):
+        f.unlink()
     with pytest.raises(ExperimentError, match=r"incomplete \(\d+ of \d+ cells done\)"):
         publish(copy, tmp_path / "dest")
-    m["complete"], m["cells"][cell]["complete"] = True, True
+    shutil.rmtree(copy)
+    shutil.copytree(out, copy)
+    m = full
     m["updated"] = "9999-01-01T00:00:00+00:00"  # results newer than the report
     (copy / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(ExperimentError, match="predates"):
