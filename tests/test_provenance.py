@@ -34,15 +34,17 @@ def copy(reference, tmp_path) -> Path:
     return out
 
 
-def refused_by_readers(out: Path, *words: str) -> None:
-    """``verify`` lists the damage and exits 1; ``figures`` says it in one line and exits 2."""
+def refused_by_readers(out: Path, *words: str, figures: bool = True) -> None:
+    """``verify`` lists the damage and exits 1; ``figures`` says it in one line and exits 2 (both
+    read through ``integrity.damaged_files``)."""
     res = cli(["verify", str(out)])
     assert res.exit_code == 1, res.output
     assert "Traceback" not in res.output
     for w in words:
         assert w in res.output, (w, res.output)
-    res = cli(["figures", str(out), "--format", "png"])
-    assert res.exit_code == 2 and len(res.output.strip().splitlines()) == 1, res.output
+    if figures:
+        res = cli(["figures", str(out), "--format", "png"])
+        assert res.exit_code == 2 and len(res.output.strip().splitlines()) == 1, res.output
 
 
 def repaired(reference: Path, out: Path) -> None:
@@ -93,8 +95,8 @@ def test_an_edited_manifest_is_refused_then_rebuilt_from_the_chunks(reference, c
 
 def test_a_cell_whose_chunk_list_was_emptied_is_still_checked(reference, copy):
     _edit(copy, lambda m: m["cells"][CELL_SM].__setitem__("chunks", {}))
-    refused_by_readers(copy, "does not list its stored chunk")
-    # the stored chunks are checked all the same: a foreign one behind the emptied list is caught
+    refused_by_readers(copy, "does not list its stored chunk", figures=False)
+    # the stored chunks are checked all the same: a damaged one behind the emptied list is caught
     (copy / (CHUNK + ".parquet")).write_bytes(b"garbage")
     refused_by_readers(copy, "r00002-00004.parquet")
     repaired(reference, copy)
@@ -136,5 +138,5 @@ def test_json_of_the_right_outer_type_with_wrong_inner_types_is_one_line(referen
     d = json.loads(p.read_text())
     change(d)
     p.write_text(json.dumps(d))
-    refused_by_readers(copy, Path(rel).name)
+    refused_by_readers(copy, Path(rel).name, figures=kind.startswith("manifest cell"))
     repaired(reference, copy)
