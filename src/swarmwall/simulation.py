@@ -20,6 +20,7 @@ import numpy as np
 from swarmwall import runtime
 from swarmwall.config import Config
 from swarmwall.controllers import get_controller
+from swarmwall.controllers.rl import N_ACTIONS
 from swarmwall.errors import SwarmwallError
 from swarmwall.metrics.task import throughput
 from swarmwall.world.layouts import initial_state
@@ -96,13 +97,33 @@ def make_state(cfg: Config, reps: np.ndarray | int, case: int | str | None = Non
                          cfg.run.seed, reps, more=more, obstacles=w.obstacles)
 
 
+class PolicyOutputError(SwarmwallError, ValueError):
+    """A policy returned something other than one integer mode 0..3 per free robot."""
+
+
 def free_actions(policy: Policy, tokens: np.ndarray, mask: np.ndarray, free: np.ndarray) -> np.ndarray:
     """Modes (B, N) int8 of ``policy`` for the robots ``free`` (B, N) bool, from their tokens
     (B, N, K, 3) and mask (B, N, K), and 0 for the others (a committed robot ignores its mode). The
-    policy is asked once, for the free robots alone, or not at all when none is free."""
+    policy is asked once, for the free robots alone, or not at all when none is free. Its outputs
+    must be integer modes 0..3 (exact-integer floats pass), one per free robot, else
+    :class:`PolicyOutputError` names the first robot that got a bad one."""
     actions = np.zeros(free.shape, np.int8)
     if free.any():
-        actions[free] = np.asarray(policy(tokens[free][None], mask[free][None])).reshape(-1)
+        out = np.asarray(policy(tokens[free][None], mask[free][None]))
+        n = int(free.sum())
+        if out.size != n or out.dtype.kind not in "iuf":
+            raise PolicyOutputError(f"the policy returned {out.size} value(s) of type {out.dtype} for {n} free "
+                                    f"robot(s); it must return one integer mode 0..{N_ACTIONS - 1} per robot")
+        out = out.reshape(-1)
+        bad = (out < 0) | (out > N_ACTIONS - 1)
+        if out.dtype.kind == "f":
+            bad |= ~np.isfinite(out) | (out != np.round(out))
+        if bad.any():
+            j = int(np.argmax(bad))
+            row, robot = (int(x) for x in np.argwhere(free)[j])
+            raise PolicyOutputError(f"the policy chose mode {out[j].item()!r} for robot {robot} of world {row}; "
+                                    f"modes are integers 0..{N_ACTIONS - 1}")
+        actions[free] = out
     return actions
 
 
