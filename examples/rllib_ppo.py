@@ -4,8 +4,9 @@ RLlib's PPO, one policy shared by every robot.
     pip install -e '.[env,marl]' -c constraints.txt
     python examples/rllib_ppo.py --iterations 5
 
-RLlib's default models take a 1-D ``Box`` (or images), so the flat (7, 4) observation passes
-through RLlib's ``FlattenObservations`` connector into 28 features. Every agent id maps to one
+RLlib's default models take a 1-D ``Box`` (or images), so the observation passes through RLlib's
+``FlattenObservations`` connector: the flat (7, 4) one into 28 features, the dict one
+(``--obs-format dict``: tokens (7, 3) and mask (7,)) into 21 + 7. Every agent id maps to one
 module ("shared"): parameter sharing, as in the paper. Everything runs in this process
 (``num_env_runners=0``, local learner) on a local Ray instance. A demonstration that the env plugs
 into RLlib, not the paper's training (that is ``swarmwall train``).
@@ -36,19 +37,21 @@ ENV_NAME = "swarmwall_walling"
 
 
 def make_env(env_config: dict) -> ParallelPettingZooEnv:
-    """RLlib's env creator: ``env_config`` = {"overrides": [...], "max_cycles": int}."""
+    """RLlib's env creator: ``env_config`` = {"overrides": [...], "max_cycles": int, "obs_format": str}."""
     cfg = load_config(None, list(env_config.get("overrides", [])))
-    return ParallelPettingZooEnv(parallel_env(cfg, max_cycles=env_config.get("max_cycles", 200), obs_format="flat"))
+    return ParallelPettingZooEnv(parallel_env(cfg, max_cycles=env_config.get("max_cycles", 200),
+                                              obs_format=env_config.get("obs_format", "flat")))
 
 
 def flatten(env=None, spaces=None, device=None) -> FlattenObservations:
-    """(7, 4) observations -> 28 features for RLlib's default MLP."""
+    """Each robot's observation as one feature vector for RLlib's default MLP."""
     return FlattenObservations(multi_agent=True)
 
 
 def build(args):
     register_env(ENV_NAME, make_env)
-    env_config = {"overrides": [f"run.case={args.case}"] + list(args.set or []), "max_cycles": args.max_cycles}
+    env_config = {"overrides": [f"run.case={args.case}"] + list(args.set or []), "max_cycles": args.max_cycles,
+                  "obs_format": args.obs_format}
     return (
         PPOConfig()
         .environment(ENV_NAME, env_config=env_config)
@@ -98,6 +101,7 @@ def parse(argv=None):
     ap.add_argument("--lr", type=float, default=3e-4)
     ap.add_argument("--case", type=int, default=3)
     ap.add_argument("--max-cycles", type=int, default=200, help="episode length")
+    ap.add_argument("--obs-format", choices=["flat", "dict"], default="flat")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", action="append", help="config override, e.g. --set world.robots_a=10")
     return ap.parse_args(argv)

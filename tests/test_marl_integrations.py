@@ -70,13 +70,15 @@ def test_supersuit_vec_env_feeds_sb3_ppo_mlp():
 
 
 @pytest.mark.filterwarnings("ignore")
-def test_rllib_parallel_pettingzoo_env_ppo():
+@pytest.mark.parametrize("obs_format", ["flat", "dict"])
+def test_rllib_parallel_pettingzoo_env_ppo(obs_format):
     pytest.importorskip("ray.rllib", reason="ray[rllib] dependencies are not installed (the marl extra)")
     ex = example("rllib_ppo")
-    env = ex.make_env({"overrides": TINY, "max_cycles": 10})
+    env = ex.make_env({"overrides": TINY, "max_cycles": 10, "obs_format": obs_format})
     obs, infos = env.reset(seed=0)
-    assert len(obs) == 12 and obs["a_0"].shape == (7, 4) and isinstance(infos["a_0"]["mode"], int)
+    assert len(obs) == 12 and isinstance(infos["a_0"]["mode"], int)
+    assert env.observation_space["a_0"].contains(obs["a_0"])
     results = ex.train(ex.parse(["--iterations", "2", "--batch", "240", "--minibatch", "60", "--epochs", "2",
-                                 "--fragment", "20", "--max-cycles", "50", *sets()]))
+                                 "--fragment", "20", "--max-cycles", "50", "--obs-format", obs_format, *sets()]))
     assert len(results) == 2
     assert results[-1]["env_runners"]["num_env_steps_sampled_lifetime"] >= 2 * 240 / 12

@@ -3,7 +3,8 @@
 
 Agents: ``a_0 .. a_{n-1}`` (swarm A, orange) then ``b_0 .. b_{m-1}`` (swarm B) (then ``c_``, ``d_``
 with more swarms), all live for the whole episode and all truncated together after ``max_cycles``
-steps (no terminations).
+steps (no terminations). With ``driven_swarm="b"`` (and ``driver="sm"`` or ``"crw"``) swarm B is
+driven by that built-in controller (``env.drivers``) and only the other swarms' robots are agents.
 
 Observation of an agent (``obs_format="dict"``, the default): ``Dict({"tokens": Box((K, 3),
 float32), "mask": MultiBinary(K)})``: tokens are (d / UWB range, AoA / pi, same-swarm bit) of the
@@ -47,11 +48,13 @@ class SwarmWallParallelEnv(ParallelEnv):
 
     def __init__(self, cfg: Config | None = None, *, case: int | str | None = None, controller: str | None = "rl",
                  timer_s: float | None = None, max_cycles: int | None = None, render_mode: str | None = None,
-                 overrides: list[str] | None = None, render_size: int = 480, obs_format: str = "dict"):
+                 overrides: list[str] | None = None, render_size: int = 480, obs_format: str = "dict",
+                 driven_swarm: str | None = None, driver: str = "sm"):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self._vec = VecEnv(1, cfg, case=case, controller=controller, timer_s=timer_s, max_steps=max_cycles,
-                           autoreset=False, overrides=overrides, obs_format=obs_format)
+                           autoreset=False, overrides=overrides, obs_format=obs_format,
+                           driven_swarm=driven_swarm, driver=driver)
         self.cfg = self._vec.cfg
         self.obs_format = self._vec.obs_format
         self.metadata = {**type(self).metadata, "mode_names": self._vec.mode_names,
@@ -59,10 +62,10 @@ class SwarmWallParallelEnv(ParallelEnv):
         self.max_cycles = self._vec.max_steps
         self.render_mode = render_mode
         self.render_size = render_size
-        self.possible_agents = [f"{SWARM_LETTERS[s]}_{i}" for s, n in enumerate(self.cfg.swarm_sizes)
-                                for i in range(n)]
+        names = [f"{SWARM_LETTERS[s]}_{i}" for s, n in enumerate(self.cfg.swarm_sizes) for i in range(n)]
+        self._index = {a: i for i, a in enumerate(names) if self._vec.learners[i]}
+        self.possible_agents = list(self._index)
         self.agents: list[str] = []
-        self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._obs_space = observation_space(self.obs_format, self._vec.k)
         self._act_space = spaces.Discrete(N_ACTIONS)
         self.observation_spaces = dict.fromkeys(self.possible_agents, self._obs_space)
@@ -74,6 +77,13 @@ class SwarmWallParallelEnv(ParallelEnv):
 
     def action_space(self, agent: str) -> spaces.Space:
         return self.action_spaces[agent]
+
+    def swarm_groups(self) -> dict[str, list[str]]:
+        """The agents by swarm: ``{"a": ["a_0", ...], "b": [...]}`` (learning swarms only)."""
+        groups: dict[str, list[str]] = {}
+        for agent in self.possible_agents:
+            groups.setdefault(agent.split("_")[0], []).append(agent)
+        return groups
 
     @property
     def states(self) -> tuple[str, ...]:
@@ -149,7 +159,8 @@ class SwarmWallParallelEnv(ParallelEnv):
 
 def parallel_env(cfg: Config | None = None, **kwargs: Any) -> SwarmWallParallelEnv:
     """The PettingZoo ParallelEnv: ``parallel_env(cfg=None, case=, controller="rl", timer_s=,
-    max_cycles=, render_mode=, overrides=[...], obs_format="dict" | "flat")``."""
+    max_cycles=, render_mode=, overrides=[...], obs_format="dict" | "flat", driven_swarm=None | "a" | "b",
+    driver="sm" | "crw")``."""
     return SwarmWallParallelEnv(cfg, **kwargs)
 
 

@@ -46,14 +46,25 @@ def token_space(k: int, lead: tuple[int, ...] = ()):
     return _box(k, lead, 3)
 
 
+def mask_space(k: int, lead: tuple[int, ...] = ()):
+    """The int8 0/1 mask of ``lead`` robots: ``MultiBinary(k)`` for one robot (an integer ``n``, the
+    form every library's converter reads) and ``Box(0, 1, lead + (k,), int8)`` for several (a
+    multi-dimensional ``MultiBinary`` has a tuple ``n``, which TorchRL cannot turn into a spec)."""
+    from gymnasium import spaces
+
+    if not lead:
+        return spaces.MultiBinary(int(k))
+    return spaces.Box(low=0, high=1, shape=lead + (int(k),), dtype=np.int8)
+
+
 def observation_space(obs_format: str, k: int, lead: tuple[int, ...] = ()):
     """The Gymnasium space of ``obs_format`` for ``lead`` robots: a ``Dict(tokens Box(lead + (k, 3)),
-    mask MultiBinary(lead + (k,)))`` (mask int8) or a ``Box(lead + (k, 4))``."""
+    mask`` :func:`mask_space` ``)`` (mask int8) or a ``Box(lead + (k, 4))``."""
     from gymnasium import spaces
 
     if check_obs_format(obs_format) == "flat":
         return _box(k, lead, 4)
-    return spaces.Dict({"tokens": token_space(k, lead), "mask": spaces.MultiBinary(lead + (k,))})
+    return spaces.Dict({"tokens": token_space(k, lead), "mask": mask_space(k, lead)})
 
 
 def flat_obs(tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:

@@ -14,6 +14,11 @@ hybrid. With ``controller="sm"`` or ``"crw"`` the built-in controller acts and a
 (pass None); with ``controller="rl"`` and a ``policy`` callable, ``step(None)`` asks the policy.
 Actions follow ``env.spaces.check_actions``: integer modes, anything else is a ValueError.
 
+One swarm can be driven by a built-in controller while the others learn: ``driven_swarm="b"``
+(a swarm letter) with ``driver="sm"`` or ``"crw"`` (``env.drivers``) picks that swarm's modes
+from its readings each step; its entries of ``actions`` are ignored (and a ``policy`` is asked only
+for the learners), and ``learners`` tells which robots act.
+
 Reward: ``world.reward.reward`` (MODEL.md), per robot, evaluated on the state the step leads to.
 
 Episodes and seeds: all E worlds run in lockstep and end together after ``max_steps`` steps
@@ -33,8 +38,9 @@ import numpy as np
 
 from swarmwall.config import Config, apply_overrides, load_config, validate
 from swarmwall.controllers import get_controller
+from swarmwall.env.drivers import check_driven, driver_modes
 from swarmwall.env.spaces import check_actions, check_obs_format, format_obs
-from swarmwall.simulation import Policy, Session
+from swarmwall.simulation import Policy, Session, free_actions
 from swarmwall.world.reward import reward
 from swarmwall.world.state import Readings, WorldState, swarm_ids
 from swarmwall.world.step import metric_columns
@@ -65,12 +71,15 @@ class VecEnv:
         num_envs: E. n_agents: N robots per world (swarm A first). k: neighbour slots K.
         swarm: (N,) int8 swarm of each robot. metric_names: the names of ``info["metrics"]``.
         mode_names: name of each code of ``info["mode"]``. obs_format: "dict" or "flat".
+        driven_swarm, driver: the swarm a built-in controller drives (None: none) and that controller.
+        learners: (N,) bool, the robots whose actions count (all but the driven swarm's).
     """
 
     def __init__(self, num_envs: int, cfg: Config | None = None, *, case: int | str | None = None,
                  controller: str | None = "rl", timer_s: float | None = None, max_steps: int | None = None,
                  seed: int | None = None, policy: Policy | None = None, autoreset: bool = True,
-                 overrides: list[str] | None = None, obs_format: str = "dict"):
+                 overrides: list[str] | None = None, obs_format: str = "dict", driven_swarm: str | None = None,
+                 driver: str = "sm"):
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.cfg = env_config(cfg, case=case, controller=controller, timer_s=timer_s, overrides=overrides)
@@ -91,6 +100,11 @@ class VecEnv:
         self.session: Session | None = None
         self.episode_step = 0
         self.swarm = swarm_ids(*self.cfg.swarm_sizes)
+        self.driven_swarm, self.driver = driven_swarm, driver
+        self._driven = check_driven(driven_swarm, driver, self.cfg.n_swarms)
+        if self._driven is not None and not self.spec.needs_policy:
+            raise ValueError(f"driven_swarm needs controller 'rl' (the learners' modes), not {self.spec.name!r}")
+        self.learners = self.swarm != (-1 if self._driven is None else self._driven)
 
     # --- helpers --------------------------------------------------------------------------------
     @property
@@ -131,8 +145,16 @@ class VecEnv:
         if actions is None:
             if self.spec.needs_policy and self.policy is None:
                 raise ValueError("controller 'rl' needs actions (E, N) or a policy")
-            return None
-        return check_actions(actions, (self.num_envs, self.n_agents))
+            if self._driven is None:
+                return None
+            tokens, mask = self.session.observation()
+            actions = free_actions(self.policy, tokens, mask, (self.state.timer == 0) & self.learners)
+        else:
+            actions = check_actions(actions, (self.num_envs, self.n_agents))
+        if self._driven is not None:
+            driven = ~self.learners
+            actions[:, driven] = driver_modes(self.driver, self.state, self.readings, self.session.params)[:, driven]
+        return actions
 
     # --- API ------------------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
@@ -226,5 +248,6 @@ class WorldRenderer:
 
 def make_vec(num_envs: int, cfg: Config | None = None, **kwargs: Any) -> VecEnv:
     """E worlds in one batch: ``VecEnv(num_envs, cfg, case=..., controller=..., timer_s=...,
-    max_steps=..., seed=..., policy=..., autoreset=..., overrides=[...], obs_format="dict" | "flat")``."""
+    max_steps=..., seed=..., policy=..., autoreset=..., overrides=[...], obs_format="dict" | "flat",
+    driven_swarm=None | "a" | "b" ..., driver="sm" | "crw")``."""
     return VecEnv(num_envs, cfg, **kwargs)
