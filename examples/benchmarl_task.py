@@ -1,14 +1,13 @@
-"""BenchMARL on the swarmwall env: the PettingZoo env as a custom BenchMARL task, trained with any
-of BenchMARL's discrete-action algorithms (MAPPO by default, IQL, QMIX, VDN, IPPO).
+"""BenchMARL on the swarmwall env: the package's walling task (``swarmwall.env.benchmarl``) trained
+with any of BenchMARL's discrete-action algorithms (MAPPO by default, IQL, QMIX, VDN, IPPO).
 
     pip install -e '.[env,marl]' -c constraints.txt
-    python examples/benchmarl_task.py --frames 6000 --algorithm mappo
+    python examples/benchmarl_task.py --frames 6000 --algorithm mappo --group-map swarm
 
-A BenchMARL task is a ``TaskClass`` (how to build the TorchRL env and read its specs) plus a
-``Task`` enum naming its variants. The env is BenchMARL's PettingZoo task class with our own env
-function: the flat (7, 4) observation, flattened to 28 features for BenchMARL's MLPs, all robots
-in one group so that ``share_policy_params`` gives the paper's one shared network. Its numeric
-infos (mode codes, world metrics) are what BenchMARL's TorchRL layer needs to accept the env.
+The task is ``SwarmWallTask.WALLING.get_task({...})`` with its parameters (``TaskConfig``): here
+the flat (7, 4) observation by default (flattened to 28 features for BenchMARL's MLPs), all robots
+in one group so that ``share_policy_params`` gives the paper's one shared network, or one group
+per swarm with ``--group-map swarm``; ``--drive b`` lets the SM drive swarm B while swarm A learns.
 """
 
 from __future__ import annotations
@@ -19,65 +18,13 @@ import time
 from pathlib import Path
 
 from benchmarl.algorithms import IppoConfig, IqlConfig, MappoConfig, QmixConfig, VdnConfig
-from benchmarl.environments.common import Task
-from benchmarl.environments.pettingzoo.common import PettingZooClass
 from benchmarl.experiment import Experiment, ExperimentConfig
 from benchmarl.models.mlp import MlpConfig
 from torch import nn
-from torchrl.envs import FlattenObservation
-from torchrl.envs.libs.pettingzoo import PettingZooWrapper
-from torchrl.envs.utils import MarlGroupMapType
 
-from swarmwall.config import load_config
-from swarmwall.env import parallel_env
+from swarmwall.env.benchmarl import SwarmWallTask
 
 ALGORITHMS = {"mappo": MappoConfig, "ippo": IppoConfig, "iql": IqlConfig, "qmix": QmixConfig, "vdn": VdnConfig}
-GROUP = "agents"
-
-
-class SwarmWallClass(PettingZooClass):
-    """The env of a task config ``{"case", "timer_s", "max_cycles", "overrides"}``."""
-
-    def get_env_fun(self, num_envs, continuous_actions, seed, device):
-        c = dict(self.config)
-        cfg = load_config(None, [f"run.case={c['case']}", f"controller.timer_s={c['timer_s']}"] + c["overrides"])
-
-        def make():
-            penv = parallel_env(cfg, max_cycles=c["max_cycles"], obs_format="flat")
-            return PettingZooWrapper(env=penv, group_map=MarlGroupMapType.ALL_IN_ONE_GROUP, categorical_actions=True,
-                                     seed=seed, device=device)
-
-        return make
-
-    def supports_continuous_actions(self) -> bool:
-        return False
-
-    def supports_discrete_actions(self) -> bool:
-        return True
-
-    def has_state(self) -> bool:
-        return False
-
-    def has_render(self, env) -> bool:
-        return False
-
-    def get_env_transforms(self, env):
-        # (K, 4) per robot -> K * 4 features: BenchMARL's MLP reads the last dimension only
-        return [FlattenObservation(-2, -1, in_keys=[(GROUP, "observation")])]
-
-    @staticmethod
-    def env_name() -> str:
-        return "swarmwall"
-
-
-class SwarmWallTask(Task):
-    """The swarmwall tasks (one: walling between the two swarms; the layout is in the config)."""
-
-    WALLING = None
-
-    @staticmethod
-    def associated_class():
-        return SwarmWallClass
 
 
 def experiment_config(args, folder: Path) -> ExperimentConfig:
@@ -103,8 +50,8 @@ def experiment_config(args, folder: Path) -> ExperimentConfig:
 
 
 def train(args) -> Experiment:
-    config = {"case": args.case, "timer_s": args.timer, "max_cycles": args.max_cycles,
-              "overrides": list(args.set or [])}
+    config = {"case": args.case, "timer_s": args.timer, "max_cycles": args.max_cycles, "obs_format": args.obs_format,
+              "group_map": args.group_map, "driven_swarm": args.drive, "overrides": list(args.set or [])}
     task = SwarmWallTask.WALLING.get_task(config=config)
     algorithm = ALGORITHMS[args.algorithm].get_from_yaml()
     model = MlpConfig(num_cells=[args.hidden, args.hidden], activation_class=nn.Tanh, layer_class=nn.Linear)
@@ -129,6 +76,9 @@ def parse(argv=None):
     ap.add_argument("--case", type=int, default=3)
     ap.add_argument("--timer", type=float, default=3.0)
     ap.add_argument("--max-cycles", type=int, default=200, help="episode length")
+    ap.add_argument("--obs-format", choices=["flat", "dict"], default="flat")
+    ap.add_argument("--group-map", choices=["agents", "swarm"], default="agents")
+    ap.add_argument("--drive", choices=["a", "b"], help="a swarm the SM drives while the other learns")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", help="BenchMARL's output folder (default: a new temporary one)")
     ap.add_argument("--set", action="append", help="config override, e.g. --set world.robots_a=10")

@@ -20,25 +20,22 @@ from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
-from torchrl.envs.libs.pettingzoo import PettingZooWrapper
-from torchrl.envs.utils import MarlGroupMapType
 from torchrl.modules import EGreedyModule, QValueModule
 from torchrl.objectives import DQNLoss, SoftUpdate
 
 from swarmwall.config import load_config
 from swarmwall.env import parallel_env
+from swarmwall.env.torchrl import make_env as torchrl_env
 
 GROUP = "agents"
 
 
-def make_env(cfg, max_cycles: int, seed: int) -> PettingZooWrapper:
-    """The PettingZoo env (flat observations) as a TorchRL env with all robots in one group."""
-    penv = parallel_env(cfg, max_cycles=max_cycles, obs_format="flat")
-    return PettingZooWrapper(env=penv, group_map=MarlGroupMapType.ALL_IN_ONE_GROUP, categorical_actions=True,
-                             seed=seed)
+def make_env(cfg, max_cycles: int, seed: int):
+    """The package's TorchRL env (flat observations), all robots in one group ("agents")."""
+    return torchrl_env(cfg, max_cycles=max_cycles, obs_format="flat", seed=seed)
 
 
-def make_qnet(env: PettingZooWrapper, hidden: int) -> TensorDictSequential:
+def make_qnet(env, hidden: int) -> TensorDictSequential:
     """Q-values of every robot from its own (K, 4) observation, shared weights, greedy action."""
     k, c = env.observation_spec[GROUP, "observation"].shape[-2:]
     mlp = nn.Sequential(nn.Flatten(-2), nn.Linear(k * c, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
@@ -49,7 +46,7 @@ def make_qnet(env: PettingZooWrapper, hidden: int) -> TensorDictSequential:
     return TensorDictSequential(values, greedy)
 
 
-def mean_reward(env: PettingZooWrapper, policy, steps: int, names: tuple[str, ...]) -> tuple[float, float]:
+def mean_reward(env, policy, steps: int, names: tuple[str, ...]) -> tuple[float, float]:
     """Mean per-robot reward and final mixing (%) of one rollout of ``policy`` (None: random);
     ``names`` are the env's metric names."""
     with torch.no_grad():

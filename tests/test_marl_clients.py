@@ -178,3 +178,19 @@ def test_benchmarl_task_defaults_and_bad_parameters():
         SwarmWallTask.WALLING.get_task({"robots": 3})
     with pytest.raises(ValueError, match="group_map"):
         SwarmWallTask.WALLING.get_task({"group_map": "pairs"})
+
+
+def test_a_missing_library_is_one_line(monkeypatch):
+    import importlib
+    import sys
+
+    monkeypatch.setitem(sys.modules, "benchmarl", None)  # as if it were not installed
+    monkeypatch.delitem(sys.modules, "swarmwall.env.benchmarl", raising=False)
+    with pytest.raises(ImportError, match=r"^swarmwall.env.benchmarl needs benchmarl: pip install 'swarmwall\[marl\]'"):
+        importlib.import_module("swarmwall.env.benchmarl")
+    from swarmwall.env.torchrl import make_env
+
+    monkeypatch.setitem(sys.modules, "torchrl.envs.libs.pettingzoo", None)
+    with pytest.raises(ImportError, match=r"^swarmwall.env.torchrl needs torchrl: pip install") as err:
+        make_env(tiny())
+    assert "\n" not in str(err.value)
