@@ -234,23 +234,18 @@ def write_doc(doc: Path, text: str) -> None:
     write_text(doc, old[:a] + "\n" + text + "\n" + old[b:])
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, required=True, help="results directory (resumed if it exists)")
-    ap.add_argument("--smoke", action="store_true", help="the same pipeline on a tiny world, in seconds")
-    ap.add_argument("--doc", type=Path, help="markdown file whose marked results section is rewritten")
-    args = ap.parse_args(argv)
-    p = SMOKE if args.smoke else FULL
-    args.out.mkdir(parents=True, exist_ok=True)
-    stored = args.out / "protocol.json"
+def run(out: Path, p: dict, doc: Path | None = None) -> str:
+    """Everything of protocol ``p`` under ``out`` that is not there yet, then the report (returned,
+    written to ``out/report.md`` and, with ``doc``, into its marked section)."""
+    out.mkdir(parents=True, exist_ok=True)
+    stored = out / "protocol.json"
     if stored.exists() and json.loads(stored.read_text()) != p:
-        print(f"error: {args.out} holds results of another protocol ({stored}); use another --out", file=sys.stderr)
-        return 2
+        raise SystemExit(f"error: {out} holds results of another protocol ({stored}); use another --out")
     write_json(stored, p)
     base = {}
     for name in BASELINES:
         for case in p["cases"]:
-            f = args.out / "baselines" / f"{name}-case{case}.json"
+            f = out / "baselines" / f"{name}-case{case}.json"
             if not f.exists():
                 f.parent.mkdir(exist_ok=True)
                 write_json(f, baseline_scores(p, name, case))
@@ -260,24 +255,32 @@ def main(argv=None) -> int:
     for algorithm in p["algorithms"]:
         for case in p["cases"]:
             for seed in p["seeds"]:
-                folder = args.out / "runs" / f"{algorithm}-case{case}-seed{seed}"
+                folder = out / "runs" / f"{algorithm}-case{case}-seed{seed}"
                 f = folder / "scores.json"
                 if not f.exists():
                     folder.mkdir(parents=True, exist_ok=True)
                     result = train_and_evaluate(p, algorithm, case, seed, folder)
                     write_json(f, result)
                     print(f"{algorithm}, case {case}, seed {seed}: trained in {result['train_s']:.0f} s, "
-                          f"scores {result['scores']}", flush=True)
+                          f"evaluated in {result['eval_s']:.0f} s, scores {result['scores']}", flush=True)
                 runs[(algorithm, case, seed)] = json.loads(f.read_text())
     agg = aggregates(p, runs, base)
-    write_json(args.out / "results.json", {"protocol": p, "aggregates": agg,
-                                           "runs": [runs[k] for k in sorted(runs)],
-                                           "baselines": {f"{n}-case{c}": v for (n, c), v in base.items()}})
+    write_json(out / "results.json", {"protocol": p, "aggregates": agg, "runs": [runs[k] for k in sorted(runs)],
+                                      "baselines": {f"{n}-case{c}": v for (n, c), v in base.items()}})
     text = report(p, runs, base, agg)
-    write_text(args.out / "report.md", text + "\n")
-    if args.doc:
-        write_doc(args.doc, text)
-    print(text)
+    write_text(out / "report.md", text + "\n")
+    if doc is not None:
+        write_doc(doc, text)
+    return text
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, required=True, help="results directory (resumed if it exists)")
+    ap.add_argument("--smoke", action="store_true", help="the same pipeline on a tiny world, in minutes")
+    ap.add_argument("--doc", type=Path, help="markdown file whose marked results section is rewritten")
+    args = ap.parse_args(argv)
+    print(run(args.out, SMOKE if args.smoke else FULL, args.doc))
     return 0
 
 

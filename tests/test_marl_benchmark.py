@@ -1,0 +1,72 @@
+"""benchmarks/marl_benchmark.py on a tiny protocol: it trains, evaluates, aggregates, resumes from
+what it stored, and refuses a directory of another protocol."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("benchmarl", reason="benchmarl is not installed (the marl extra)")
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning", "ignore::UserWarning")
+
+SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "marl_benchmark.py"
+
+
+@pytest.fixture(scope="module")
+def bench():
+    spec = importlib.util.spec_from_file_location("marl_benchmark", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # BenchMARL pickles its callbacks by module name
+    spec.loader.exec_module(module)
+    return module
+
+
+def tiny(bench) -> dict:
+    return {**bench.SMOKE, "algorithms": ["mappo"], "cases": [3], "seeds": [0, 1], "frames": 20, "batch_frames": 10,
+            "max_cycles": 10, "evaluation": {"world_seed": 100, "reps": 2, "steps": 20}}
+
+
+def test_runs_aggregates_and_resumes(bench, tmp_path, monkeypatch):
+    p = tiny(bench)
+    text = bench.run(tmp_path, p)
+    result = json.loads((tmp_path / "results.json").read_text())
+    assert [(r["algorithm"], r["case"], r["seed"], r["frames"]) for r in result["runs"]] == \
+        [("mappo", 3, 0, 20), ("mappo", 3, 1, 20)]
+    assert [len(r["curve"]) for r in result["runs"]] == [2, 2]
+    for score, summary in result["aggregates"]["mappo"].items():
+        lo, hi = summary["iqm_ci"]
+        assert lo <= summary["iqm"] <= hi and 0 <= summary["probability_of_improvement"] <= 1, score
+    assert set(result["baselines"]) == {"sm-case3", "crw-case3", "dqn-case3"}
+    assert "| MAPPO (BenchMARL, MLP) |" in text and "| SM |" in text
+
+    # a rerun trains and simulates nothing and reports the same; a lost run is redone alone
+    def refuse(*args):
+        raise AssertionError("a rerun recomputed stored results")
+
+    trained = []
+    original = bench.train_and_evaluate
+    monkeypatch.setattr(bench, "baseline_scores", refuse)
+    monkeypatch.setattr(bench, "train_and_evaluate", refuse)
+    assert bench.run(tmp_path, p) == text
+    (tmp_path / "runs" / "mappo-case3-seed1" / "scores.json").unlink()
+    monkeypatch.setattr(bench, "train_and_evaluate", lambda *a: trained.append(a[1:4]) or original(*a))
+    bench.run(tmp_path, p)
+    assert trained == [("mappo", 3, 1)]
+    with pytest.raises(SystemExit, match="another protocol"):
+        bench.run(tmp_path, {**p, "frames": 30})
+
+
+def test_the_greedy_evaluation_sees_the_baselines_replications(bench):
+    """A constant mode through the evaluation loop scores as the same policy in ``simulation.Session``."""
+    from swarmwall.simulation import Session
+
+    p = tiny(bench)
+    got = bench.greedy_rollout(p, 3, lambda obs: np.full(obs.shape[:2], 2))
+    cfg = bench.eval_config(p, 3).replace(**{"controller.name": "rl"})
+    roll = Session(cfg, bench.rep_ids(p), lambda t, m: np.full(t.shape[:-2], 2), extra=False).run()
+    assert got == bench.rollout_scores(cfg, roll)
