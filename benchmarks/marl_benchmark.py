@@ -43,6 +43,9 @@ FULL = {
     "algorithms": ["iql", "mappo"], "cases": [1, 3], "seeds": [0, 1, 2],
     "frames": 3000,  # swarm steps per training run (x 60 robots = 180,000 robot transitions)
     "batch_frames": 600, "max_cycles": 200, "timer_s": 3.0, "overrides": [],
+    # BenchMARL's defaults but for these, which make a run fit the budget: an MLP of 64-64 (tanh)
+    # instead of 256-256, IQL's optimizer steps per batch 100 instead of 1000, lr 3e-4 instead of 5e-5
+    "hidden": [64, 64], "iql_optimizer_steps": 100, "lr": 3e-4,
     # training worlds use world seeds 0-2 (the experiment seeds); evaluation another world seed
     "evaluation": {"world_seed": 100, "reps": 5, "steps": 1000},  # replications 0..reps-1
 }
@@ -138,11 +141,13 @@ def train_and_evaluate(p: dict, algorithm: str, case: int, seed: int, folder: Pa
     c.max_n_frames = p["frames"]
     c.on_policy_collected_frames_per_batch = c.off_policy_collected_frames_per_batch = p["batch_frames"]
     c.on_policy_n_envs_per_worker = c.off_policy_n_envs_per_worker = 1
+    c.off_policy_n_optimizer_steps = p["iql_optimizer_steps"]
+    c.lr = p["lr"]
     c.evaluation = c.render = c.create_json = c.checkpoint_at_end = False
     c.loggers = []
     c.save_folder = str(folder)
     algo = {"iql": IqlConfig, "mappo": MappoConfig}[algorithm].get_from_yaml()
-    mlp = MlpConfig.get_from_yaml()
+    mlp = MlpConfig(num_cells=list(p["hidden"]), activation_class=torch.nn.Tanh, layer_class=torch.nn.Linear)
     curve = Curve()
     t0 = time.perf_counter()
     with warnings.catch_warnings():
