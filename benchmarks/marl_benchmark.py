@@ -1,8 +1,8 @@
 """Baselines of standard MARL algorithms on the walling task (docs/marl-benchmark.md): BenchMARL's
 IQL and MAPPO on the four modes, cases 1 and 3, three seeds each, a fixed frame budget, every
-policy evaluated greedily on fixed replications beside the SM, the CRW and the shipped DQN, and
-aggregated across seeds x cases (``experiments.aggregate``: IQM, stratified bootstrap 95% CIs,
-probability of improvement over the SM).
+policy evaluated greedily on fixed replications beside the SM, the CRW, the potential field and the
+shipped DQN, and aggregated across seeds x cases (``experiments.aggregate``: IQM, stratified
+bootstrap 95% CIs, probability of improvement over the SM).
 
     nohup nice -n 15 python benchmarks/marl_benchmark.py --out marl-bench --doc docs/marl-benchmark.md \\
         > marl-bench.log 2>&1 &
@@ -53,7 +53,7 @@ SMOKE = {**FULL, "seeds": [0], "frames": 60, "batch_frames": 30, "max_cycles": 3
          "overrides": ["world.robots_a=3", "world.robots_b=3"],
          "evaluation": {"world_seed": 100, "reps": 2, "steps": 40}}
 SCORES = {"coverage": True, "mixing": False, "mixing_early": False, "settling": False}  # higher is better?
-BASELINES = ("sm", "crw", "dqn")
+BASELINES = ("sm", "crw", "potential", "dqn")
 MARK_BEGIN, MARK_END = "<!-- marl-benchmark: begin -->", "<!-- marl-benchmark: end -->"
 
 
@@ -195,7 +195,9 @@ def report(p: dict, runs: dict, base: dict, agg: dict) -> str:
              f"{p['evaluation']['steps']} steps, timer {p['timer_s']} s, cases {', '.join(map(str, p['cases']))}; "
              f"seeds {', '.join(map(str, p['seeds']))}.", "",
              "IQM over seeds x cases [stratified bootstrap 95% CI]; P = probability of improving on the SM "
-             "(0.5: no difference). The baselines are one run each: their mean over the cases.", "",
+             "(0.5: no difference). The baselines are one run each: their mean over the cases. Settling: the "
+             "first step from which both replication-mean coverage curves stay within MODEL.md's band "
+             f"around their final level; {p['evaluation']['steps'] + 1} if one never does.", "",
              head, "|---|---|---|---|---|"]
     for algorithm in p["algorithms"]:
         cells = []
@@ -204,7 +206,8 @@ def report(p: dict, runs: dict, base: dict, agg: dict) -> str:
             lo, hi = s["iqm_ci"]
             cells.append(f"{k * s['iqm']:.1f} [{k * lo:.1f}, {k * hi:.1f}], P {s['probability_of_improvement']:.2f}")
         lines.append(f"| {algorithm.upper()} (BenchMARL, MLP) | " + " | ".join(cells) + " |")
-    names = {"sm": "SM", "crw": "CRW (no walling)", "dqn": "shipped DQN (`policies/policy.pt`)"}
+    names = {"sm": "SM", "crw": "CRW (no walling)", "potential": "potential field",
+             "dqn": "shipped DQN (`policies/policy.pt`)"}
     for b in BASELINES:
         cells = [f"{pct[s] * np.mean([base[(b, case)][s] for case in p['cases']]):.1f}" for s in SCORES]
         lines.append(f"| {names[b]} | " + " | ".join(cells) + " |")

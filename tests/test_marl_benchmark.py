@@ -41,7 +41,7 @@ def test_runs_aggregates_and_resumes(bench, tmp_path, monkeypatch):
     for score, summary in result["aggregates"]["mappo"].items():
         lo, hi = summary["iqm_ci"]
         assert lo <= summary["iqm"] <= hi and 0 <= summary["probability_of_improvement"] <= 1, score
-    assert set(result["baselines"]) == {"sm-case3", "crw-case3", "dqn-case3"}
+    assert set(result["baselines"]) == {"sm-case3", "crw-case3", "potential-case3", "dqn-case3"}
     assert "| MAPPO (BenchMARL, MLP) |" in text and "| SM |" in text
 
     # a rerun trains and simulates nothing and reports the same; a lost run is redone alone
