@@ -26,8 +26,10 @@ from benchmarl.environments.common import Task  # noqa: E402
 from benchmarl.environments.pettingzoo.common import PettingZooClass  # noqa: E402
 from torchrl.envs import DTypeCastTransform, FlattenObservation  # noqa: E402
 
+from swarmwall.env.drivers import check_driven  # noqa: E402
 from swarmwall.env.spaces import check_obs_format  # noqa: E402
 from swarmwall.env.vector import env_config  # noqa: E402
+from swarmwall.world.state import MAX_SWARMS  # noqa: E402
 
 
 @dataclass
@@ -55,6 +57,7 @@ class TaskConfig:
         check_obs_format(self.obs_format)
         if self.group_map not in GROUP_MAPS:
             raise ValueError(f"group_map must be one of {GROUP_MAPS}, got {self.group_map!r}")
+        check_driven(self.driven_swarm, self.driver, MAX_SWARMS)  # the env checks it against its swarms
         self.overrides = list(self.overrides or [])
 
 
