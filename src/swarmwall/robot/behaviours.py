@@ -30,8 +30,18 @@ class Reading(NamedTuple):
     moving: int
 
 
+# As ``world.sensing``: beyond this the subtraction loop would take more than a few turns (or
+# forever, for inf), so the exact float remainder takes over.
+_WRAP_LOOP_MAX = 8.0 * math.pi
+
+
 def wrap_angle(a: float) -> float:
-    """Angle in [-pi, pi)."""
+    """Angle in [-pi, pi); NaN for a non-finite angle. The kernel's ``world.sensing.wrap_angle``
+    operation for operation (``fmod`` is exact, so the two agree bit for bit on every float)."""
+    if not math.isfinite(a):
+        return _NAN
+    if abs(a) > _WRAP_LOOP_MAX:
+        a = math.fmod(a, _TWO_PI)
     while a >= math.pi:
         a -= _TWO_PI
     while a < -math.pi:

@@ -18,6 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from swarmwall.errors import ConfigError
 from swarmwall.robot.behaviours import (
     OTHER,
     SAME,
@@ -53,17 +54,31 @@ class Decision(NamedTuple):
 def as_readings(readings, k: int | None = None) -> list[Reading]:
     """Readings from (distance, aoa, same, moving) tuples, in the given order (nearest first, as
     the simulator senses them). More than ``k`` (when given): the ``k`` nearest by distance."""
-    out = [r if isinstance(r, Reading) else Reading(float(r[0]), float(r[1]), int(r[2]), int(r[3]))
-           for r in readings]
+    out = [_reading(r) for r in readings]
     if k is not None and len(out) > k:
         out = sorted(out, key=lambda r: r.distance)[:k]
     return out
 
 
+def _reading(r) -> Reading:
+    """One reading, checked: a finite distance >= 0, a finite angle, bits 0 or 1."""
+    try:
+        d, a, same, moving = r
+        rd = Reading(float(d), float(a), int(same), int(moving))
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"a reading must be (distance m, aoa rad, same bit, moving bit), got {r!r}") from None
+    if not (math.isfinite(rd.distance) and rd.distance >= 0 and math.isfinite(rd.aoa)) or rd.same not in (0, 1) \
+            or rd.moving not in (0, 1) or rd.same != same or rd.moving != moving:
+        raise ValueError(f"a reading needs a finite distance >= 0, a finite angle and bits 0 or 1, got {r!r}")
+    return rd
+
+
 class _Controller:
     def __init__(self, params: RobotParams, robot: int = 0, seed: int = 0, rep: int = 0):
-        if min(robot, seed, rep) < 0:
-            raise ValueError("robot, seed and rep must be >= 0")
+        if not isinstance(params, RobotParams):
+            raise TypeError(f"params must be RobotParams, got {type(params).__name__}")
+        if not all(0 <= x < 2**63 for x in (robot, seed, rep)):
+            raise ValueError(f"robot, seed and rep must be in 0 .. 2**63 - 1, got {robot}, {seed}, {rep}")
         self.params = params
         self.robot, self.seed, self.rep = int(robot), int(seed), int(rep)
         self.reset()
@@ -80,7 +95,10 @@ class _Controller:
     def step(self, readings: Sequence, heading: float) -> Decision:
         """One control step from this step's readings and the robot's current heading (odometry)."""
         rd = as_readings(readings, self.params.k)
-        mode, timer, h, speed = self._decide(rd, float(heading))
+        heading = float(heading)
+        if not math.isfinite(heading):
+            raise ValueError(f"heading must be a finite angle in radians, got {heading!r}")
+        mode, timer, h, speed = self._decide(rd, heading)
         self.mode, self.timer = mode, timer
         self.step_index += 1
         return Decision(mode, self._names[mode], wrap_angle(h), speed, self._moving_bit(mode), timer)
@@ -125,6 +143,12 @@ class RLController(_Controller):
     _names = RL_MODES
 
     def __init__(self, params: RobotParams, policy: Policy, robot: int = 0, seed: int = 0, rep: int = 0):
+        for name in ("k", "uwb_range"):  # what an OnnxPolicy's metadata says it was trained with
+            trained = getattr(policy, name, None)
+            if trained is not None and trained != getattr(params, name):
+                raise ConfigError(f"the robot parameters' {name} = {getattr(params, name)!r} disagrees with the "
+                                  f"policy's {name} = {trained!r} ({getattr(policy, 'path', 'its metadata')}); "
+                                  "make the parameters from the policy's config")
         self.policy = policy
         super().__init__(params, robot, seed, rep)
 

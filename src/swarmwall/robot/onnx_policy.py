@@ -7,23 +7,36 @@ from pathlib import Path
 
 import numpy as np
 
+from swarmwall.errors import ConfigError
+from swarmwall.robot.params import value_problem
+
+FORMAT = "swarmwall-onnx-policy"  # the ``format`` of ``rl.export``'s metadata
+
 
 class OnnxPolicy:
     """Greedy mode of an exported ONNX policy. ``k`` and ``uwb_range`` are read from the model's
-    metadata, so that a robot can check its parameters against the policy's training."""
+    metadata (checked: an exported swarmwall policy, values in the config's ranges), and
+    ``RLController`` refuses robot parameters that disagree with them."""
 
     def __init__(self, path: str | Path, threads: int = 1):
         try:
             import onnxruntime as ort
         except ImportError:
             raise ImportError("the RL controller on a robot needs onnxruntime: pip install onnxruntime") from None
+        self.path = Path(path)
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = threads
         opts.inter_op_num_threads = 1
-        self.session = ort.InferenceSession(str(path), sess_options=opts, providers=["CPUExecutionProvider"])
+        try:
+            self.session = ort.InferenceSession(str(path), sess_options=opts, providers=["CPUExecutionProvider"])
+        except Exception as err:  # onnxruntime's own exception types, one per kind of damage
+            raise ConfigError(f"{path}: not a loadable ONNX model ({type(err).__name__})") from None
         self.metadata = dict(self.session.get_modelmeta().custom_metadata_map)
-        self.k = int(self.metadata["k"])
-        self.uwb_range = float(self.metadata["uwb_range"])
+        if self.metadata.get("format") != FORMAT:
+            raise ConfigError(f"{path}: not a policy exported by `swarmwall export` (format "
+                              f"{self.metadata.get('format')!r})")
+        self.k = _meta_number(self.metadata, "k", int, path)
+        self.uwb_range = _meta_number(self.metadata, "uwb_range", float, path)
 
     def q_values(self, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """(B, 4) Q-values of tokens (B, K, 3) float32 and mask (B, K) bool."""
@@ -31,3 +44,13 @@ class OnnxPolicy:
 
     def __call__(self, tokens: np.ndarray, mask: np.ndarray) -> int:
         return int(self.session.run(["action"], {"tokens": tokens, "mask": mask})[0][0])
+
+
+def _meta_number(meta: dict, name: str, cast, path) -> int | float:
+    try:
+        v = cast(meta[name])
+    except (KeyError, ValueError):
+        raise ConfigError(f"{path}: its metadata has no valid {name} ({meta.get(name)!r})") from None
+    if problem := value_problem(name, v, integral=cast is int):
+        raise ConfigError(f"{path}: its metadata's {problem}")
+    return v
