@@ -94,3 +94,58 @@ def test_export_command(tmp_path):
                 ["--out", str(out), "--check-steps", str(10**12)]):
         res = runner.invoke(build_app(), ["export", *bad])
         assert res.exit_code == 2 and res.output.count("\n") == 1 and res.output.startswith("error: "), res.output
+
+
+def _crafted_policy(tmp_path, **sensing) -> Path:
+    """The shipped policy file with its stored config's sensing section changed."""
+    import json
+
+    from swarmwall.rl import checkpoint as ck
+    from swarmwall.rl.policy import resolve_path
+
+    data = ck.load(resolve_path(None), ck.POLICY_FORMAT)
+    cfg = json.loads(data["config"])
+    cfg["sensing"] = {**cfg.get("sensing", {}), **sensing}
+    path = tmp_path / "crafted.pt"
+    ck.save(path, {**data, "config": json.dumps(cfg)})
+    return path
+
+
+@pytest.mark.parametrize("sensing, match", [({"uwb_range": float("nan")}, "uwb_range"), ({"k": 3.5}, "k"),
+                                            ({"k": 0}, "k"), ({"k": "three"}, "k"), ({"uwb_range": -1}, "uwb_range")])
+def test_a_policy_files_stored_config_is_validated_before_export(tmp_path, sensing, match):
+    """The robot reads k and the UWB range from the metadata: a crafted file's must not get there."""
+    from swarmwall.errors import CheckpointError
+
+    crafted = _crafted_policy(tmp_path, **sensing)
+    with pytest.raises(CheckpointError, match=f"crafted.pt: its stored config is not valid: .*{match}"):
+        ex.export(crafted, tmp_path / "p.onnx")
+    assert not (tmp_path / "p.onnx").exists()
+    res = CliRunner().invoke(build_app(), ["export", "--out", str(tmp_path / "p.onnx"), "--policy", str(crafted)])
+    assert res.exit_code == 2 and res.output.count("\n") == 1 and "stored config is not valid" in res.output
+    ok = _crafted_policy(tmp_path, uwb_range=4.5, k=5)  # valid values are what the metadata says
+    meta = ex.export(ok, tmp_path / "ok.onnx")
+    assert (meta["k"], meta["uwb_range"]) == ("5", "4.5")
+
+
+def test_observations_the_model_cannot_take_are_one_line(model, tmp_path):
+    for k in (0, 33):
+        obs = tmp_path / f"k{k}.npz"
+        np.savez(obs, tokens=np.zeros((4, k, 3), np.float32), mask=np.zeros((4, k), bool))
+        with pytest.raises(ex.UserError, match=f"K = {k} neighbour slots"):
+            ex.check(model, None, *np.load(obs).values())
+        res = CliRunner().invoke(build_app(), ["export", "--out", str(tmp_path / "m.onnx"), "--check-obs", str(obs)])
+        assert res.exit_code == 2 and res.output.splitlines()[-1].startswith("error: "), res.output
+        assert "Traceback" not in res.output and f"K = {k}" in res.output
+    tokens = np.zeros((2, 7, 3), np.float32)
+    tokens[1, 0, 0] = np.inf
+    with pytest.raises(ex.UserError, match="non-finite"):
+        ex.check(model, None, tokens, np.ones((2, 7), bool))
+
+
+def test_the_check_runs_in_batches(model, monkeypatch):
+    with np.load(FIXTURE) as data:
+        tokens, mask = data["tokens"], data["mask"]
+    whole = ex.check(model, None, tokens, mask)
+    monkeypatch.setattr(ex, "CHECK_BATCH", 300)  # 2,000 observations in 7 calls
+    assert ex.check(model, None, tokens, mask) == whole

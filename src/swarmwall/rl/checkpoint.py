@@ -79,6 +79,21 @@ def stored_config(data: dict[str, Any], source: str | Path) -> dict[str, Any]:
     return cfg
 
 
+def valid_config(stored: dict[str, Any], source: str | Path, defaults: dict[str, dict] | None = None):
+    """A config read from a checkpoint or policy file (``stored_config``), validated by the config
+    model (its types and ranges), with ``defaults`` (section -> key -> value) filled in where the
+    file predates a key."""
+    from swarmwall.config import ConfigError, validate
+
+    for section, values in (defaults or {}).items():
+        if isinstance(stored.get(section), dict):
+            stored = {**stored, section: {**values, **stored[section]}}
+    try:
+        return validate(stored)
+    except ConfigError as err:
+        raise CheckpointError(f"{source}: its stored config is not valid: {err}") from None
+
+
 def stored_count(data: dict[str, Any], key: str, source: str | Path, section: str | None = None) -> int:
     """A non-negative integer entry (``data[section][key]``, or ``data[key]``) of a checkpoint."""
     node = data.get(section) if section else data

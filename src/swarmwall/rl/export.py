@@ -29,8 +29,8 @@ import numpy as np
 from swarmwall.controllers import rl as rl_modes
 from swarmwall.errors import UserError
 from swarmwall.io import atomic_write_bytes
+from swarmwall.robot.onnx_policy import FORMAT
 
-FORMAT = "swarmwall-onnx-policy"
 VERSION = 1
 OPSET = 17
 # The check accepts |Q_onnx(o, a) - Q_torch(o, a)| <= TOLERANCE * max(1, max_a' |Q_torch(o, a')|):
@@ -40,6 +40,7 @@ OPSET = 17
 # the float64 ones by 1.4e-5, and onnxruntime's exp and matrix kernels round differently from
 # torch's, so the difference of two correct float32 implementations is of that order too.
 TOLERANCE = 1e-5
+CHECK_BATCH = 4096  # observations per onnxruntime / torch call of ``check`` (bounds its memory)
 
 
 def require_onnx():
@@ -151,18 +152,18 @@ def export(policy: str | Path | None, out: Path) -> dict[str, str]:
     """Write the greedy network of ``policy`` (a policy file, checkpoint or run dir; None: the
     shipped one) to ``out`` as ONNX; returns the metadata written into the model."""
     from swarmwall.config import load_config
+    from swarmwall.rl.checkpoint import valid_config
     from swarmwall.rl.policy import _fold, load_network, resolve_path
 
     torch = _torch()
     src = resolve_path(policy)
     net, meta = load_network(policy)
-    trained = meta.get("config") or load_config().to_dict()
-    sensing = trained.get("sensing", {})
+    # what the robot reads from the metadata comes from the file's config, validated as any config
+    trained = valid_config(meta["config"], src) if "config" in meta else load_config()
     metadata = {
         "format": FORMAT, "version": str(VERSION), "source": src.name,
         "source_sha256": hashlib.sha256(src.read_bytes()).hexdigest(),
-        "k": str(int(sensing.get("k", load_config().sensing.k))),
-        "uwb_range": repr(float(sensing.get("uwb_range", load_config().sensing.uwb_range))),
+        "k": str(trained.sensing.k), "uwb_range": repr(trained.sensing.uwb_range),
         "hidden": str(net.hidden), "heads": str(net.heads), "modes": ",".join(rl_modes.MODES),
         "inputs": "tokens (batch, k, 3) float32 = (d / uwb_range, AoA / pi, same-swarm bit); mask (batch, k) bool",
         "outputs": "q_values (batch, 4) float32; action (batch,) int64 = argmax",
@@ -208,6 +209,22 @@ class CheckResult:
                 f"{self.action_mismatches} greedy actions differ")
 
 
+def check_observations(tokens: np.ndarray, mask: np.ndarray) -> None:
+    """Refuse (UserError) observations the model cannot take: tokens (M, K, 3) and mask (M, K), M >= 1,
+    K in the config's range of ``sensing.k``."""
+    from swarmwall.config import ConfigError, load_config
+
+    if tokens.ndim != 3 or tokens.shape[2] != 3 or mask.shape != tokens.shape[:2] or len(tokens) == 0:
+        raise UserError(f"observations must be tokens (M, K, 3) and mask (M, K) with M >= 1, got {tokens.shape} "
+                        f"and {mask.shape}")
+    try:
+        load_config(None, [f"sensing.k={tokens.shape[1]}"])
+    except ConfigError as err:
+        raise UserError(f"observations with K = {tokens.shape[1]} neighbour slots: {err}") from None
+    if not np.isfinite(tokens).all():
+        raise UserError("observations hold non-finite tokens")
+
+
 def check(path: str | Path, policy: str | Path | None, tokens: np.ndarray, mask: np.ndarray) -> CheckResult:
     """onnxruntime vs torch (the folded fp32 greedy policy, ``precision="fp32"``: the exact path the
     fp32 export is compared with) on tokens (M, K, 3) and mask (M, K): the largest Q-value
@@ -216,9 +233,14 @@ def check(path: str | Path, policy: str | Path | None, tokens: np.ndarray, mask:
 
     tokens = np.ascontiguousarray(tokens, np.float32)
     mask = np.ascontiguousarray(mask, bool)
-    q_onnx, act_onnx = session(path).run(["q_values", "action"], {"tokens": tokens, "mask": mask})
-    greedy = load_policy(policy, precision="fp32")
-    q_torch = greedy.q_values(tokens, mask)
+    check_observations(tokens, mask)
+    greedy, sess = load_policy(policy, precision="fp32"), session(path)
+    parts = [(sess.run(["q_values", "action"], {"tokens": t, "mask": m}), greedy.q_values(t, m))
+             for t, m in zip(np.array_split(tokens, -(-len(tokens) // CHECK_BATCH)),
+                             np.array_split(mask, -(-len(tokens) // CHECK_BATCH)), strict=True)]
+    q_onnx = np.concatenate([p[0][0] for p in parts])
+    act_onnx = np.concatenate([p[0][1] for p in parts])
+    q_torch = np.concatenate([p[1] for p in parts])
     act_torch = q_torch.argmax(axis=-1)
     diff = np.abs(q_onnx - q_torch)
     return CheckResult(n=len(tokens), max_abs_diff=float(diff.max(initial=0.0)),
