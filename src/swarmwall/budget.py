@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import os
 
-from swarmwall.config import Config
+from swarmwall.config import MAX_REPS, Config
 from swarmwall.errors import ConfigError
 
 MEMORY_ENV = "SWARMWALL_MAX_MEMORY_GB"
@@ -77,16 +77,17 @@ def _gb(x: float) -> str:
     return f"{x / 1e9:.3g} GB"
 
 
-def check(what: str, memory: float = 0.0, agent_steps: float = 0.0) -> None:
-    """Refuse (``ConfigError``, one line) a request whose memory estimate or work is over the limit."""
+def check(what: str, memory: float = 0.0, agent_steps: float = 0.0, less: str = "fewer replications or steps") -> None:
+    """Refuse (``ConfigError``, one line) a request whose memory estimate or work is over the limit;
+    ``less`` says what to reduce."""
     mem_max = memory_limit()
     if memory > mem_max:
         raise ConfigError(f"{what} would hold about {_gb(memory)} in memory, over the limit of {_gb(mem_max)} "
-                          f"(fewer replications or steps, or raise {MEMORY_ENV})")
+                          f"({less}, or raise {MEMORY_ENV})")
     work_max = work_limit()
     if agent_steps > work_max:
         raise ConfigError(f"{what} is {agent_steps:.3g} robot-steps of simulation, over the limit of "
-                          f"{work_max:.3g} (fewer replications or steps, or raise {WORK_ENV})")
+                          f"{work_max:.3g} ({less}, or raise {WORK_ENV})")
 
 
 def check_run(cfg: Config, reps: int | None = None, frames: int = 0, what: str = "this run") -> None:
@@ -95,12 +96,37 @@ def check_run(cfg: Config, reps: int | None = None, frames: int = 0, what: str =
     check(what, run_bytes(cfg, reps, frames=frames), float(reps) * cfg.run.steps * cfg.n_robots)
 
 
-def check_training(cfg: Config) -> None:
+def network_bytes(cfg: Config, observations: float, training: bool) -> float:
+    """Memory of the Q-network of ``cfg.rl``: its parameters in every copy training keeps (online,
+    target, gradients, Adam's two moments, folded copies), plus the activations of one pass over
+    ``observations`` observations of K tokens (``training``: kept for the backward pass)."""
+    rl, k = cfg.rl, cfg.sensing.k
+    params = 4.0 * (4 * rl.hidden * rl.hidden + 16 * rl.hidden)  # embed, in/out projections, head, norm
+    per_token = rl.hidden * (12 if training else 4) + rl.heads * k * (4 if training else 2)
+    return 8 * params + float(observations) * k * per_token * 4
+
+
+def check_training(cfg: Config, runs: int = 1, parallel: int = 1) -> None:
     """``check`` for ``swarmwall train``: the replay buffer (held twice while a checkpoint is written),
-    the training worlds and an evaluation run; work = training steps of every training world."""
+    the training worlds, an evaluation run and the network (a gradient update on a batch of
+    transitions, or the greedy pass over every training or evaluation robot, whichever is larger);
+    work = training steps of every training world. ``runs`` runs (``train --seeds``) of which
+    ``parallel`` train at once multiply the work and the memory."""
     rl = cfg.rl
     # obs and next_obs (K tokens of 3 float32 + a bool mask each), action int64, reward, discount
     transition = 2 * cfg.sensing.k * (3 * 4 + 1) + 8 + 4 + 4
+    net = max(network_bytes(cfg, 2 * rl.batch_size, training=True),
+              network_bytes(cfg, max(rl.num_envs, rl.eval_reps) * cfg.n_robots, training=False))
     memory = (2 * rl.buffer_size * transition + run_bytes(cfg, rl.num_envs, steps=1)
-              + run_bytes(cfg, rl.eval_reps, steps=rl.eval_steps))
-    check("this training run", memory, float(rl.total_steps) * rl.num_envs * cfg.n_robots)
+              + run_bytes(cfg, rl.eval_reps, steps=rl.eval_steps) + net)
+    what = "this training run" if runs == 1 else f"{runs} training runs ({min(runs, parallel)} at once)"
+    check(what, memory * min(runs, parallel), float(rl.total_steps) * rl.num_envs * cfg.n_robots * runs,
+          less="fewer steps, seeds or jobs, or smaller rl.buffer_size, batch_size, hidden or num_envs")
+
+
+def check_replications(start: int, count: int, what: str = "--rep-start") -> None:
+    """Refuse replication ids ``start .. start + count - 1`` outside 0 .. MAX_REPS - 1, the range of
+    replications of the config (``run.reps``), which keeps them apart from the training worlds'."""
+    if not 0 <= start or not 0 < count or start + count > MAX_REPS:
+        raise ConfigError(f"{what} {start} with {count} replications would use replication ids {start} .. "
+                          f"{start + count - 1}; they must lie in 0 .. {MAX_REPS - 1:,}")

@@ -98,9 +98,9 @@ def register(app: typer.Typer) -> None:
         cfg = build_config(config, set_, run__case=case, controller__timer_s=timer, run__reps=reps,
                            run__steps=steps, run__seed=seed, controller__policy=policy,
                            controller__precision=precision)
-        if rep_start < 0:
-            raise UserError("--rep-start must be >= 0")
         from swarmwall import budget
+
+        budget.check_replications(rep_start, cfg.run.reps)
         from swarmwall.experiments.seed_runs import seed_dirs
 
         runs = seed_dirs(Path(policy)) if policy is not None else {}

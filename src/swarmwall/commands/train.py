@@ -61,12 +61,20 @@ def register(app: typer.Typer) -> None:
 
 
 def _train_seeds(cfg, seeds: str, out: Path, executor: str, jobs, stop_after, address, force: bool) -> None:
+    import os
+
     from swarmwall import budget
-    from swarmwall.experiments.seed_runs import LOG_NAME, parse_seeds, seed_dir, train_seeds
+    from swarmwall.experiments.seed_runs import LOG_NAME, SEED_DIR_RE, parse_seeds, seed_dir, train_seeds
+    from swarmwall.io import LOCK_NAME
     from swarmwall.rl.checkpoint import CHECKPOINT_NAME
 
     chosen = parse_seeds(seeds)
-    budget.check_training(cfg)
+    parallel = 1 if executor != "local" else (jobs or os.cpu_count() or 1)
+    budget.check_training(cfg, runs=len(chosen), parallel=parallel)
+    # the root holds seed-N directories only; anything else there is judged as any train --out
+    if out.is_dir() and any(p.name != LOCK_NAME and not (SEED_DIR_RE.match(p.name) and p.is_dir())
+                            for p in out.iterdir()):
+        claim_output_dir(out, "train --seeds", force)
     ensure_writable_dir(out)
     for s in chosen:  # a seed directory with a checkpoint is a run of its own, checked against the config
         if not (seed_dir(out, s) / CHECKPOINT_NAME).is_file():
@@ -86,6 +94,7 @@ def _train_seeds(cfg, seeds: str, out: Path, executor: str, jobs, stop_after, ad
 
 
 def _train_one(out, resume, steps, stop_after, seed, timer, quiet, force, config, set_) -> None:
+    from swarmwall import budget
     from swarmwall.io import dir_lock
 
     if resume is None and out is None:
@@ -97,6 +106,8 @@ def _train_one(out, resume, steps, stop_after, seed, timer, quiet, force, config
     out = out or (resume if resume.is_dir() else resume.parent)
     cfg = None if resume is not None else build_config(config, set_, rl__total_steps=steps, run__seed=seed,
                                                        controller__timer_s=timer)
+    if cfg is not None:  # a request that cannot fit creates nothing
+        budget.check_training(cfg)
     claim_output_dir(out, "train", force or resume is not None)  # before the lock writes its file there
     # held from before the checkpoint is read until the manifest is written: a second trainer on the
     # same directory would overwrite this one's checkpoints with its own

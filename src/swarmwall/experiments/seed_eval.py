@@ -26,7 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmwall.config import Config
+from swarmwall.config import MAX_REPS, Config
+from swarmwall.errors import ConfigError
 from swarmwall.experiments.aggregate import summarize
 
 EARLY_STEPS = 300
@@ -70,6 +71,8 @@ def evaluate_seeds(cfg: Config, policies: dict[int, Path], cases: tuple[int, ...
     from swarmwall.simulation import Session
 
     rep_ids = np.asarray(rep_ids, np.int64)
+    if rep_ids.ndim != 1 or not rep_ids.size or rep_ids.min() < 0 or rep_ids.max() >= MAX_REPS:
+        raise ConfigError(f"replication ids must be a non-empty list in 0 .. {MAX_REPS - 1:,}")
     sm, per_seed = {}, {s: {} for s in policies}
     nets = {s: load_network(p) for s, p in policies.items()}
     loaded = {s: make_policy(net, cfg.controller.precision) for s, (net, _) in nets.items()}

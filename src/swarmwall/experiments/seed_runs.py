@@ -11,47 +11,70 @@ at once, each with one numba and one torch thread (a 60-robot world and a 64-sam
 too small to split, docs/rl.md); ``ray`` submits one task of one CPU per seed.
 
 A seed directory is locked (``io.dir_lock``) while it trains, so a second command on the same
-directory stops with an error instead of writing the same checkpoint; a local worker whose parent
-dies (SIGTERM or SIGKILL to ``train --seeds``) stops its seed, checkpointed, rather than training on
-unseen.
+directory stops with an error instead of writing the same checkpoint.
+
+Local workers never outlive the command: each is one process per seed in its own process group
+(so a terminal's Ctrl-C reaches the parent alone, which stops every worker exactly once), with
+Linux's parent-death signal (``prctl(PR_SET_PDEATHSIG, SIGTERM)``) and a watchdog thread on its
+parent's pid. SIGINT, SIGTERM or SIGHUP to the parent sends SIGTERM to every worker, which
+checkpoints its seed between two steps and exits; a worker still running ``STOP_GRACE_S`` later
+(in the middle of a periodic evaluation) is killed, its last checkpoint kept. A worker whose parent
+died (SIGKILL) gets the same SIGTERM from the kernel, and ends itself ``STOP_GRACE_S`` later if
+still running.
 """
 
 from __future__ import annotations
 
-import json
+import ctypes
 import os
 import re
 import signal
+import sys
 import threading
 import time
+import traceback
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 
 from swarmwall import runtime
 from swarmwall.config import Config, validate
-from swarmwall.errors import UserError
+from swarmwall.errors import SwarmwallError, UserError
 from swarmwall.io import dir_lock
 
 SEED_DIR = "seed-{}"
-_SEED_DIR_RE = re.compile(r"^seed-(\d+)$")
+SEED_DIR_RE = re.compile(r"^seed-(\d+)$")
 LOG_NAME = "train.log"
 LOG_EVERY = 5000
+MAX_SEEDS = 1000
+"""Seeds one ``train --seeds`` command may train (each a directory and a whole training run)."""
+MAX_SEED = 2**63 - 1  # the config's range of run.seed
+STOP_GRACE_S = 3.0
+"""How long a stopped worker may take to checkpoint and exit before it is killed."""
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:
-    """Seeds of ``--seeds``: ranges and lists, e.g. "0-4", "0,2,5", "0-2,7" (sorted, unique)."""
-    seeds: set[int] = set()
+    """Seeds of ``--seeds``: ranges and lists, e.g. "0-4", "0,2,5", "0-2,7" (sorted, unique); at most
+    MAX_SEEDS of them, each a valid master seed (``run.seed``: 0 .. 2**63 - 1)."""
+    spans = []
     for part in (p.strip() for p in str(text).split(",")):
-        m = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
+        m = re.fullmatch(r"(\d{1,19})(?:-(\d{1,19}))?", part)
         if not m:
-            raise UserError(f"--seeds expects seeds like 0-4 or 0,2,5, got {text!r}")
+            raise UserError(f"--seeds expects seeds like 0-4 or 0,2,5, got {text[:80]!r}")
         lo, hi = int(m.group(1)), int(m.group(2) if m.group(2) is not None else m.group(1))
         if hi < lo:
             raise UserError(f"--seeds: empty range {part!r}")
-        seeds.update(range(lo, hi + 1))
-    return tuple(sorted(seeds))
+        if hi > MAX_SEED:
+            raise UserError(f"--seeds: seed {hi} is past the largest master seed, {MAX_SEED}")
+        spans.append((lo, hi))
+    count, end = 0, -1  # seeds in the union of the spans, without listing them
+    for lo, hi in sorted(spans):
+        count += max(0, hi - max(lo, end + 1) + 1)
+        end = max(end, hi)
+    if count > MAX_SEEDS:
+        raise UserError(f"--seeds {text[:80]} names {count:,} seeds, over the limit of {MAX_SEEDS:,} per command "
+                        "(one directory and one training run each); train them in several commands")
+    return tuple(sorted({s for lo, hi in spans for s in range(lo, hi + 1)}))
 
 
 def seed_dir(root: Path, seed: int) -> Path:
@@ -66,7 +89,7 @@ def seed_dirs(root: Path) -> dict[int, Path]:
     out = {}
     if root.is_dir():
         for d in root.iterdir():
-            m = _SEED_DIR_RE.match(d.name)
+            m = SEED_DIR_RE.match(d.name)
             if m and d.is_dir() and ((d / POLICY_NAME).is_file() or (d / CHECKPOINT_NAME).is_file()):
                 out[int(m.group(1))] = d
     return dict(sorted(out.items()))
@@ -85,15 +108,15 @@ def seed_status(cfg: Config, out: Path) -> str:
     """"new", "partial" or "finished" for the run of ``cfg`` in ``out``; a UserError if ``out``
     holds a run of another config."""
     from swarmwall.rl.checkpoint import CHECKPOINT_NAME, POLICY_NAME
-    from swarmwall.rl.run_dir import MANIFEST_NAME
+    from swarmwall.rl.run_dir import MANIFEST_NAME, read_manifest
 
     has_checkpoint = (out / CHECKPOINT_NAME).is_file()
     # a finished run kept without its checkpoint (a published policy and its manifest) stays finished
     if not has_checkpoint and not (out / POLICY_NAME).is_file():
         return "new"
-    m = json.loads((out / MANIFEST_NAME).read_text()) if (out / MANIFEST_NAME).is_file() else None
+    m = read_manifest(out / MANIFEST_NAME) if (out / MANIFEST_NAME).exists() else None
     if m is not None:
-        if not _same_run(validate(m["config"]), cfg):
+        if not _same_run(m["config"], cfg):
             raise UserError(f"{out} holds a run of another config; use another --out or delete it")
         if m["finished"] and m["total_steps"] == cfg.rl.total_steps:
             return "finished"
@@ -112,12 +135,12 @@ def train_seed(cfg_data: dict, seed: int, out: str, stop_after: int | None = Non
 
 
 def _train_locked(cfg: Config, path: Path, stop_after: int | None) -> dict:
-    from swarmwall.rl.run_dir import load_resume, train_run
+    from swarmwall.rl.run_dir import MANIFEST_NAME, load_resume, read_manifest, train_run
 
     status = seed_status(cfg, path)
     summary = {"seed": cfg.run.seed, "dir": str(path), "status": status}
     if status == "finished":
-        m = json.loads((path / "manifest.json").read_text())
+        m = read_manifest(path / MANIFEST_NAME)
         return {**summary, "steps": m["steps"], "finished": True, "wall_time_s": m["wall_time_s"],
                 "steps_per_s": None}
     resume = None
@@ -170,33 +193,148 @@ def train_many(runs: list[tuple[Config, Path]], executor: str = "local", jobs: i
 
 def _run_local(tasks: list[tuple], jobs: int | None, on_done) -> list[dict]:
     jobs = max(1, min(len(tasks), jobs or os.cpu_count() or 1))
+    if jobs > 1:
+        return _run_workers(tasks, jobs, on_done)
     results = []
-    if jobs == 1:
-        for task in tasks:
-            results.append(train_seed(*task))
-            on_done(results[-1])
-        return results
-    # spawn: a fresh interpreter per worker (forking a process that holds torch's and numba's thread
-    # pools is unsafe)
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=_stop_with_parent) as pool:
-        futures = [pool.submit(train_seed, *task) for task in tasks]
-        for f in as_completed(futures):
-            results.append(f.result())
-            on_done(results[-1])
+    for task in tasks:  # in this process: train() itself turns SIGINT/SIGTERM into a checkpointed stop
+        results.append(train_seed(*task))
+        on_done(results[-1])
+        if results[-1].get("interrupted"):
+            raise KeyboardInterrupt
     return results
 
 
-def _stop_with_parent() -> None:
-    """In a pool worker: SIGTERM itself once the process that started it is gone. The pool does not
-    notice its parent's death while a task runs, and train() turns SIGTERM into a checkpointed stop."""
-    parent = os.getppid()
+def _run_workers(tasks: list[tuple], jobs: int, on_done) -> list[dict]:
+    """``tasks`` in worker processes, at most ``jobs`` at once (see the module docstring). A signal
+    (SIGINT, SIGTERM, SIGHUP) or a failed worker stops them all; then the first failure is raised,
+    or KeyboardInterrupt for a signal, once no worker is left."""
+    from multiprocessing.connection import wait
+
+    # spawn: a fresh interpreter per worker (forking a process that holds torch's and numba's thread
+    # pools is unsafe)
+    ctx = get_context("spawn")
+    todo = list(tasks)
+    running: dict = {}  # result pipe -> (task, process)
+    results: list[dict] = []
+    state: dict = {"signal": None, "failure": None, "stop_at": None}
+
+    def on_signal(signum, frame) -> None:
+        state["signal"] = signum
+
+    handlers = {}
+    if threading.current_thread() is threading.main_thread():
+        handlers = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    try:
+        while todo or running:
+            stopping = state["signal"] is not None or state["failure"] is not None
+            while todo and len(running) < jobs and not stopping:
+                task = todo.pop(0)
+                recv, send = ctx.Pipe(duplex=False)
+                proc = ctx.Process(target=_worker, args=(send, os.getpid(), task), name=f"train-{task[2]}")
+                proc.start()
+                send.close()
+                running[recv] = (task, proc)
+            if stopping:
+                todo.clear()
+                if state["stop_at"] is None:  # each worker is told once: a second SIGTERM could cut its checkpoint
+                    state["stop_at"] = time.monotonic()
+                    for _, proc in running.values():
+                        _signal(proc, signal.SIGTERM)
+                elif time.monotonic() > state["stop_at"] + STOP_GRACE_S:
+                    for _, proc in running.values():
+                        _signal(proc, signal.SIGKILL)
+            for conn in wait(list(running), timeout=0.2):
+                task, proc = running.pop(conn)
+                try:
+                    kind, value = conn.recv()
+                except (EOFError, OSError):
+                    kind, value = "died", None
+                conn.close()
+                proc.join(STOP_GRACE_S)
+                if proc.is_alive():
+                    _signal(proc, signal.SIGKILL)
+                    proc.join()
+                if kind == "done":
+                    results.append(value)
+                    on_done(value)
+                elif kind == "interrupted":  # someone signalled the worker itself: stop them all
+                    state["signal"] = state["signal"] or signal.SIGINT
+                elif kind == "failed" or not stopping:
+                    state["failure"] = state["failure"] or value or UserError(
+                        f"the worker training {task[2]} died (exit code {proc.exitcode}); its last checkpoint is "
+                        "kept: rerun the command to resume")
+    finally:
+        for sig, h in handlers.items():
+            signal.signal(sig, h)
+        for _, proc in running.values():  # only after an error in this loop itself
+            _signal(proc, signal.SIGKILL)
+            proc.join()
+    if state["failure"] is not None:
+        raise state["failure"]
+    if state["signal"] is not None or any(r.get("interrupted") for r in results):
+        raise KeyboardInterrupt
+    return results
+
+
+def _signal(proc, sig: int) -> None:
+    try:
+        os.kill(proc.pid, sig)
+    except ProcessLookupError:
+        pass
+
+
+def _worker(conn, parent: int, task: tuple) -> None:
+    """The body of a worker process: train one seed, send ("done", summary) or ("failed", error)
+    through ``conn``; see the module docstring for how it stops."""
+    try:
+        os.setpgid(0, 0)  # its own process group: a terminal's SIGINT goes to the parent only
+    except OSError:
+        pass
+    _die_with_parent(parent)
+    try:
+        outcome = ("done", train_seed(*task))
+    except SwarmwallError as err:
+        outcome = ("failed", err)
+    except KeyboardInterrupt:
+        outcome = ("interrupted", None)
+    except BaseException:  # a bug: the parent shows the worker's traceback
+        outcome = ("failed", RuntimeError(f"the worker training {task[2]} failed:\n{traceback.format_exc()}"))
+    try:
+        conn.send(outcome)
+    except OSError:  # the parent is gone
+        pass
+    # every file is written (atomically) and closed: skip the interpreter's teardown of torch and
+    # numba, seconds on a loaded machine, so that a stopped command ends promptly
+    os._exit(0)
+
+
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _die_with_parent(parent: int) -> None:
+    """SIGTERM this process when the process ``parent`` that started it dies (Linux: the kernel's
+    parent-death signal; elsewhere a watchdog thread polling the parent pid sends it), and end it
+    ``STOP_GRACE_S`` after that if it is still running. train() turns the SIGTERM into a
+    checkpointed stop; outside its training loop SIGTERM ends the process at once."""
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
 
     def watch() -> None:
         while os.getppid() == parent:
-            time.sleep(1.0)
-        os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.25)
+        if not armed:
+            os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(STOP_GRACE_S)
+        os._exit(1)
 
-    threading.Thread(target=watch, name="stop-with-parent", daemon=True).start()
+    if armed and os.getppid() != parent:  # the parent died before the signal was armed
+        os.kill(os.getpid(), signal.SIGTERM)
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
 
 
 def _run_ray(tasks: list[tuple], address: str | None, on_done) -> list[dict]:

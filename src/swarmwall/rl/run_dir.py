@@ -8,13 +8,15 @@ run writes: checkpoint.pt, policy.pt, learning_curve.csv/.png, eval.csv and mani
 from __future__ import annotations
 
 import io
+import json
+import math
 from collections.abc import Callable
 from pathlib import Path
 
 from swarmwall.config import Config, ConfigError, validate
-from swarmwall.errors import CheckpointError, UserError
+from swarmwall.errors import ExperimentError, UserError
 from swarmwall.io import atomic_write_bytes, git_commit, versions, write_json
-from swarmwall.rl.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, load, stored_config, stored_count
+from swarmwall.rl.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, load, stored_config, stored_count, valid_config
 from swarmwall.rl.train import TrainingProgress, train
 
 MANIFEST_NAME = "manifest.json"
@@ -68,20 +70,54 @@ def load_resume(run: Path, steps: int | None = None) -> tuple[Config, dict]:
     ``rl.eval_precision`` evaluated with the fp32 torch network and goes on doing so."""
     path = run / CHECKPOINT_NAME if run.is_dir() else run
     ckpt = load(path, CHECKPOINT_FORMAT)
-    try:
-        stored = stored_config(ckpt, path)
-        if isinstance(stored.get("rl"), dict):
-            stored["rl"].setdefault("update", "autograd")
-            stored["rl"].setdefault("eval_precision", "fp32")
-        cfg = validate(stored)
-        if steps is not None:
+    cfg = valid_config(stored_config(ckpt, path), path, {"rl": {"update": "autograd", "eval_precision": "fp32"}})
+    if steps is not None:
+        try:
             cfg = cfg.replace(**{"rl.total_steps": steps})
-    except ConfigError as err:
-        raise CheckpointError(f"{path}: its stored config is not valid: {err}") from None
+        except ConfigError as err:
+            raise UserError(f"--steps {steps}: {err}") from None
     at = stored_count(ckpt, "step", path, section="counters")
     if at > cfg.rl.total_steps:
         raise UserError(f"the checkpoint is at step {at}, past --steps {cfg.rl.total_steps}")
     return cfg, ckpt
+
+
+def read_manifest(path: Path) -> dict:
+    """The manifest.json of a run directory (``manifest`` or ``in_progress_manifest``), checked as
+    far as a reader relies on it: a JSON object whose ``config`` is a valid config (a ``Config``
+    here), ``finished`` a boolean, ``steps`` <= ``total_steps`` counts and, once finished,
+    ``wall_time_s`` a finite number >= 0. Anything else is an ExperimentError naming the file."""
+    def bad(why: str) -> ExperimentError:
+        return ExperimentError(f"{path}: {why} (damaged or foreign manifest; remove it to continue the run from its "
+                               "checkpoint, or choose another --out)")
+
+    try:
+        data = json.loads(Path(path).read_bytes().decode("utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        raise bad(f"not readable JSON ({getattr(err, 'strerror', None) or type(err).__name__})") from None
+    if not isinstance(data, dict):
+        raise bad(f"a {type(data).__name__}, not a JSON object")
+    if not isinstance(data.get("config"), dict):
+        raise bad("config is missing or not an object")
+    try:
+        data = {**data, "config": validate(data["config"])}
+    except ConfigError as err:
+        raise bad(f"its config is not valid: {err}") from None
+
+    def count(key: str, lo: int) -> int:
+        v = data.get(key)
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+            raise bad(f"{key} is {v!r}, not an integer >= {lo}")
+        return v
+
+    if not isinstance(data.get("finished"), bool):
+        raise bad(f"finished is {data.get('finished')!r}, not true or false")
+    if count("steps", 0) > count("total_steps", 1):
+        raise bad(f"steps {data['steps']} is past total_steps {data['total_steps']}")
+    wall = data.get("wall_time_s")
+    if data["finished"] and (isinstance(wall, bool) or not isinstance(wall, int | float) or not 0 <= wall < math.inf):
+        raise bad(f"wall_time_s is {wall!r}, not a finite number >= 0")
+    return data
 
 
 def _identity(cfg: Config, steps: int) -> dict:
@@ -122,9 +158,10 @@ def train_run(cfg: Config, out: Path, resume: dict | None = None, stop_after: in
               on_progress: Callable[[TrainingProgress], None] | None = None,
               log: Callable[[str], None] = lambda s: None) -> dict:
     """Train ``cfg`` into ``out`` (continuing ``resume``, a loaded checkpoint, if given) for at most
-    ``stop_after`` steps, then write learning_curve.png and manifest.json. Returns the manifest
-    with ``interrupted`` (stopped by a signal) and ``session_steps_per_s`` (training steps per second
-    of this call's training time, the final evaluation excluded) added (not stored)."""
+    ``stop_after`` steps, then write learning_curve.png (not after a signal) and manifest.json.
+    Returns the manifest with ``interrupted`` (stopped by a signal) and ``session_steps_per_s``
+    (training steps per second of this call's training time, the final evaluation excluded) added
+    (not stored)."""
     start = int(resume["counters"]["step"]) if resume is not None else 0
     start_wall = float(resume["counters"]["wall_s"]) if resume is not None else 0.0
     if start < cfg.rl.total_steps and stop_after != 0:
@@ -132,7 +169,7 @@ def train_run(cfg: Config, out: Path, resume: dict | None = None, stop_after: in
         # the finished shorter run being extended) describes, and a reader must not take them for it.
         write_json(out / MANIFEST_NAME, in_progress_manifest(cfg, start))
     res = train(cfg, out, resume=resume, stop_after=stop_after, on_progress=on_progress, log=log)
-    if res["curve"]:
+    if res["curve"] and not res["interrupted"]:  # a signal means stop now: the figure waits for the rerun
         curve_figure(res["curve"], res["evals"], out / "learning_curve.png")
     m = manifest(cfg, res)
     write_json(out / MANIFEST_NAME, m)

@@ -609,7 +609,8 @@ def train(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | 
           log: Callable[[str], None] = lambda s: None, final_eval: bool = True) -> dict:
     """Train (or continue ``resume``, a loaded checkpoint) until ``cfg.rl.total_steps`` or, if
     given, ``stop_after`` more steps; checkpoint to ``out``. Returns a summary dict; with
-    ``final_eval`` it holds the greedy evaluation of the final network (``evaluate_controller``)."""
+    ``final_eval`` it holds the greedy evaluation of the final network (``evaluate_controller``),
+    except for a run stopped by a signal, which stops right after its checkpoint."""
     rl = cfg.rl
     with runtime.threads(torch=rl.torch_threads):
         ts = TrainState.fresh(cfg)
@@ -654,6 +655,7 @@ def train(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | 
             _restore_handlers(old_handlers)
         wall = ts.wall_s + time.perf_counter() - t0
         save_checkpoint(out, cfg, ts, wall)
+        final_eval = final_eval and not stop["flag"]  # a signal means stop now: the rerun evaluates
         if final_eval and (last_ev is None or last_ev[0] != ts.step):
             ts.net.eval()
             last_ev = (ts.step, evaluate_controller(cfg, "rl", make_policy(ts.net, rl.eval_precision)))
