@@ -135,6 +135,14 @@ def test_a_training_update_and_parallel_seeds_are_in_the_memory_budget(monkeypat
     assert not list(tmp_path.iterdir())  # refused before any directory was made
 
 
+def test_an_evaluations_policy_is_in_the_memory_budget(monkeypatch):
+    """100,000 replications of 60 robots hold about 10 GB of worlds, and the policy's pass over their
+    6 million observations ten times that."""
+    monkeypatch.setenv(budget.MEMORY_ENV, "50")
+    res = _cli("evaluate", "--reps", "100000", "--steps", "1")
+    _one_line_error(res, "this evaluation (RL and SM) would hold about 1", "GB in memory")
+
+
 # --- no orphans ---------------------------------------------------------------------------------------
 
 def _alive_in_session(sid: int) -> list[int]:

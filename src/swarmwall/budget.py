@@ -96,13 +96,13 @@ def check_run(cfg: Config, reps: int | None = None, frames: int = 0, what: str =
     check(what, run_bytes(cfg, reps, frames=frames), float(reps) * cfg.run.steps * cfg.n_robots)
 
 
-def network_bytes(cfg: Config, observations: float, training: bool) -> float:
-    """Memory of the Q-network of ``cfg.rl``: its parameters in every copy training keeps (online,
-    target, gradients, Adam's two moments, folded copies), plus the activations of one pass over
-    ``observations`` observations of K tokens (``training``: kept for the backward pass)."""
-    rl, k = cfg.rl, cfg.sensing.k
-    params = 4.0 * (4 * rl.hidden * rl.hidden + 16 * rl.hidden)  # embed, in/out projections, head, norm
-    per_token = rl.hidden * (12 if training else 4) + rl.heads * k * (4 if training else 2)
+def network_bytes(hidden: int, heads: int, k: int, observations: float, training: bool) -> float:
+    """Memory of a Q-network of width ``hidden`` and ``heads`` heads: its parameters in every copy
+    training keeps (online, target, gradients, Adam's two moments, folded copies), plus the
+    activations of one pass over ``observations`` observations of ``k`` tokens (``training``: kept
+    for the backward pass)."""
+    params = 4.0 * (4 * hidden * hidden + 16 * hidden)  # embed, in/out projections, head, norm
+    per_token = hidden * (12 if training else 4) + heads * k * (4 if training else 2)
     return 8 * params + float(observations) * k * per_token * 4
 
 
@@ -115,8 +115,9 @@ def check_training(cfg: Config, runs: int = 1, parallel: int = 1) -> None:
     rl = cfg.rl
     # obs and next_obs (K tokens of 3 float32 + a bool mask each), action int64, reward, discount
     transition = 2 * cfg.sensing.k * (3 * 4 + 1) + 8 + 4 + 4
-    net = max(network_bytes(cfg, 2 * rl.batch_size, training=True),
-              network_bytes(cfg, max(rl.num_envs, rl.eval_reps) * cfg.n_robots, training=False))
+    shape = (rl.hidden, rl.heads, cfg.sensing.k)
+    net = max(network_bytes(*shape, 2 * rl.batch_size, training=True),
+              network_bytes(*shape, max(rl.num_envs, rl.eval_reps) * cfg.n_robots, training=False))
     memory = (2 * rl.buffer_size * transition + run_bytes(cfg, rl.num_envs, steps=1)
               + run_bytes(cfg, rl.eval_reps, steps=rl.eval_steps) + net)
     what = "this training run" if runs == 1 else f"{runs} training runs ({min(runs, parallel)} at once)"

@@ -116,11 +116,13 @@ def register(app: typer.Typer) -> None:
             return
         if cases is not None:
             raise UserError("--cases needs a multi-seed --policy DIR (seed-N subdirectories); use --case")
-        budget.check("this evaluation (RL and SM)", 2 * budget.run_bytes(cfg, cfg.run.reps),
+        pol = load_policy(cfg.controller.policy, precision=cfg.controller.precision)
+        acting = budget.network_bytes(pol.net.hidden, pol.net.heads, cfg.sensing.k, cfg.run.reps * cfg.n_robots,
+                                      training=False)
+        budget.check("this evaluation (RL and SM)", 2 * budget.run_bytes(cfg, cfg.run.reps) + acting,
                      2.0 * cfg.run.reps * cfg.run.steps * cfg.n_robots)
         if out is not None:
             claim_output_dir(out, "evaluate", force)
-        pol = load_policy(cfg.controller.policy, precision=cfg.controller.precision)
         console = Console(stderr=True)
         rolls = {}
         walls = {}

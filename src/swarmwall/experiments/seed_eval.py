@@ -66,7 +66,7 @@ def evaluate_seeds(cfg: Config, policies: dict[int, Path], cases: tuple[int, ...
     policy file) on the replications ``rep_ids`` of ``cases`` (config: timer, world seed, steps,
     precision). Returns {"protocol", "sm": case -> scores, "seeds": seed -> case -> scores,
     "training_steps": seed -> steps its policy was trained, "aggregates": name -> summary}."""
-    from swarmwall import runtime
+    from swarmwall import budget, runtime
     from swarmwall.rl.policy import load_network, make_policy
     from swarmwall.simulation import Session
 
@@ -75,6 +75,9 @@ def evaluate_seeds(cfg: Config, policies: dict[int, Path], cases: tuple[int, ...
         raise ConfigError(f"replication ids must be a non-empty list in 0 .. {MAX_REPS - 1:,}")
     sm, per_seed = {}, {s: {} for s in policies}
     nets = {s: load_network(p) for s, p in policies.items()}
+    budget.check("this evaluation's policy", max((budget.network_bytes(
+        net.hidden, net.heads, cfg.sensing.k, len(rep_ids) * cfg.n_robots, training=False) for net, _ in nets.values()),
+        default=0.0))
     loaded = {s: make_policy(net, cfg.controller.precision) for s, (net, _) in nets.items()}
     for case in cases:
         c = cfg.replace(**{"run.case": case, "controller.name": "sm"})
