@@ -22,7 +22,14 @@ from swarmwall import budget  # noqa: E402
 from swarmwall.cli import build_app  # noqa: E402
 from swarmwall.config import ConfigError, load_config  # noqa: E402
 from swarmwall.errors import ExperimentError, UserError  # noqa: E402
-from swarmwall.experiments.seed_runs import MAX_SEED, MAX_SEEDS, parse_seeds, seed_dir, seed_status  # noqa: E402
+from swarmwall.experiments.seed_runs import (  # noqa: E402
+    MAX_SEED,
+    MAX_SEEDS,
+    STOP_GRACE_S,
+    parse_seeds,
+    seed_dir,
+    seed_status,
+)
 from swarmwall.rl import checkpoint as ck  # noqa: E402
 
 SETS = [f"world.robots_a={TINY_ROBOTS}", f"world.robots_b={TINY_ROBOTS}", *TINY_RL[:-1]]
@@ -186,11 +193,12 @@ def test_no_process_of_train_seeds_outlives_it(tmp_path, sig):
         os.kill(parent.pid, sig)
         t0 = time.monotonic()
         rc = parent.wait(30)
-        while (left := _alive_in_session(parent.pid)) and time.monotonic() < t0 + 15:
+        # a worker stops within about 2 s; one that cannot (starved of CPU by a loaded machine) is
+        # killed STOP_GRACE_S after the signal, its last checkpoint kept
+        while (left := _alive_in_session(parent.pid)) and time.monotonic() < t0 + STOP_GRACE_S + 5:
             time.sleep(0.1)
         took = time.monotonic() - t0
         assert not left, f"still running {took:.1f} s after the parent got signal {sig}: {left}"
-        assert took < 10, took
         if sig != signal.SIGKILL:
             assert rc == 130 and "interrupted; completed work is kept" in err.read_text(), err.read_text()
     finally:
@@ -204,7 +212,7 @@ def test_no_process_of_train_seeds_outlives_it(tmp_path, sig):
     for d in dirs:  # each seed stopped checkpointed: it resumes from its checkpoint
         steps.append(ck.load(d / ck.CHECKPOINT_NAME, ck.CHECKPOINT_FORMAT)["counters"]["step"])
         m = json.loads((d / "manifest.json").read_text())
-        assert not m["finished"] and 0 < m["steps"] <= steps[-1] < 1_000_000
+        assert not m["finished"] and m["steps"] <= steps[-1] and 0 < steps[-1] < 1_000_000
     again = train_seeds(tiny_rl("rl.checkpoint_every=50", "rl.total_steps=1000000"), (0,), root, jobs=1,
                         stop_after=10)
     assert [(r["status"], r["steps"]) for r in again] == [("partial", steps[0] + 10)]

@@ -99,10 +99,9 @@ def register(app: typer.Typer) -> None:
                            run__steps=steps, run__seed=seed, controller__policy=policy,
                            controller__precision=precision)
         from swarmwall import budget
-
-        budget.check_replications(rep_start, cfg.run.reps)
         from swarmwall.experiments.seed_runs import seed_dirs
 
+        budget.check_replications(rep_start, cfg.run.reps)
         runs = seed_dirs(Path(policy)) if policy is not None else {}
         if runs:
             if case is not None:

@@ -75,8 +75,9 @@ def evaluate_seeds(cfg: Config, policies: dict[int, Path], cases: tuple[int, ...
         raise ConfigError(f"replication ids must be a non-empty list in 0 .. {MAX_REPS - 1:,}")
     sm, per_seed = {}, {s: {} for s in policies}
     nets = {s: load_network(p) for s, p in policies.items()}
-    budget.check("this evaluation's policy", max((budget.network_bytes(
-        net.hidden, net.heads, cfg.sensing.k, len(rep_ids) * cfg.n_robots, training=False) for net, _ in nets.values()),
+    robots = len(rep_ids) * cfg.n_robots  # one policy pass over every robot of the replications
+    budget.check("this evaluation's policies", max(
+        (budget.network_bytes(net.hidden, net.heads, cfg.sensing.k, robots, False) for net, _ in nets.values()),
         default=0.0))
     loaded = {s: make_policy(net, cfg.controller.precision) for s, (net, _) in nets.items()}
     for case in cases:

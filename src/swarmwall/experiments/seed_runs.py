@@ -49,8 +49,10 @@ LOG_EVERY = 5000
 MAX_SEEDS = 1000
 """Seeds one ``train --seeds`` command may train (each a directory and a whole training run)."""
 MAX_SEED = 2**63 - 1  # the config's range of run.seed
-STOP_GRACE_S = 3.0
-"""How long a stopped worker may take to checkpoint and exit before it is killed."""
+STOP_GRACE_S = 10.0
+"""How long a stopped worker may take to checkpoint and exit before it is killed (it takes well
+under 2 s unless it is inside a periodic evaluation or starved of CPU)."""
+STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:
@@ -223,7 +225,7 @@ def _run_workers(tasks: list[tuple], jobs: int, on_done) -> list[dict]:
 
     handlers = {}
     if threading.current_thread() is threading.main_thread():
-        handlers = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+        handlers = {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS}
     try:
         while todo or running:
             stopping = state["signal"] is not None or state["failure"] is not None
@@ -286,10 +288,8 @@ def _signal(proc, sig: int) -> None:
 def _worker(conn, parent: int, task: tuple) -> None:
     """The body of a worker process: train one seed, send ("done", summary) or ("failed", error)
     through ``conn``; see the module docstring for how it stops."""
-    try:
+    if hasattr(os, "setpgid"):
         os.setpgid(0, 0)  # its own process group: a terminal's SIGINT goes to the parent only
-    except OSError:
-        pass
     _die_with_parent(parent)
     try:
         outcome = ("done", train_seed(*task))

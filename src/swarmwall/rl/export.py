@@ -235,12 +235,11 @@ def check(path: str | Path, policy: str | Path | None, tokens: np.ndarray, mask:
     mask = np.ascontiguousarray(mask, bool)
     check_observations(tokens, mask)
     greedy, sess = load_policy(policy, precision="fp32"), session(path)
-    parts = [(sess.run(["q_values", "action"], {"tokens": t, "mask": m}), greedy.q_values(t, m))
-             for t, m in zip(np.array_split(tokens, -(-len(tokens) // CHECK_BATCH)),
-                             np.array_split(mask, -(-len(tokens) // CHECK_BATCH)), strict=True)]
-    q_onnx = np.concatenate([p[0][0] for p in parts])
-    act_onnx = np.concatenate([p[0][1] for p in parts])
-    q_torch = np.concatenate([p[1] for p in parts])
+    parts = []
+    for s in range(0, len(tokens), CHECK_BATCH):
+        t, m = tokens[s:s + CHECK_BATCH], mask[s:s + CHECK_BATCH]
+        parts.append((*sess.run(["q_values", "action"], {"tokens": t, "mask": m}), greedy.q_values(t, m)))
+    q_onnx, act_onnx, q_torch = (np.concatenate(x) for x in zip(*parts, strict=True))
     act_torch = q_torch.argmax(axis=-1)
     diff = np.abs(q_onnx - q_torch)
     return CheckResult(n=len(tokens), max_abs_diff=float(diff.max(initial=0.0)),
