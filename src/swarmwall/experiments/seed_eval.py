@@ -26,7 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmwall.config import Config
+from swarmwall.config import MAX_REPS, Config
+from swarmwall.errors import ConfigError
 from swarmwall.experiments.aggregate import summarize
 
 EARLY_STEPS = 300
@@ -65,13 +66,19 @@ def evaluate_seeds(cfg: Config, policies: dict[int, Path], cases: tuple[int, ...
     policy file) on the replications ``rep_ids`` of ``cases`` (config: timer, world seed, steps,
     precision). Returns {"protocol", "sm": case -> scores, "seeds": seed -> case -> scores,
     "training_steps": seed -> steps its policy was trained, "aggregates": name -> summary}."""
-    from swarmwall import runtime
+    from swarmwall import budget, runtime
     from swarmwall.rl.policy import load_network, make_policy
     from swarmwall.simulation import Session
 
     rep_ids = np.asarray(rep_ids, np.int64)
+    if rep_ids.ndim != 1 or not rep_ids.size or rep_ids.min() < 0 or rep_ids.max() >= MAX_REPS:
+        raise ConfigError(f"replication ids must be a non-empty list in 0 .. {MAX_REPS - 1:,}")
     sm, per_seed = {}, {s: {} for s in policies}
     nets = {s: load_network(p) for s, p in policies.items()}
+    robots = len(rep_ids) * cfg.n_robots  # one policy pass over every robot of the replications
+    budget.check("this evaluation's policies", max(
+        (budget.network_bytes(net.hidden, net.heads, cfg.sensing.k, robots, False) for net, _ in nets.values()),
+        default=0.0))
     loaded = {s: make_policy(net, cfg.controller.precision) for s, (net, _) in nets.items()}
     for case in cases:
         c = cfg.replace(**{"run.case": case, "controller.name": "sm"})
