@@ -83,10 +83,13 @@ def test_train_seeds_writes_only_where_train_may(tmp_path):
 
 
 MANIFESTS = [
-    ("garbage", "not readable JSON"), ("[]", "not a JSON object"), ("{}", "config is missing"),
-    (None, "finished is None"), ({"finished": "yes"}, "finished is 'yes'"), ({"steps": -1}, "steps is -1"),
-    ({"steps": 10**6}, "past total_steps"), ({"finished": True, "wall_time_s": float("nan")}, "wall_time_s is nan"),
-    ({"config": {"world": {"dt": -1}}}, "its config is not valid"), ({"config": "x"}, "config is missing"),
+    ("garbage", "not JSON"), ("[]", "not a JSON object"), ("{}", "config: Field required"),
+    (None, "finished: Field required"), ({"finished": "yes"}, "finished: Input should be a valid boolean"),
+    ({"steps": -1}, "steps: Input should be greater than or equal to 0"),
+    ({"steps": 10**6}, "past total_steps"), ({"finished": True, "wall_time_s": float("nan")}, "not JSON"),
+    ({"finished": True, "wall_time_s": -1.0}, "wall_time_s: Input should be greater than or equal to 0"),
+    ({"config": {"world": {"dt": -1}}}, "its config is not valid"),
+    ({"config": "x"}, "config: Input should be a valid dictionary"),
 ]
 
 

@@ -8,14 +8,17 @@ run writes: checkpoint.pt, policy.pt, learning_curve.csv/.png, eval.csv and mani
 from __future__ import annotations
 
 import io
-import json
-import math
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
+from pydantic import Field, StrictBool, StrictInt, model_validator
+
+from swarmwall import records
 from swarmwall.config import Config, ConfigError, validate
-from swarmwall.errors import ExperimentError, UserError
+from swarmwall.errors import ExperimentError, RecordError, UserError
 from swarmwall.io import atomic_write_bytes, git_commit, versions, write_json
+from swarmwall.records import Record
 from swarmwall.rl.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, load, stored_config, stored_count, valid_config
 from swarmwall.rl.train import TrainingProgress, train
 
@@ -82,42 +85,39 @@ def load_resume(run: Path, steps: int | None = None) -> tuple[Config, dict]:
     return cfg, ckpt
 
 
+class RunManifest(Record):
+    """What a reader of a run directory's ``manifest.json`` relies on (other keys are kept as stored)."""
+
+    config: dict[str, Any]
+    finished: StrictBool
+    steps: StrictInt = Field(ge=0)
+    total_steps: StrictInt = Field(ge=1)
+    wall_time_s: float | None = Field(None, ge=0)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> RunManifest:
+        if self.steps > self.total_steps:
+            raise ValueError(f"steps {self.steps} is past total_steps {self.total_steps}")
+        if self.finished and self.wall_time_s is None:
+            raise ValueError("a finished run without wall_time_s")
+        return self
+
+
 def read_manifest(path: Path) -> dict:
-    """The manifest.json of a run directory (``manifest`` or ``in_progress_manifest``), checked as
-    far as a reader relies on it: a JSON object whose ``config`` is a valid config (a ``Config``
-    here), ``finished`` a boolean, ``steps`` <= ``total_steps`` counts and, once finished,
-    ``wall_time_s`` a finite number >= 0. Anything else is an ExperimentError naming the file."""
-    def bad(why: str) -> ExperimentError:
-        return ExperimentError(f"{path}: {why} (damaged or foreign manifest; remove it to continue the run from its "
-                               "checkpoint, or choose another --out)")
-
+    """The manifest.json of a run directory (``manifest`` or ``in_progress_manifest``), read through
+    the typed reader (``swarmwall.records``, :class:`RunManifest`), its ``config`` validated (a
+    ``Config`` in the result). Anything else is an ExperimentError naming the file."""
+    hint = " (damaged or foreign manifest; remove it to continue the run from its checkpoint, or choose another --out)"
     try:
-        data = json.loads(Path(path).read_bytes().decode("utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as err:
-        raise bad(f"not readable JSON ({getattr(err, 'strerror', None) or type(err).__name__})") from None
-    if not isinstance(data, dict):
-        raise bad(f"a {type(data).__name__}, not a JSON object")
-    if not isinstance(data.get("config"), dict):
-        raise bad("config is missing or not an object")
-    try:
-        data = {**data, "config": validate(data["config"])}
+        data = records.load_json(path)
+        if data is None:
+            raise RecordError(f"{path}: missing")
+        records.parse(RunManifest, data, str(path))
+        return {**data, "config": validate(data["config"])}
+    except RecordError as err:
+        raise ExperimentError(f"{err}{hint}") from None
     except ConfigError as err:
-        raise bad(f"its config is not valid: {err}") from None
-
-    def count(key: str, lo: int) -> int:
-        v = data.get(key)
-        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-            raise bad(f"{key} is {v!r}, not an integer >= {lo}")
-        return v
-
-    if not isinstance(data.get("finished"), bool):
-        raise bad(f"finished is {data.get('finished')!r}, not true or false")
-    if count("steps", 0) > count("total_steps", 1):
-        raise bad(f"steps {data['steps']} is past total_steps {data['total_steps']}")
-    wall = data.get("wall_time_s")
-    if data["finished"] and (isinstance(wall, bool) or not isinstance(wall, int | float) or not 0 <= wall < math.inf):
-        raise bad(f"wall_time_s is {wall!r}, not a finite number >= 0")
-    return data
+        raise ExperimentError(f"{path}: its config is not valid: {err}{hint}") from None
 
 
 def _identity(cfg: Config, steps: int) -> dict:
