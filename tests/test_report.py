@@ -208,15 +208,20 @@ def test_manifest_and_report_record_cpu_time_per_part(out):
 
 def test_publish_copies_exactly_the_report_figures_and_manifest(out, tmp_path):
     dest = tmp_path / "docs" / "results" / "paper"
-    (dest / "figures").mkdir(parents=True)
-    (dest / "figures" / "old_figure.png").write_bytes(b"stale")  # from an earlier publication
-    (dest / "README.txt").write_text("kept")  # not ours: left alone
+    first = publish(out, dest)
+    (dest / "README.txt").write_text("kept")  # not a publication's: left alone
+    (dest / "figures" / "my_plot.png").write_bytes(b"mine")  # the same
+    (dest / "figures" / "old_figure.png").write_bytes(b"stale")  # of an earlier publication (recorded)
+    index = json.loads((dest / "published.json").read_text())
+    (dest / "published.json").write_text(json.dumps({"files": [*index["files"], "figures/old_figure.png"]}))
     written = publish(out, dest)
     pngs = sorted(p.name for p in (out / "figures").glob("*.png"))
     expected = {"report.md", "report.html", "report.json", "manifest.json", *(f"figures/{n}" for n in pngs)}
-    assert {p.relative_to(dest).as_posix() for p in written} == expected
+    assert {p.relative_to(dest).as_posix() for p in written} == expected == {p.relative_to(dest).as_posix()
+                                                                              for p in first}
     on_disk = {p.relative_to(dest).as_posix() for p in dest.rglob("*") if p.is_file()}
-    assert on_disk == expected | {"README.txt"}
+    assert on_disk == expected | {"README.txt", "figures/my_plot.png", "published.json"}
+    assert json.loads((dest / "published.json").read_text()) == {"files": sorted(expected)}
     for name in expected:
         assert (dest / name).read_bytes() == (out / name).read_bytes(), name
     assert len(pngs) == 6 and not list(dest.rglob("*.parquet")) and not list(dest.rglob("*.pdf"))

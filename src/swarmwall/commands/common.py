@@ -12,7 +12,7 @@ import typer
 
 from swarmwall.config import Config, load_config
 from swarmwall.errors import SwarmwallError, UserError
-from swarmwall.io import LOCK_NAME
+from swarmwall.io import LOCK_NAME, check_writable_dir
 
 EXIT_USAGE = 2
 
@@ -82,10 +82,7 @@ def option_list(text: str | None, cast, what: str) -> tuple | None:
 def ensure_writable_dir(path: Path) -> Path:
     """Create ``path`` if needed and check that files can be written there."""
     try:
-        path.mkdir(parents=True, exist_ok=True)
-        probe = path / ".write-test"
-        probe.write_text("")
-        probe.unlink()
+        check_writable_dir(path)
     except OSError as err:
         raise UserError(f"cannot write to output directory {path}: {err.strerror or err}") from None
     return path

@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from swarmwall.commands.common import UserError, guarded
+from swarmwall.io import check_target
 
 MAX_CHECK_STEPS = 5000  # the check rollouts' length; more adds nothing but minutes
 
@@ -30,6 +31,7 @@ def register(app: typer.Typer) -> None:
             raise UserError(f"--check-steps must be in 1..{MAX_CHECK_STEPS}, got {check_steps}")
         if out.is_dir():
             raise UserError(f"--out {out} is a directory; give the .onnx file to write")
+        check_target(out)  # a link, FIFO or device is never replaced
         ex.require_onnx()
         ex.require_onnxruntime()
         recorded = _load_observations(check_obs) if check_obs is not None else None

@@ -190,7 +190,7 @@ def register(app: typer.Typer) -> None:
         band: Annotated[str, typer.Option(help="figure band: minmax or p5-95")] = "minmax",
         force: Annotated[bool, typer.Option("--force", help="replace results of another config in OUT")] = False,
         figures: Annotated[bool, typer.Option("--figures/--no-figures", help="draw figures and report")] = True,
-        publish: Annotated[Path | None, typer.Option(help="then copy the report, figures (PNG) and manifest of "
+        publish: Annotated[str | None, typer.Option(help="then copy the report, figures (PNG) and manifest of "
                                                      "the finished run into this directory, e.g. "
                                                      "docs/results/paper")] = None,
         config: ConfigOpt = None,
@@ -210,8 +210,15 @@ def register(app: typer.Typer) -> None:
             raise UserError("--band must be minmax or p5-95")
         if publish is not None and not figures:
             raise UserError("--publish needs the figures and the report: drop --no-figures")
-        if publish is not None and publish.resolve() == out.resolve():
-            raise UserError("--publish must name another directory than --out")
+        if publish is not None:
+            if not publish.strip():
+                raise UserError("--publish is empty; name the directory to publish into")
+            publish_dir = Path(publish)
+            if publish_dir.resolve() == out.resolve():
+                raise UserError("--publish must name another directory than --out")
+            from swarmwall.experiments.publish import check_destination
+
+            check_destination(publish_dir)  # refused now, not after the run
         plan = build_plan(
             base, controllers=option_list(controllers, str, "controllers") or DEFAULT_CONTROLLERS,
             cases=option_list(cases, int, "cases") or PAPER_CASES,
@@ -242,5 +249,5 @@ def register(app: typer.Typer) -> None:
         if publish is not None:
             from swarmwall.experiments.publish import publish as publish_run
 
-            written = publish_run(out, publish)
-            console.print(f"published {len(written)} files into {publish}")
+            written = publish_run(out, publish_dir)
+            console.print(f"published {len(written)} files into {publish_dir}")

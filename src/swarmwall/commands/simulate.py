@@ -22,11 +22,12 @@ from swarmwall.commands.common import (
     build_config,
     claim_output_dir,
     guarded,
+    output_owner,
 )
 from swarmwall.config import MAX_STEPS, Config
 from swarmwall.controllers import get_controller
 from swarmwall.experiments.store import metrics_table
-from swarmwall.io import git_commit, versions, write_json, write_npz, write_table
+from swarmwall.io import check_target, git_commit, remove_file, versions, write_json, write_npz, write_table
 from swarmwall.metrics.task import task_summary
 from swarmwall.simulation import Rollout, run
 from swarmwall.viz.draw import frames_figure
@@ -34,6 +35,8 @@ from swarmwall.world.layouts import obstacle_polygons
 from swarmwall.world.step import hull_metric_names, metric_label
 
 SUMMARY_STEPS = (0, 100, 300, 1000, 5000)
+POSITIONS = "positions.npz"
+OUTPUTS = ("metrics.parquet", POSITIONS, "manifest.json", "snapshot.png")
 
 
 def summary_table(roll: Rollout, title: str, n_swarms: int = 2) -> Table:
@@ -70,11 +73,15 @@ def task_table(roll: Rollout, cfg: Config) -> Table:
 
 
 def write_rollout(out: Path, cfg: Config, roll: Rollout, wall: float, save_positions: bool,
-                  policy_info: dict | None = None) -> None:
+                  policy_info: dict | None = None, rewrite: bool = False) -> None:
+    """The run's files in ``out``; ``rewrite``: ``out`` holds an older ``simulate`` output, whose
+    positions.npz goes first when this run writes none (never beside another run's metrics)."""
+    if rewrite and not (save_positions and roll.positions is not None):
+        remove_file(out / POSITIONS)
     labels = {"controller": cfg.controller.name, "timer_s": float(cfg.controller.timer_s), "case": cfg.run.case}
     write_table(out / "metrics.parquet", metrics_table(roll.metrics, roll.names, roll.reps, labels))
     if save_positions and roll.positions is not None:
-        write_npz(out / "positions.npz", positions=roll.positions, steps=roll.frames, swarm=roll.swarm,
+        write_npz(out / POSITIONS, positions=roll.positions, steps=roll.frames, swarm=roll.swarm,
                   reps=roll.reps)
     write_json(out / "manifest.json", {
         "command": "simulate", "config": cfg.to_dict(), "seed": cfg.run.seed,
@@ -113,7 +120,10 @@ def register(app: typer.Typer) -> None:
         # positions are always kept for the snapshot (every save_every steps, plus the last)
         budget.check_run(cfg, frames=cfg.run.steps // save_every + 2)
         pol = _policy(cfg)  # a bad policy fails here, before the output directory is made
+        rewrite = out.is_dir() and output_owner(out) == "simulate"
         claim_output_dir(out, "simulate", force)
+        for name in OUTPUTS:  # a link, FIFO or device where a result goes: refused before the run
+            check_target(out / name)
         console = Console(stderr=True)
         t0 = time.perf_counter()
         columns = (TextColumn("[bold]{task.description}"), BarColumn(),
@@ -124,7 +134,7 @@ def register(app: typer.Typer) -> None:
             roll = run(cfg, policy=pol, save_every=save_every, progress=lambda k: bar.advance(task, k))
         wall = time.perf_counter() - t0
         info = None if pol is None else {"precision": pol.precision, "backend": pol.backend}
-        write_rollout(out, cfg, roll, wall, save_positions, info)
+        write_rollout(out, cfg, roll, wall, save_positions, info, rewrite)
         first = roll.positions[0, 0]
         last = roll.positions[0, -1]
         frames_figure([(f"step {int(roll.frames[0])}", first), (f"step {int(roll.frames[-1])}", last)],

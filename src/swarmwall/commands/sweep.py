@@ -27,6 +27,7 @@ from swarmwall.experiments.param_sweep import (
     summarize,
     summary_markdown,
 )
+from swarmwall.io import write_text
 
 DEFAULT_CONTROLLERS = "sm,crw,potential,minimal"
 
@@ -72,10 +73,10 @@ def register(app: typer.Typer) -> None:
                       f"({sum(manifest['wall_time_by_kind_controller_s'].values()):.1f} s of cells)")
         table = summarize(out, plan)
         md = summary_markdown(table)
-        (out / "summary.md").write_text(f"# sweep of {param}\n\n{plan.cells[0].reps} replications x "
-                                        f"{plan.cells[0].steps} steps per cell; mean ± std over "
-                                        f"replications of each one's mean over the last "
-                                        f"{base.metrics.settle_tail:.0%} of the run.\n\n{md}")
+        write_text(out / "summary.md", f"# sweep of {param}\n\n{plan.cells[0].reps} replications x "
+                                       f"{plan.cells[0].steps} steps per cell; mean ± std over "
+                                       f"replications of each one's mean over the last "
+                                       f"{base.metrics.settle_tail:.0%} of the run.\n\n{md}")
         fig = param_sweep_figure(table, out / "sweep.png")
         typer.echo(md)
         console.print(f"results in {out}: summary.parquet, summary.md, {fig.name}")

@@ -29,7 +29,7 @@ import pyarrow as pa
 from swarmwall.config import Config, ConfigError
 from swarmwall.experiments.plan import Cell, ExperimentError, Plan, check_budget
 from swarmwall.experiments.results import cell_array
-from swarmwall.io import write_table
+from swarmwall.io import atomic_write, write_table
 from swarmwall.metrics.settling import settled_level
 
 PARAM = "param"
@@ -234,7 +234,7 @@ def param_sweep_figure(table: pa.Table, path: Path, metrics: tuple[str, ...] = S
     fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 5), fontsize=8, frameon=False)
     fig.tight_layout(rect=(0, 0.04 + 0.025 * math.ceil(len(labels) / 5), 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    atomic_write(path, lambda f: fig.savefig(f, dpi=120, format=path.suffix[1:] or "png"))
     plt.close(fig)
     return path
 

@@ -39,7 +39,7 @@ from swarmwall.experiments.plan import (
 )
 from swarmwall.experiments.policy_id import PolicyLoader, default_policy_loader, policy_fingerprint, policy_info
 from swarmwall.experiments.results import CELLS, FORMAT, MANIFEST, SNAPSHOT, OutputDir, runner_file
-from swarmwall.io import atomic_write_bytes, dir_lock, git_commit, versions, write_json
+from swarmwall.io import atomic_write_bytes, check_dirs, dir_lock, git_commit, versions, write_json
 from swarmwall.simulation import Policy
 
 
@@ -128,6 +128,8 @@ class Runner:
         if why is not None and not self.force:
             raise ExperimentError(f"{root} holds results of a different configuration ({why}); rerun with "
                                   "--force to replace them, or choose another --out")
+        for cell in self.plan.cells:  # never written through a link: refused before anything runs
+            check_dirs(root, f"{CELLS}/{cell.id}")
         try:
             root.mkdir(parents=True, exist_ok=True)
             self._clean(force=self.force)
@@ -196,7 +198,7 @@ class Runner:
             return False
         if note and "files" not in meta:
             meta = dict(meta, files=self._records(ch))
-            write_json(meta_path, meta)
+            write_json(meta_path, meta, root=self.dir.root)
         return True
 
     def _records(self, ch: Chunk) -> dict[str, Any]:
@@ -271,20 +273,23 @@ class Runner:
 
     def write_chunk(self, res: ChunkResult, executor: str) -> None:
         ch = res.chunk
+        root = self.dir.root
         parquet, meta = self.dir.chunk_paths(ch)
-        parquet.parent.mkdir(parents=True, exist_ok=True)
+        for p in (parquet, meta, self.dir.snapshot_path(ch.cell.id)):
+            if p.is_symlink():  # damage at a name the runner owns: the link goes, its target is untouched
+                p.unlink()
         data = table_bytes(res.table)
         files = {"parquet": record(data)}
         if res.snapshot is not None:
             snap = npz_bytes(res.snapshot)
             files["snapshot"] = record(snap)
-            atomic_write_bytes(self.dir.snapshot_path(ch.cell.id), snap)
+            atomic_write_bytes(self.dir.snapshot_path(ch.cell.id), snap, root)
         write_json(meta, {"cell": ch.cell.id, "chunk": ch.id, "reps": [ch.start, ch.stop],
                           "digest": self.chunk_digests[(ch.cell.id, ch.id)], "rows": res.table.num_rows,
                           "identity": self.identities[(ch.cell.id, ch.id)], "files": files,
                           "wall_time_s": round(res.wall_s, 3), "cpu_time_s": _round(res.cpu_s),
-                          "executor": executor})
-        atomic_write_bytes(parquet, data)
+                          "executor": executor}, root)
+        atomic_write_bytes(parquet, data, root)
         self._walls[(ch.cell.id, ch.id)] = round(res.wall_s, 3)
         self._cpus[(ch.cell.id, ch.id)] = _round(res.cpu_s)
 

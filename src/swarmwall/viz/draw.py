@@ -3,8 +3,11 @@ the obstacles (grey polygons)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
+from swarmwall.io import atomic_write
 from swarmwall.metrics.hull import convex_hull
 
 # swarm A orange, swarm B black (as in the paper); C blue and D green when there are more swarms
@@ -64,5 +67,6 @@ def frames_figure(frames: list[tuple[str, np.ndarray]], swarm: np.ndarray, arena
     axes[0][0].legend(loc="upper center", fontsize=7, ncol=int(swarm.max()) + 1, frameon=False,
                       bbox_to_anchor=(0.5, -0.02))
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
+    fmt = Path(path).suffix[1:] or "png"
+    atomic_write(Path(path), lambda f: fig.savefig(f, dpi=130, format=fmt))
     plt.close(fig)

@@ -21,6 +21,7 @@ from swarmwall.errors import ExperimentError
 from swarmwall.experiments.analysis import HULL, LABELS, complete_cells, find_cell, load_manifest, sweep_levels
 from swarmwall.experiments.plan import GRID, SWEEP, Cell
 from swarmwall.experiments.results import cell_array, read_snapshot
+from swarmwall.io import atomic_write
 from swarmwall.viz.draw import COLOURS, draw_swarms
 from swarmwall.world.layouts import obstacle_polygons
 
@@ -58,10 +59,9 @@ def _save(fig, path_stem: Path, formats: tuple[str, ...]) -> list[Path]:
     paths = []
     for fmt in formats:
         p = path_stem.with_suffix(f".{fmt}")
-        tmp = p.with_name(f".{p.name}.tmp")
-        # savefig into a temporary and rename, like every other output: never half a figure.
-        fig.savefig(tmp, dpi=200, bbox_inches="tight", format=fmt)
-        tmp.replace(p)
+        # like every other output: never half a figure, never through a link (root: the results directory)
+        atomic_write(p, lambda f, fmt=fmt: fig.savefig(f, dpi=200, bbox_inches="tight", format=fmt),
+                     root=path_stem.parent.parent)
         paths.append(p)
     return paths
 
@@ -254,7 +254,6 @@ def make_figures(out: Path, band: str = "minmax", formats: tuple[str, ...] = FOR
     done = complete_cells(manifest, cells)
     if not done:
         raise ExperimentError(f"{out} holds no completed cell yet")
-    (out / "figures").mkdir(exist_ok=True)
     cfg = manifest["config"]
     grid = [c for c in done if c.kind == GRID]
     cases = sorted({c.case for c in grid})

@@ -7,25 +7,37 @@ so they are not simulated.
 
 MP4 goes through imageio-ffmpeg (H.264, yuv420p); GIF through Pillow (palette per frame, loops
 forever; GIF stores frame delays in 1/100 s, so the effective rate is 100 / round(100 / fps)).
-The file is written under a temporary name next to ``out`` and renamed when complete.
+The file is written under a temporary name next to ``out`` and renamed when complete; an ``out``
+that exists and is not a regular file (a link, a FIFO, a device) is refused, never replaced.
+
+Frames x size is bounded before anything is drawn: the file's estimated size must fit the free
+space where it is written, and a GIF, whose frames Pillow holds until the end, must fit the memory
+limit of :mod:`swarmwall.budget`. The estimates are generous bounds of measured sizes (an MP4 of
+the paper's scenes takes about 0.004-0.009 bytes per pixel per frame, a GIF 0.014-0.023 and about
+5 bytes per pixel of memory), not measurements of the request.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from swarmwall import budget
 from swarmwall.config import MAX_STEPS, Config
 from swarmwall.errors import VideoError
+from swarmwall.io import check_target, replace_file
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")  # no banner on stdout
 
 FORMATS = (".mp4", ".gif")
 MAX_SIZE = 4096
 """Largest arena side in pixels: a 4K frame, still encodable by every H.264 level that ffmpeg picks."""
+FILE_BYTES_PER_PIXEL = {".mp4": 0.02, ".gif": 0.05}  # per frame, upper estimates
+GIF_MEMORY_PER_PIXEL = 6.0  # bytes of each frame Pillow holds until the GIF is written
 
 
 @dataclass
@@ -54,7 +66,26 @@ def check_request(out: Path, steps: int, every: int, fps: int, size: int) -> str
     if size < 64 or size > MAX_SIZE or size % 16:
         # H.264 needs dimensions that are multiples of 16 (else imageio rescales); one rule for both
         raise VideoError(f"--size must be a multiple of 16 in 64..{MAX_SIZE}")
+    check_target(out)
+    check_budget(out, ext, frame_count(steps, every), size)
     return ext
+
+
+def check_budget(out: Path, ext: str, frames: int, size: int) -> None:
+    """Refuse a video whose estimated file does not fit the free disk space at ``out``, or (GIF)
+    whose held frames do not fit the memory limit; the estimate is in the message."""
+    width, height = size + size // 2, size  # the arena and the panel of half its width
+    what = f"a video of {frames:,} frames of {width}x{height}"
+    if ext == ".gif":
+        budget.check(f"{what} (GIF)", memory=frames * width * height * GIF_MEMORY_PER_PIXEL)
+    estimate = frames * width * height * FILE_BYTES_PER_PIXEL[ext]
+    where = Path(out).absolute().parent
+    while not where.exists() and where != where.parent:
+        where = where.parent
+    free = shutil.disk_usage(where).free
+    if estimate > free:
+        raise VideoError(f"{what} would take about {estimate / 1e9:.3g} GB (estimate), more than the "
+                         f"{free / 1e9:.3g} GB free in {where} (fewer --steps, a larger --every or a smaller --size)")
 
 
 def render(cfg: Config, out: Path | str, steps: int, every: int = 1, fps: int = 30, size: int = 480,
@@ -95,10 +126,7 @@ def render(cfg: Config, out: Path | str, steps: int, every: int = 1, fps: int = 
                 writer.append_data(surface_to_array(surface))
                 if progress is not None:
                     progress(1)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600 files; a video is meant to be shared
-        os.replace(tmp, out)
+        replace_file(tmp, out)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
