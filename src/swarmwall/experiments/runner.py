@@ -114,6 +114,8 @@ class Runner:
         ``force``, stored chunks that still match are kept and everything else is removed.
         """
         root = self.dir.root
+        for cell in self.plan.cells:  # never read or written through a link: refused before anything runs
+            check_dirs(root, f"{CELLS}/{cell.id}")
         old = self._stored_manifest()
         ours = old is not None or not (root / CELLS).exists()
         if not ours and not self.force:
@@ -128,8 +130,6 @@ class Runner:
         if why is not None and not self.force:
             raise ExperimentError(f"{root} holds results of a different configuration ({why}); rerun with "
                                   "--force to replace them, or choose another --out")
-        for cell in self.plan.cells:  # never written through a link: refused before anything runs
-            check_dirs(root, f"{CELLS}/{cell.id}")
         try:
             root.mkdir(parents=True, exist_ok=True)
             self._clean(force=self.force)
