@@ -195,11 +195,11 @@ def test_full_disk_keeps_completed_chunks(tmp_path, monkeypatch):
     real = runner_mod.atomic_write_bytes
     calls = {"n": 0}
 
-    def flaky(path, data):
+    def flaky(path, data, root=None):
         calls["n"] += Path(path).suffix == ".parquet"
         if calls["n"] == 3:
             raise OSError(errno.ENOSPC, "No space left on device", str(path))
-        real(path, data)
+        real(path, data, root)
 
     monkeypatch.setattr(runner_mod, "atomic_write_bytes", flaky)
     res = cli(args)

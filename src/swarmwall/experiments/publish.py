@@ -16,6 +16,7 @@ existed has its report, manifest and figures replaced, and nothing removed.
 from __future__ import annotations
 
 import json
+import os
 import re
 from pathlib import Path
 
@@ -83,24 +84,24 @@ def check_destination(dest: Path) -> tuple[set[str], set[str]]:
     neither empty nor an earlier publication. Returns the files of the earlier publication that
     the next one may (replace, remove)."""
     dest = Path(dest)
-    if not dest.exists() and not dest.is_symlink():
+    if not os.path.lexists(dest):
         return set(), set()
     if not dest.is_dir():
         raise ExperimentError(f"--publish {dest} exists and is not a directory")
     if not any(dest.iterdir()):
         return set(), set()
     refuse = f"--publish {dest} holds {{}}; publish only into a new or empty directory or an earlier publication"
-    if (dest / "cells").exists() or (dest / "cells").is_symlink():
+    if os.path.lexists(dest / "cells"):
         raise ExperimentError(refuse.format("the results of a run (cells/), not a publication"))
     try:
-        manifest = read_manifest(dest) if not (dest / MANIFEST).is_symlink() else "a link"
+        manifest = read_manifest(dest)
     except ExperimentError:
-        manifest = "unreadable"
-    recorded = _recorded(dest)
+        manifest = False  # there, but not JSON
     if manifest is not None and not (isinstance(manifest, dict) and manifest.get("command") == "reproduce"):
         what = manifest.get("command") if isinstance(manifest, dict) else None
         raise ExperimentError(refuse.format(f"the {MANIFEST} of `swarmwall {what}`" if isinstance(what, str)
                                             else f"a {MANIFEST} that is not of a reproduce run"))
+    recorded = _recorded(dest)
     if recorded is not None:
         return recorded, recorded
     if manifest is None:
@@ -123,7 +124,7 @@ def publish(src: Path, dest: Path) -> list[Path]:
     check_publishable(src)
     replaceable, removable = check_destination(dest)
     names = published_files(src)
-    taken = [n for n in names if n not in replaceable and ((dest / n).exists() or (dest / n).is_symlink())]
+    taken = [n for n in names if n not in replaceable and os.path.lexists(dest / n)]
     if taken:
         raise ExperimentError(f"--publish {dest} holds {taken[0]}, which no publication wrote; remove it or "
                               "publish into another directory")
