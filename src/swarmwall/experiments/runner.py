@@ -50,7 +50,7 @@ from swarmwall.experiments.plan import (
 )
 from swarmwall.experiments.policy_id import PolicyLoader, default_policy_loader, policy_fingerprint, policy_info
 from swarmwall.experiments.results import CELLS, FORMAT, MANIFEST, SNAPSHOT, OutputDir, runner_file
-from swarmwall.io import atomic_write_bytes, dir_lock, git_commit, versions, write_json
+from swarmwall.io import atomic_write_bytes, check_dirs, dir_lock, git_commit, versions, write_json
 from swarmwall.simulation import Policy
 
 
@@ -125,6 +125,8 @@ class Runner:
         ``force``, stored chunks that still match are kept and everything else is removed.
         """
         root = self.dir.root
+        for cell in self.plan.cells:  # never read or written through a link: refused before anything runs
+            check_dirs(root, f"{CELLS}/{cell.id}")
         old = self._stored_manifest()
         ours = old is not None or not (root / CELLS).exists()
         if not ours and not self.force:
@@ -276,20 +278,23 @@ class Runner:
 
     def write_chunk(self, res: ChunkResult, executor: str) -> None:
         ch = res.chunk
+        root = self.dir.root
         parquet, meta = self.dir.chunk_paths(ch)
-        parquet.parent.mkdir(parents=True, exist_ok=True)
+        for p in (parquet, meta, self.dir.snapshot_path(ch.cell.id)):
+            if p.is_symlink():  # damage at a name the runner owns: the link goes, its target is untouched
+                p.unlink()
         data = table_bytes(res.table)
         files = {"parquet": record(data)}
         if res.snapshot is not None:
             snap = npz_bytes(res.snapshot)
             files["snapshot"] = record(snap)
-            atomic_write_bytes(self.dir.snapshot_path(ch.cell.id), snap)
+            atomic_write_bytes(self.dir.snapshot_path(ch.cell.id), snap, root)
         write_json(meta, {"cell": ch.cell.id, "chunk": ch.id, "reps": [ch.start, ch.stop],
                           "digest": self.chunk_digests[(ch.cell.id, ch.id)], "rows": res.table.num_rows,
                           "identity": self.identities[(ch.cell.id, ch.id)], "files": files,
                           "wall_time_s": round(res.wall_s, 3), "cpu_time_s": _round(res.cpu_s),
-                          "executor": executor})
-        atomic_write_bytes(parquet, data)
+                          "executor": executor}, root)
+        atomic_write_bytes(parquet, data, root)
         self._walls[(ch.cell.id, ch.id)] = round(res.wall_s, 3)
         self._cpus[(ch.cell.id, ch.id)] = _round(res.cpu_s)
 
