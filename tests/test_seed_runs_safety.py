@@ -86,7 +86,7 @@ MANIFESTS = [
     ("garbage", "not JSON"), ("[]", "not a JSON object"), ("{}", "config: Field required"),
     (None, "finished: Field required"), ({"finished": "yes"}, "finished: Input should be a valid boolean"),
     ({"steps": -1}, "steps: Input should be greater than or equal to 0"),
-    ({"steps": 10**6}, "past total_steps"), ({"finished": True, "wall_time_s": float("nan")}, "not JSON"),
+    ({"steps": 10**6}, "past total_steps"), ({"finished": True, "wall_time_s": float("nan")}, "wall_time_s: Input should be a finite number"),
     ({"finished": True, "wall_time_s": -1.0}, "wall_time_s: Input should be greater than or equal to 0"),
     ({"config": {"world": {"dt": -1}}}, "its config is not valid"),
     ({"config": "x"}, "config: Input should be a valid dictionary"),

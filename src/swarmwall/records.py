@@ -75,17 +75,13 @@ def load_json(path: Path, where: str | None = None) -> Any:
         if path.stat().st_size > MAX_RECORD_BYTES:
             raise RecordError(f"{where}: {path.stat().st_size} bytes, more than {MAX_RECORD_BYTES} for a record")
         text = path.read_bytes().decode("utf-8")
-        return json.loads(text, parse_constant=_no_constant)
+        return json.loads(text)
     except UnicodeDecodeError:
         raise RecordError(f"{where}: not UTF-8 text") from None
     except (ValueError, RecursionError):
         raise RecordError(f"{where}: not JSON") from None
     except OSError as err:
         raise RecordError(f"{where}: unreadable ({err.strerror or err})") from None
-
-
-def _no_constant(name: str) -> Any:
-    raise ValueError(f"{name} is not JSON")
 
 
 def read(model: type[R], path: Path, where: str | None = None) -> R | None:
