@@ -1,0 +1,125 @@
+"""The calibration of docs/calibration.md: the loss, the selection rule, and a tiny grid end to end
+(resumed, tabled, the chosen config written)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from swarmwall.config import load_config
+from swarmwall.experiments import calibration as cal
+from swarmwall.experiments.calibration import Calibration, Candidate, Protocol, score, select
+
+PAPER = Path(__file__).resolve().parents[1] / "configs" / "paper.toml"
+PROTO = Protocol()
+TINY = Protocol(steps=40, reps_target=3, reps_other=2, struggle_window=(21, 30), early=10, n_boot=20)
+
+
+def passing() -> dict:
+    """A summary meeting C1..C4, settling inside the band at both timers."""
+    return {"settle_t0": 450, "settle_t3": 420, "case1_t0_mixing": 0.05, "case1_t3_mixing": 0.02,
+            "case2_t3_mixing": 0.04, "case3_t3_mixing_window": 0.5, "case3_t3_mixing": 0.3,
+            "case3_t3_mixing_early": 0.6, "crw_case1_mixing": 0.7, "crw_case3_mixing": 0.75,
+            "m10": 0.12, "m20": 0.03, "m30": 0.02}
+
+
+def test_score_all_hold_and_settling_inside_band_is_zero_loss():
+    sc = score(passing(), PROTO)
+    assert all(sc[k] for k in cal.CONSTRAINTS)
+    assert sc["loss"] == 0.0
+
+
+@pytest.mark.parametrize("change, broken", [
+    ({"case1_t0_mixing": 0.15}, "C1"),                                      # not separated
+    ({"case3_t3_mixing_window": 0.1}, "C2"),                                # case 3 separates at once
+    ({"case3_t3_mixing": 0.58}, "C2"),                                      # ... or never declines
+    ({"crw_case3_mixing": 0.2}, "C3"),                                      # walling mixes more than CRW
+    ({"m10": 0.025}, "C4"),                                                 # no spike
+    ({"m20": 0.10}, "C4"),                                                  # the rise is above 15 robots
+])
+def test_each_constraint_fails_alone(change, broken):
+    sc = score({**passing(), **change}, PROTO)
+    assert [k for k in cal.CONSTRAINTS if not sc[k]] == [broken]
+    assert sc["loss"] == pytest.approx(1.0)
+
+
+def test_settling_distance_is_relative_to_the_band_and_averaged_over_timers():
+    sc = score({**passing(), "settle_t0": 950, "settle_t3": 175}, PROTO)
+    assert sc["settle_dist"] == pytest.approx((450 / 450 + 225 / 450) / 2)
+
+
+def test_select_ties_go_to_the_candidate_nearest_today():
+    default = Candidate(0.2, 1.0, 0.2)
+    rows = [{"candidate": Candidate(1.6, 1.0, 0.2), "loss": 0.00},
+            {"candidate": Candidate(0.6, 1.0, 0.2), "loss": 0.04},   # tied, nearer
+            {"candidate": Candidate(0.35, 1.0, 0.2), "loss": 0.06}]  # not tied
+    assert select(rows, default, 0.05)["candidate"] == Candidate(0.6, 1.0, 0.2)
+    assert select(rows, default, 0.01)["candidate"] == Candidate(1.6, 1.0, 0.2)
+    assert cal.nearness(Candidate(0.4, 0.5, 0.2), default) == pytest.approx(2 * math.log(2))
+
+
+def test_the_grid_holds_todays_world_and_ties_safedist_to_r_enc():
+    g = cal.grid()
+    assert len(g) == 30 and Candidate(0.2, 1.0, 0.2) in g
+    base = load_config(PAPER)
+    assert Candidate(0.2, 1.0, 0.2).config(base).to_dict() == base.to_dict()
+    c = Candidate(0.6, 0.5, 0.4).config(base)
+    assert (c.world.speed, c.sensing.r_enc, c.sensing.safe_dist, c.world.crw_sigma) == (0.6, 0.5, 0.75, 0.4)
+    assert Candidate(1.0, 1.0, 0.2).budget(base) == pytest.approx(3.0)
+
+
+def test_tiny_grid_runs_resumes_and_publishes(tmp_path, monkeypatch):
+    base = load_config(PAPER)
+    cands = [Candidate(0.2, 1.0, 0.2), Candidate(0.6, 1.0, 0.2), Candidate(0.6, 0.5, 0.2)]
+    out = tmp_path / "grid"
+    run = Calibration(out, base, TINY, cands[:2])
+    run.run(log=lambda s: None)
+    files = sorted(p.name for p in (out / "candidates").iterdir())
+    assert files == sorted(f"{c.id}.json" for c in cands[:2])
+    assert sorted(p.name for p in (out / "crw").iterdir()) == ["v0.2_sigma0.2.json", "v0.6_sigma0.2.json"]
+    s = run.load(cands[1])
+    assert 0 <= s["settle_t0"] <= TINY.steps + 1 and 0.0 <= s["case3_t3_mixing"] <= 1.0
+    # faster robots spread further in 40 steps: case 1 coverage is larger
+    assert s["case1_t3_coverage"] > run.load(cands[0])["case1_t3_coverage"]
+
+    # a rerun with one more candidate simulates only that one, and reuses its CRW cells
+    calls = []
+    real = cal.sm_summary
+    monkeypatch.setattr(cal, "sm_summary", lambda cfg, proto, log: calls.append(cfg.sensing.r_enc) or
+                        real(cfg, proto, log))
+    monkeypatch.setattr(cal, "crw_summary", lambda cfg, proto: pytest.fail("CRW cell recomputed"))
+    full = Calibration(out, base, TINY, cands)
+    full.run(log=lambda s: None)
+    assert calls == [0.5]
+    # a damaged result is redone
+    (out / "candidates" / f"{cands[0].id}.json").write_text("{")
+    full.run(log=lambda s: None)
+    assert calls == [0.5, 1.0]
+
+    rows, chosen = cal.table_rows(full)
+    assert len(rows) == 3 and sum(r["chosen"] for r in rows) == 1
+    assert chosen["loss"] <= min(r["loss"] for r in full.rows()) + TINY.tie
+
+    doc = tmp_path / "calibration.md"
+    doc.write_text("# x\n<!-- calibration:results:begin -->\nSTALE\n<!-- calibration:results:end -->\ntail\n")
+    pub = tmp_path / "pub"
+    sel = cal.publish(full, pub, doc, tmp_path / "calibrated.toml", PAPER)
+    assert (pub / "calibration_heatmap.png").stat().st_size > 0
+    assert len((pub / "calibration.csv").read_text().splitlines()) == 4
+    assert json.loads((pub / "calibration_selection.json").read_text())["chosen"] == sel["chosen"]
+    text = doc.read_text()
+    assert "STALE" not in text and text.endswith("tail\n") and sel["chosen"] in text
+    written = load_config(tmp_path / "calibrated.toml")
+    chosen_c = next(c for c in cands if c.id == sel["chosen"])
+    assert written.to_dict() == chosen_c.config(base).to_dict()
+
+
+def test_another_protocol_in_the_same_directory_is_refused(tmp_path):
+    base = load_config(PAPER)
+    Calibration(tmp_path, base, TINY, [])._check_dir()
+    with pytest.raises(cal.CalibrationError, match="another protocol"):
+        Calibration(tmp_path, base, Protocol(steps=41), []).run()
+    assert cal.main(["table", "--out", str(tmp_path / "empty"), "--config", str(PAPER)]) == 2
