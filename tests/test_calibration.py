@@ -123,3 +123,69 @@ def test_another_protocol_in_the_same_directory_is_refused(tmp_path):
     with pytest.raises(cal.CalibrationError, match="another protocol"):
         Calibration(tmp_path, base, Protocol(steps=41), []).run()
     assert cal.main(["table", "--out", str(tmp_path / "empty"), "--config", str(PAPER)]) == 2
+
+
+# --- the oracle bound (experiments/oracle.py) ---------------------------------------------------
+
+def _oracle_world(*sets):
+    from swarmwall.world.params import kernel_params
+
+    return kernel_params(load_config(PAPER, ["world.speed=0.2", *sets]))
+
+
+def _step(p, pos, swarm, n, clear=0.4):
+    import numpy as np
+
+    from swarmwall.experiments.oracle import oracle_step
+
+    pos = np.asarray(pos, float)[None].copy()
+    heading = np.zeros(pos.shape[:2])
+    vel = np.zeros(pos.shape)
+    swarm = np.asarray(swarm, np.int8)
+    track = []
+    for _ in range(n):
+        oracle_step(pos, heading, vel, swarm, p, clear)
+        track.append(pos[0].copy())
+    return np.array(track)
+
+
+def test_oracle_robot_retreats_at_full_speed_and_stops_inside_its_half():
+    import numpy as np
+
+    p = _oracle_world()
+    track = _step(p, [[8.0, 3.0], [2.0, 7.0], [1.0, 5.0]], [0, 1, 0], 300)
+    step = p.speed * p.dt
+    # A from x 8 moves left one full step a step until it is 0.4 m inside the left half
+    assert track[0, 0, 0] == pytest.approx(8.0 - step)
+    x = track[:, 0, 0]
+    stop = int(np.argmax(x <= 4.6))
+    assert 4.6 - step - 1e-9 <= x[stop] <= 4.6 and (x[stop:] == x[stop]).all()
+    assert np.allclose(np.diff(x[:stop + 1]), -step)
+    assert 5.4 <= track[-1, 1, 0] <= 5.4 + step + 1e-9
+    # a robot already deep in its own half never moves; y never changes without contacts
+    assert (track[:, 2] == [1.0, 5.0]).all() and (track[:, :2, 1] == [3.0, 7.0]).all()
+
+
+def test_oracle_head_on_robots_push_past_each_other_without_overlap():
+    import numpy as np
+
+    p = _oracle_world()
+    track = _step(p, [[6.0, 5.0], [4.0, 5.05]], [0, 1], 400)
+    gap = np.linalg.norm(track[:, 0] - track[:, 1], axis=1)
+    assert gap.min() >= 2 * p.radius - 1e-9
+    assert track[-1, 0, 0] <= 4.6 + 1e-9 and track[-1, 1, 0] >= 5.4 - 1e-9
+
+
+def test_oracle_unmixes_a_uniform_start_exactly_when_the_budget_allows():
+    from swarmwall.experiments.oracle import budget, oracle_curves
+
+    small = ["world.robots_a=10", "world.robots_b=10"]
+    fast = load_config(PAPER, small)                       # 0.6 arena widths in 300 steps
+    slow = load_config(PAPER, [*small, "world.speed=0.05"])  # 0.15 widths: far robots cannot cross
+    assert budget(fast) == pytest.approx(0.6) and budget(slow) == pytest.approx(0.15)
+    f, s = oracle_curves(fast, 3), oracle_curves(slow, 3)
+    assert (f["mixing"][:, 0] == s["mixing"][:, 0]).all() and (f["mixing"][:, 0] > 0.2).all()
+    assert (f["mixing"][:, 300] == 0).all() and (s["mixing"][:, 300] > 0).all()
+    assert f["mixing"][:, 1:].mean() < s["mixing"][:, 1:].mean()
+    # the neighbour measure rises as the swarms part
+    assert (f["knn_same"][:, 300] > f["knn_same"][:, 0]).all()
