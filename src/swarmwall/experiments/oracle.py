@@ -128,9 +128,11 @@ def bound_table(base: Config, speeds=SPEEDS, reps: int = 20, steps: int = 300,
     return rows
 
 
-def bound_figure(rows: list[dict], path: Path, marks: dict[str, float] | None = None) -> Path:
+def bound_figure(rows: list[dict], path: Path, marks: dict[str, float] | None = None,
+                 points: list[tuple[str, str, float, float]] | None = None) -> Path:
     """Reduction against the SM (at step 300 and of the mean over 1-300) against the budget, a line
-    per oracle and controller; the paper's 40-50% band shaded; ``marks``: label -> budget lines."""
+    per oracle and controller; the paper's 40-50% band shaded; ``marks``: label -> budget lines;
+    ``points``: (label, "reduction_at_end" or "reduction_mean", budget, reduction) measured elsewhere."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -144,16 +146,23 @@ def bound_figure(rows: list[dict], path: Path, marks: dict[str, float] | None = 
                 continue
             pts = sorted((r["arena_widths"], 100 * r[key]) for r in rows if r["who"] == who)
             ax.plot(*zip(*pts, strict=True), marker="o", label=who)
+        for label, panel, x, y in points or []:
+            if panel == key:
+                ax.plot([x], [100 * y], marker="*", ms=10, ls="none", label=label)
         ax.axhspan(40, 50, color="tab:red", alpha=0.15, label="paper: RL 40-50%")
         for label, x in (marks or {}).items():
             ax.axvline(x, color="grey", ls=":", lw=1)
             ax.text(x, ax.get_ylim()[0], f" {label}", rotation=90, va="bottom", fontsize=7, color="grey")
         ax.set_xscale("log")
+        ticks = sorted({r["arena_widths"] for r in rows})
+        ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
+        ax.minorticks_off()
         ax.set_xlabel("arena widths travelled in 300 steps at full speed")
         ax.set_title(title, fontsize=9)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("reduction against the SM (%)")
-    axes[0].legend(fontsize=8)
+    for ax in axes:
+        ax.legend(fontsize=7)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=130)
