@@ -122,6 +122,8 @@ def test_another_protocol_in_the_same_directory_is_refused(tmp_path):
     Calibration(tmp_path, base, TINY, [])._check_dir()
     with pytest.raises(cal.CalibrationError, match="another protocol"):
         Calibration(tmp_path, base, Protocol(steps=41), []).run()
+    with pytest.raises(cal.CalibrationError, match="another protocol"):
+        cal.publish(Calibration(tmp_path, base), tmp_path / "pub", None, None, None)
     assert cal.main(["table", "--out", str(tmp_path / "empty"), "--config", str(PAPER)]) == 2
 
 

@@ -69,9 +69,6 @@ class Protocol:
     tie: float = 0.05             # selection: losses within this of the smallest are tied
     n_boot: int = 200             # bootstrap resamples of the settling CI (reported, not in the loss)
 
-    def digest(self) -> str:
-        return json.dumps(asdict(self), sort_keys=True)
-
 
 @dataclass(frozen=True)
 class Candidate:
@@ -202,7 +199,8 @@ class Calibration:
         self.out = Path(self.out)
         self._head = {"protocol": asdict(self.proto), "base": self.base.to_dict()}
 
-    def _check_dir(self) -> None:
+    def _check_dir(self, create: bool = True) -> None:
+        """Refuse a directory of another protocol or base config; with ``create``, start one."""
         path = self.out / "protocol.json"
         if path.exists():
             try:
@@ -212,6 +210,8 @@ class Calibration:
             if old != json.loads(json.dumps(self._head)):
                 raise CalibrationError(f"{self.out} holds a calibration with another protocol or base config; "
                                        "use another --out")
+        elif not create:
+            return
         else:
             self.out.mkdir(parents=True, exist_ok=True)
             write_json(path, self._head)
@@ -363,6 +363,7 @@ def publish(cal: Calibration, dest: Path, doc: Path | None, config_out: Path | N
             paper_toml: Path | None) -> dict[str, Any] | None:
     """Write results.csv, selection.json and the heat map into ``dest``, the table into ``doc``
     (between its calibration markers) and, once every candidate is stored, the chosen config."""
+    cal._check_dir(create=False)
     rows, chosen = table_rows(cal)
     if not rows:
         raise CalibrationError(f"{cal.out} holds no candidate results yet")
