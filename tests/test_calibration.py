@@ -191,3 +191,16 @@ def test_oracle_unmixes_a_uniform_start_exactly_when_the_budget_allows():
     assert f["mixing"][:, 1:].mean() < s["mixing"][:, 1:].mean()
     # the neighbour measure rises as the swarms part
     assert (f["knn_same"][:, 300] > f["knn_same"][:, 0]).all()
+
+
+def test_oracle_figure_redraws_from_stored_rows_and_refuses_a_bad_point(tmp_path):
+    from swarmwall.experiments import oracle
+
+    rows = [{"speed_m_s": v, "arena_widths": 3 * v, "who": who, "reduction_at_end": r, "reduction_mean": r / 2}
+            for v in (0.2, 0.6) for who, r in (("oracle", 1.0), ("potential", 0.2), ("sm", 0.0))]
+    (tmp_path / "oracle_bound.json").write_text(json.dumps({"rows": rows}))
+    common = ["--out", str(tmp_path), "--config", str(PAPER), "--redraw", "--mark", "today=0.2"]
+    assert oracle.main([*common, "--point", "RL;mean;0.2;0.05"]) == 0
+    assert (tmp_path / "oracle_bound.png").stat().st_size > 0
+    assert oracle.main([*common, "--point", "RL;median;0.2;0.05"]) == 2
+    assert oracle.main(["--out", str(tmp_path / "none"), "--config", str(PAPER), "--redraw"]) == 2

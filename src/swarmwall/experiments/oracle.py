@@ -21,6 +21,7 @@ oracle could shave its jams and choose the line per layout.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -177,22 +178,36 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reps", type=int, default=20)
     ap.add_argument("--speeds", default=",".join(f"{v:g}" for v in SPEEDS), help="comma-separated, m/s")
     ap.add_argument("--mark", action="append", default=[], help="LABEL=SPEED: a vertical line at that budget")
+    ap.add_argument("--point", action="append", default=[],
+                    help="LABEL;at_end|mean;SPEED;REDUCTION: a reduction measured elsewhere (a fraction)")
+    ap.add_argument("--redraw", action="store_true", help="only redraw the figure from --out's oracle_bound.json")
     args = ap.parse_args(argv)
     try:
         base = load_config(args.config)
         speeds = tuple(float(v) for v in args.speeds.split(","))
         if args.reps < 1 or not speeds or min(speeds) <= 0:
             raise OracleError("--reps must be >= 1 and every speed > 0")
-        rows = bound_table(base, speeds, args.reps)
-        args.out.mkdir(parents=True, exist_ok=True)
-        write_csv(args.out / "oracle_bound.csv", [{k: (round(v, 4) if isinstance(v, float) else v)
-                                                   for k, v in r.items()} for r in rows])
-        write_json(args.out / "oracle_bound.json", {"rows": rows, "case": 3, "steps": 300, "seed": 0})
-        marks = {}
-        for m in args.mark:
-            label, _, v = m.partition("=")
-            marks[label] = budget(base.replace(**{"world.speed": float(v)}))
-        bound_figure(rows, args.out / "oracle_bound.png", marks)
+        marks = {label: budget(base.replace(**{"world.speed": float(v)}))
+                 for label, _, v in (m.partition("=") for m in args.mark)}
+        points = []
+        for text in args.point:
+            label, reading, v, value = text.split(";")
+            if reading not in ("at_end", "mean"):
+                raise OracleError(f"--point {text!r}: the reading is at_end or mean")
+            points.append((label, f"reduction_{reading}", budget(base.replace(**{"world.speed": float(v)})),
+                           float(value)))
+        if args.redraw:
+            try:
+                rows = json.loads((args.out / "oracle_bound.json").read_text())["rows"]
+            except (OSError, ValueError, KeyError) as err:
+                raise OracleError(f"cannot read {args.out / 'oracle_bound.json'}: {err}") from None
+        else:
+            rows = bound_table(base, speeds, args.reps)
+            args.out.mkdir(parents=True, exist_ok=True)
+            write_csv(args.out / "oracle_bound.csv", [{k: (round(v, 4) if isinstance(v, float) else v)
+                                                       for k, v in r.items()} for r in rows])
+            write_json(args.out / "oracle_bound.json", {"rows": rows, "case": 3, "steps": 300, "seed": 0})
+        bound_figure(rows, args.out / "oracle_bound.png", marks, points)
     except (SwarmwallError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
