@@ -22,6 +22,7 @@ import math
 import re
 import sys
 import time
+import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -29,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from swarmwall.config import Config, load_config
+from swarmwall.config import Config, load_config, validate
 from swarmwall.errors import SwarmwallError
 from swarmwall.experiments.report import system_settling
 from swarmwall.io import write_csv, write_json, write_text
@@ -381,7 +382,7 @@ def publish(cal: Calibration, dest: Path, doc: Path | None, config_out: Path | N
         write_json(dest / "calibration_selection.json", sel)
         if config_out is not None and paper_toml is not None:
             text = calibrated_toml(paper_toml.read_text(), c, cal.base)
-            cfg = load_config_text(text)
+            cfg = validate(tomllib.loads(text))
             if cfg.to_dict() != c.config(cal.base).to_dict():
                 raise CalibrationError("the written calibrated config differs from the chosen candidate's")
             write_text(config_out, text)
@@ -397,17 +398,6 @@ def publish(cal: Calibration, dest: Path, doc: Path | None, config_out: Path | N
                 f"![calibration heat map](results/paper-calibrated/calibration_heatmap.png)\n{end}")
         write_text(doc, text[:text.index(begin)] + body + text[text.index(end) + len(end):])
     return sel
-
-
-def load_config_text(text: str) -> Config:
-    import tempfile
-
-    with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as f:
-        f.write(text)
-    try:
-        return load_config(f.name)
-    finally:
-        Path(f.name).unlink()
 
 
 def main(argv: list[str] | None = None) -> int:
