@@ -6,7 +6,12 @@ thread policy of :mod:`swarmwall.runtime` (passive OpenMP waiting) and points nu
 directory named for the sources (:mod:`swarmwall.kernel_cache`).
 """
 
-__version__ = "0.1.0"
+from importlib import metadata as _metadata
+
+try:  # the version is set in one place, pyproject.toml, and read from the installed package
+    __version__ = _metadata.version("swarmwall")
+except _metadata.PackageNotFoundError:  # the sources on sys.path without an install
+    __version__ = "0+unknown"
 
 from swarmwall import kernel_cache as _kernel_cache  # noqa: E402
 from swarmwall import runtime as _runtime  # noqa: E402

@@ -18,6 +18,25 @@ EXIT_USAGE = 2
 
 ConfigOpt = Annotated[Path | None, typer.Option("--config", "-c", help="TOML config file (default: the paper's)")]
 SetOpt = Annotated[list[str] | None, typer.Option("--set", "-s", help="override, e.g. --set sensing.sigma_d=0.1")]
+
+
+def case_number(text: str | int) -> int:
+    """The number of the layout named or numbered ``text`` (``3``, ``uniform``, ``crossing-trails``)."""
+    from swarmwall.world.layouts import get_layout
+
+    return get_layout(str(text).strip()).number
+
+
+def _case_option(text: str | int) -> int:
+    try:
+        return case_number(text)
+    except SwarmwallError as err:
+        raise typer.BadParameter(str(err)) from None
+
+
+CaseOpt = Annotated[int | None, typer.Option(
+    "--case", parser=_case_option, metavar="CASE",
+    help="initial layout by number or name, e.g. 3 or crossing-trails (docs: reference/layouts)")]
 PolicyOpt = Annotated[str | None, typer.Option(
     help="RL policy: a shipped NAME (default: paper), a policy or checkpoint file, or a run dir")]
 PrecisionOpt = Annotated[str | None, typer.Option(

@@ -10,16 +10,19 @@ import numpy as np
 import typer
 
 from swarmwall.commands.common import (
+    CaseOpt,
     ConfigOpt,
     PolicyOpt,
     PrecisionOpt,
     SetOpt,
     UserError,
     build_config,
+    case_number,
     claim_output_dir,
     guarded,
     option_list,
 )
+from swarmwall.commands.progress import progress_bar, status_console
 from swarmwall.config import Config
 from swarmwall.world.step import hull_metric_names, metric_label
 
@@ -65,14 +68,14 @@ def register(app: typer.Typer) -> None:
     @guarded
     def evaluate(
         policy: PolicyOpt = None,
-        case: Annotated[int | None, typer.Option(help="initial layout 1..5")] = None,
+        case: CaseOpt = None,
         timer: Annotated[float | None, typer.Option(help="walling timer, seconds")] = None,
         reps: Annotated[int | None, typer.Option(help="replications")] = None,
         steps: Annotated[int | None, typer.Option(help="steps per replication")] = None,
         seed: Annotated[int | None, typer.Option(help="master seed")] = None,
         precision: PrecisionOpt = None,
         cases: Annotated[str | None, typer.Option(
-            help="multi-seed --policy DIR: layout cases (default 1,2,3,4,5)")] = None,
+            help="multi-seed --policy DIR: layouts by number or name (default 1,2,3,4,5)")] = None,
         rep_start: Annotated[int, typer.Option(help="first replication id (ids rep_start .. rep_start+reps-1)")] = 0,
         out: Annotated[Path | None, typer.Option("--out", "-o", help="also write evaluate.json / .csv here")] = None,
         force: Annotated[bool, typer.Option("--force", help="write into a non-empty directory that holds "
@@ -88,7 +91,7 @@ def register(app: typer.Typer) -> None:
 
         require_torch()
         from rich.console import Console
-        from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+        from rich.progress import BarColumn, TextColumn, TimeRemainingColumn
         from rich.table import Table
 
         from swarmwall.io import git_commit, versions, write_csv, write_json
@@ -107,7 +110,7 @@ def register(app: typer.Typer) -> None:
         if runs:
             if case is not None:
                 raise UserError("a multi-seed --policy DIR is evaluated on --cases (default 1,2,3,4,5), not --case")
-            chosen = option_list(cases, int, "cases") or (1, 2, 3, 4, 5)
+            chosen = option_list(cases, case_number, "cases") or (1, 2, 3, 4, 5)
             budget.check("this evaluation (every seed and the SM)", budget.run_bytes(cfg, cfg.run.reps),
                          (len(runs) + 1.0) * len(chosen) * cfg.run.reps * cfg.run.steps * cfg.n_robots)
             if out is not None:
@@ -121,11 +124,12 @@ def register(app: typer.Typer) -> None:
         if out is not None:
             claim_output_dir(out, "evaluate", force)
         pol = load_policy(cfg.controller.policy, precision=cfg.controller.precision)
-        console = Console(stderr=True)
+        console = status_console()
         rolls = {}
         walls = {}
-        with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                      TimeRemainingColumn(), console=console, transient=True) as bar:
+        with progress_bar(TextColumn("[bold]{task.description}"), BarColumn(),
+                          TextColumn("{task.completed}/{task.total}"), TimeRemainingColumn(), console=console,
+                          transient=True) as bar:
             for name in ("rl", "sm"):
                 c = cfg.replace(**{"controller.name": name})
                 task = bar.add_task(f"{name} case {cfg.run.case}", total=cfg.run.steps)
@@ -171,7 +175,7 @@ def _evaluate_seeds(cfg: Config, runs: dict, cases: tuple[int, ...], rep_ids: np
     from swarmwall.experiments.seed_eval import evaluate_seeds, score_rows
     from swarmwall.io import git_commit, versions, write_csv, write_json
 
-    console = Console(stderr=True)
+    console = status_console()
     t0 = time.perf_counter()
     res = evaluate_seeds(cfg, runs, cases, rep_ids, progress=lambda s: console.print(s, highlight=False))
     typer.echo("")

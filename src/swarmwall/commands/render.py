@@ -7,10 +7,10 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.progress import BarColumn, TextColumn, TimeRemainingColumn
 
-from swarmwall.commands.common import ConfigOpt, PolicyOpt, SetOpt, UserError, build_config, guarded
+from swarmwall.commands.common import CaseOpt, ConfigOpt, PolicyOpt, SetOpt, UserError, build_config, guarded
+from swarmwall.commands.progress import progress_bar, status_console
 
 
 def register(app: typer.Typer) -> None:
@@ -19,7 +19,7 @@ def register(app: typer.Typer) -> None:
     def render(
         out: Annotated[Path, typer.Option("--out", "-o", help="output video, .mp4 or .gif")],
         controller: Annotated[str | None, typer.Option(help="sm, crw, rl, ...")] = None,
-        case: Annotated[int | None, typer.Option(help="initial layout 1..5")] = None,
+        case: CaseOpt = None,
         timer: Annotated[float | None, typer.Option(help="walling timer, seconds")] = None,
         steps: Annotated[int, typer.Option(help="steps to simulate")] = 1000,
         every: Annotated[int, typer.Option(help="one frame every K steps")] = 5,
@@ -54,11 +54,11 @@ def register(app: typer.Typer) -> None:
                 policy = load_world(cfg).policy  # fail before the progress bar, with a one-line message
             except PolicyUnavailable as err:
                 raise UserError(str(err)) from None
-        console = Console(stderr=True)
+        console = status_console()
         n = frame_count(steps, every)
         columns = (TextColumn("[bold]{task.description}"), BarColumn(),
                    TextColumn("{task.completed}/{task.total} frames"), TimeRemainingColumn())
-        with Progress(*columns, console=console, transient=True) as bar:
+        with progress_bar(*columns, console=console, transient=True) as bar:
             task = bar.add_task(f"render {out.name}", total=n)
             res = render_video(cfg, out, steps, every, fps, size, progress=lambda k: bar.advance(task, k),
                                policy=policy)

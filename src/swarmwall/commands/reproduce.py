@@ -8,13 +8,7 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    Progress,
-    TaskID,
-    TextColumn,
-    TimeElapsedColumn,
-)
+from rich.progress import BarColumn, TaskID, TextColumn, TimeElapsedColumn
 
 from swarmwall.commands.common import (
     ConfigOpt,
@@ -23,10 +17,12 @@ from swarmwall.commands.common import (
     SetOpt,
     UserError,
     build_config,
+    case_number,
     claim_output_dir,
     guarded,
     option_list,
 )
+from swarmwall.commands.progress import hms, progress_bar, status_console
 from swarmwall.experiments import cost
 from swarmwall.experiments import runner as _runner
 from swarmwall.experiments.plan import (
@@ -51,7 +47,7 @@ class RichProgress(_runner.ChunkProgress):
     running chunk in steps."""
 
     def __init__(self, console: Console):
-        self.bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(bar_width=24),
+        self.bar = progress_bar(TextColumn("[bold]{task.description}"), BarColumn(bar_width=24),
                             TextColumn("{task.percentage:>3.0f}%"), TextColumn("{task.fields[extra]}"),
                             TimeElapsedColumn(), TextColumn("{task.fields[eta]}"),
                             console=console, transient=True)
@@ -86,7 +82,7 @@ class RichProgress(_runner.ChunkProgress):
         eta = self.rates.remaining_s(left, running)
         elapsed = time.perf_counter() - self._t0
         concurrency = max(1.0, self._busy / elapsed) if elapsed > 0 else 1.0
-        eta_text = "ETA -:--:--" if eta is None else f"ETA {_hms(eta / concurrency)}"
+        eta_text = "ETA -:--:--" if eta is None else f"ETA {hms(eta / concurrency)}"
         return {"extra": f"cells {done}/{len(self.cells_left)}  {part}", "eta": eta_text}
 
     def rejected(self, items: list[str]) -> None:
@@ -118,7 +114,7 @@ class RichProgress(_runner.ChunkProgress):
                 self.bar.remove_task(self.current)
             reps = f"reps {chunk.start}-{chunk.stop - 1}"
             self.current = self.bar.add_task(f"{chunk.cell.id} {reps}", total=chunk.cell.steps,
-                                             extra=f"of {chunk.cell.steps} steps", eta="")
+                                             extra=f"of {chunk.cell.steps} steps", eta="", log=False)
             self._shown = chunk
             if self._running is None or self._running[0] is not chunk:
                 self.chunk_started(chunk)
@@ -139,11 +135,6 @@ class RichProgress(_runner.ChunkProgress):
         if self._running is not None and self._running[0] is chunk:
             self._running = None
         self.bar.update(self.total, completed=self.done_units / self.unit, **self._fields(cost.part(chunk)))
-
-
-def _hms(seconds: float) -> str:
-    s = int(round(seconds))
-    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
 
 
 def make_executor(executor: str, address: str | None, threads: int | None, cpus_per_task: int):
@@ -175,7 +166,7 @@ def register(app: typer.Typer) -> None:
         executor: Annotated[str, typer.Option(help="local or ray")] = "local",
         address: Annotated[str | None, typer.Option(help="Ray cluster address (default: start one)")] = None,
         controllers: Annotated[str | None, typer.Option(help="subset of sm,rl,crw")] = None,
-        cases: Annotated[str | None, typer.Option(help="subset of the layouts 1,2,3,4,5")] = None,
+        cases: Annotated[str | None, typer.Option(help="subset of the layouts 1,2,3,4,5 (numbers or names)")] = None,
         timers: Annotated[str | None, typer.Option(help="walling timers, s (default 0,3)")] = None,
         sweep_step: Annotated[int | None, typer.Option(help="sweep robots 10..100 in this step; 0 = no sweep "
                                                        "(default 10)")] = None,
@@ -214,13 +205,13 @@ def register(app: typer.Typer) -> None:
             raise UserError("--publish must name another directory than --out")
         plan = build_plan(
             base, controllers=option_list(controllers, str, "controllers") or DEFAULT_CONTROLLERS,
-            cases=option_list(cases, int, "cases") or PAPER_CASES,
+            cases=option_list(cases, case_number, "cases") or PAPER_CASES,
             timers=option_list(timers, float, "timers") or PAPER_TIMERS,
             n_reps=reps, steps=steps, sweep=sweep_sizes(sweep_step) if sweep_step else None,
             chunk_reps=chunk_reps)
         ex = make_executor(executor, address, threads, cpus_per_task)
         claim_output_dir(out, "reproduce", force)
-        console = Console(stderr=True)
+        console = status_console()
         runner = _runner.Runner(out, plan, force=force)
         t0 = time.perf_counter()
         with RichProgress(console) as prog:

@@ -8,12 +8,12 @@ from typing import Annotated
 
 import numpy as np
 import typer
-from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.progress import BarColumn, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from swarmwall import budget
 from swarmwall.commands.common import (
+    CaseOpt,
     ConfigOpt,
     PolicyOpt,
     PrecisionOpt,
@@ -23,6 +23,7 @@ from swarmwall.commands.common import (
     claim_output_dir,
     guarded,
 )
+from swarmwall.commands.progress import progress_bar, status_console
 from swarmwall.config import MAX_STEPS, Config
 from swarmwall.controllers import get_controller
 from swarmwall.experiments.store import metrics_table
@@ -89,7 +90,7 @@ def register(app: typer.Typer) -> None:
     def simulate(
         out: Annotated[Path, typer.Option("--out", "-o", help="output directory")],
         controller: Annotated[str | None, typer.Option(help="sm, crw, rl, ...")] = None,
-        case: Annotated[int | None, typer.Option(help="initial layout 1..5 (31, 32: three, four swarms)")] = None,
+        case: CaseOpt = None,
         timer: Annotated[float | None, typer.Option(help="walling timer, seconds")] = None,
         reps: Annotated[int | None, typer.Option(help="replications")] = None,
         steps: Annotated[int | None, typer.Option(help="steps per replication")] = None,
@@ -114,11 +115,11 @@ def register(app: typer.Typer) -> None:
         budget.check_run(cfg, frames=cfg.run.steps // save_every + 2)
         pol = _policy(cfg)  # a bad policy fails here, before the output directory is made
         claim_output_dir(out, "simulate", force)
-        console = Console(stderr=True)
+        console = status_console()
         t0 = time.perf_counter()
         columns = (TextColumn("[bold]{task.description}"), BarColumn(),
                    TextColumn("{task.completed}/{task.total} steps"), TimeRemainingColumn())
-        with Progress(*columns, console=console, transient=True) as bar:
+        with progress_bar(*columns, console=console, transient=True) as bar:
             task = bar.add_task(f"{cfg.controller.name} case {cfg.run.case}", total=cfg.run.steps)
             # positions are always kept for the snapshot; only written when asked
             roll = run(cfg, policy=pol, save_every=save_every, progress=lambda k: bar.advance(task, k))

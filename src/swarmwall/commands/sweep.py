@@ -7,17 +7,18 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 
 from swarmwall.commands.common import (
     ConfigOpt,
     PolicyOpt,
     SetOpt,
     build_config,
+    case_number,
     claim_output_dir,
     guarded,
     option_list,
 )
+from swarmwall.commands.progress import status_console
 from swarmwall.commands.reproduce import RichProgress, make_executor
 from swarmwall.experiments import runner as _runner
 from swarmwall.experiments.param_sweep import (
@@ -40,7 +41,7 @@ def register(app: typer.Typer) -> None:
         out: Annotated[Path, typer.Option("--out", "-o", help="output directory")],
         controllers: Annotated[str, typer.Option(help="controllers, e.g. sm,rl,crw,potential,minimal")] = (
             DEFAULT_CONTROLLERS),
-        cases: Annotated[str, typer.Option(help="initial layouts, e.g. 1,3")] = "1",
+        cases: Annotated[str, typer.Option(help="initial layouts by number or name, e.g. 1,3")] = "1",
         reps: Annotated[int, typer.Option(help="replications per cell")] = 10,
         steps: Annotated[int, typer.Option(help="steps per replication")] = 1000,
         chunk_reps: Annotated[int, typer.Option(help="replications per chunk (unit of resume / Ray tasks)")] = 25,
@@ -59,11 +60,11 @@ def register(app: typer.Typer) -> None:
         base = build_config(config, set_, run__seed=seed, controller__policy=policy)
         plan = build_param_sweep_plan(base, param, parse_values(values),
                                       controllers=option_list(controllers, str, "controllers"),
-                                      cases=option_list(cases, int, "cases"), n_reps=reps, steps=steps,
+                                      cases=option_list(cases, case_number, "cases"), n_reps=reps, steps=steps,
                                       chunk_reps=chunk_reps)
         ex = make_executor(executor, address, threads, cpus_per_task)
         claim_output_dir(out, "sweep", force)
-        console = Console(stderr=True)
+        console = status_console()
         runner = _runner.Runner(out, plan, force=force, command="sweep")
         t0 = time.perf_counter()
         with RichProgress(console) as prog:

@@ -18,6 +18,7 @@ from swarmwall.commands.common import (
     ensure_writable_dir,
     guarded,
 )
+from swarmwall.commands.progress import progress_bar, status_console
 
 
 def register(app: typer.Typer) -> None:
@@ -106,8 +107,7 @@ def _train_one(out, resume, steps, stop_after, seed, timer, quiet, force, config
 
 def _train_locked(out, cfg, resume, steps, stop_after, quiet) -> None:
     """Train ``cfg`` into ``out``, or (``cfg`` None) continue the run of ``resume`` for ``steps``."""
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import BarColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from swarmwall import budget
     from swarmwall.rl.checkpoint import CHECKPOINT_NAME, CheckpointError
@@ -119,17 +119,17 @@ def _train_locked(out, cfg, resume, steps, stop_after, quiet) -> None:
     elif (out / CHECKPOINT_NAME).exists():
         raise UserError(f"{out} already holds a training run; continue it with --resume {out}")
     budget.check_training(cfg)
-    console = Console(stderr=True)
+    console = status_console()
     start = int(ckpt["counters"]["step"]) if ckpt is not None else 0
-    with Progress(TextColumn("[bold]train"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                  TextColumn("{task.description}"), TimeElapsedColumn(), TimeRemainingColumn(),
-                  console=console, disable=quiet) as bar:
-        task = bar.add_task("", total=cfg.rl.total_steps, completed=start)
+    with progress_bar(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                      TextColumn("{task.fields[extra]}"), TimeElapsedColumn(), TimeRemainingColumn(),
+                      console=console, disable=quiet) as bar:
+        task = bar.add_task("train", total=cfg.rl.total_steps, completed=start, extra="")
 
         def show(pr) -> None:
             desc = (f"eps {pr.epsilon:.3f} loss {_f(pr.loss, 4)} return {_f(pr.ret, 1)} "
                     f"cov {_f(100 * pr.coverage, 1)}% mix {_f(100 * pr.mixing, 1)}% {pr.steps_per_s:.0f} st/s")
-            bar.update(task, completed=pr.step, description=desc)
+            bar.update(task, completed=pr.step, extra=desc)
             if quiet and pr.step % 5000 == 0:  # a plain log line for runs under nohup
                 console.print(f"step {pr.step}/{cfg.rl.total_steps} {desc}", highlight=False)
 

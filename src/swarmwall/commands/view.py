@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from swarmwall.commands.common import ConfigOpt, PolicyOpt, SetOpt, UserError, build_config, guarded
+from swarmwall.commands.common import CaseOpt, ConfigOpt, PolicyOpt, SetOpt, UserError, build_config, guarded
 
 
 def register(app: typer.Typer) -> None:
@@ -16,7 +16,7 @@ def register(app: typer.Typer) -> None:
     @guarded
     def view(
         controller: Annotated[str | None, typer.Option(help="sm, crw, rl, ...")] = None,
-        case: Annotated[int | None, typer.Option(help="initial layout 1..5")] = None,
+        case: CaseOpt = None,
         timer: Annotated[float | None, typer.Option(help="walling timer, seconds")] = None,
         seed: Annotated[int | None, typer.Option(help="master seed (replication 0 is shown)")] = None,
         policy: PolicyOpt = None,
