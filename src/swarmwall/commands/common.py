@@ -91,6 +91,8 @@ def option_list(text: str | None, cast, what: str) -> tuple | None:
         return None
     try:
         items = tuple(cast(x.strip()) for x in text.split(",") if x.strip())
+    except SwarmwallError:  # an item the cast names, e.g. an unknown layout
+        raise
     except ValueError:
         raise UserError(f"--{what} expects a comma-separated list, got {text!r}") from None
     if not items:
