@@ -118,16 +118,14 @@ def test_log_progress_prints_every_5_percent_or_minute():
         clock.t += 1.0
         bar.advance(task, 1)
         bar.advance(detail, 0.1)
-    lines = log_lines(console)
-    assert lines[0].startswith("sm case 1: 0/1000 (0%), elapsed 0:00:00")
-    assert lines[1:] == ["sm case 1: 50/1000 (5%), elapsed 0:00:50, ETA 0:15:50",
-                         "sm case 1: 100/1000 (10%), elapsed 0:01:40, ETA 0:15:00"]
+    assert log_lines(console) == ["sm case 1: 50/1000 (5%), elapsed 0:00:50, ETA 0:15:50",
+                                  "sm case 1: 100/1000 (10%), elapsed 0:01:40, ETA 0:15:00"]
     clock.t += 61  # slow progress: a line after a minute even below 5%
     bar.advance(task, 1)
     assert log_lines(console)[-1] == "sm case 1: 101/1000 (10%), elapsed 0:02:41, ETA 0:23:53"
     bar.update(task, completed=1000, eta="ETA 0:00:00", extra="cells 3/3")  # the end is always shown
     assert log_lines(console)[-1] == "sm case 1: 1000/1000 (100%), elapsed 0:02:41, ETA 0:00:00, cells 3/3"
-    assert len(log_lines(console)) == 5
+    assert len(log_lines(console)) == 4
 
 
 def test_progress_bar_is_live_on_a_terminal_only():
@@ -146,7 +144,8 @@ def test_a_log_of_stdout_shows_progress_and_summary(tmp_path):
                               "--steps", "40", *TINY], stdout=f, stderr=subprocess.PIPE, text=True)
     assert res.returncode == 0, res.stderr
     text = log.read_text()
-    progress = [ln for ln in text.splitlines() if re.match(r"sm case 1: \d+/40 \(\d+%\), elapsed \d:\d\d:\d\d, ETA", ln)]
+    line = re.compile(r"sm case 1: \d+/40 \(\d+%\), elapsed \d:\d\d:\d\d, ETA \d:\d\d:\d\d")
+    progress = [ln for ln in text.splitlines() if line.match(ln)]
     assert len(progress) >= 5 and progress[-1].startswith("sm case 1: 40/40 (100%)"), text
     assert "agent-steps/s" in text and "results in" in text, text
     assert "\x1b[" not in text  # no terminal control codes in a log

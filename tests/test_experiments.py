@@ -204,7 +204,7 @@ def test_full_disk_keeps_completed_chunks(tmp_path, monkeypatch):
     monkeypatch.setattr(runner_mod, "atomic_write_bytes", flaky)
     res = cli(args)
     assert res.exit_code == 2
-    msg = res.output.strip()
+    msg = res.stderr.strip()  # stdout has the progress lines of the chunks before
     assert len(msg.splitlines()) == 1 and msg.startswith("error:") and "disk is full" in msg
     assert "2 completed chunks are kept" in msg
     kept = tables(out)
@@ -315,7 +315,8 @@ def test_progress_line_weights_cells_and_shows_part_and_eta():
 
     from rich.console import Console
 
-    from swarmwall.commands.reproduce import RichProgress, _hms
+    from swarmwall.commands.progress import hms as _hms
+    from swarmwall.commands.reproduce import RichProgress
     from swarmwall.experiments import cost
 
     plan = build_plan(tiny_config(), controllers=("sm", "rl"), cases=(1,), timers=(3.0,), n_reps=4, steps=10,

@@ -24,19 +24,14 @@ def case_number(text: str | int) -> int:
     """The number of the layout named or numbered ``text`` (``3``, ``uniform``, ``crossing-trails``)."""
     from swarmwall.world.layouts import get_layout
 
-    return get_layout(str(text).strip()).number
+    text = str(text).strip()
+    return get_layout(int(text) if text.isdigit() else text).number
 
 
-def _case_option(text: str | int) -> int:
-    try:
-        return case_number(text)
-    except SwarmwallError as err:
-        raise typer.BadParameter(str(err)) from None
-
-
-CaseOpt = Annotated[int | None, typer.Option(
-    "--case", parser=_case_option, metavar="CASE",
-    help="initial layout by number or name, e.g. 3 or crossing-trails (docs: reference/layouts)")]
+# A layout option; build_config turns the name or number into the layout's number (run.case).
+CaseOpt = Annotated[str | None, typer.Option(
+    "--case", metavar="CASE", help="initial layout by number or name, e.g. 3 or crossing-trails "
+    "(docs: reference/layouts)")]
 PolicyOpt = Annotated[str | None, typer.Option(
     help="RL policy: a shipped NAME (default: paper), a policy or checkpoint file, or a run dir")]
 PrecisionOpt = Annotated[str | None, typer.Option(
@@ -73,11 +68,13 @@ def guarded(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 def build_config(config: Path | None, overrides: list[str] | None, **fields: Any) -> Config:
     """Load ``config`` with ``--set`` overrides, then the command's own options
-    (``section__key=value``; None means "not given"); its layouts (``run.case``, ``rl.cases``)
-    must exist."""
+    (``section__key=value``; None means "not given"; ``run__case`` is a layout's number or name);
+    its layouts (``run.case``, ``rl.cases``) must exist."""
     from swarmwall.world.layouts import get_layout
 
     cfg = load_config(config, list(overrides or []))
+    if fields.get("run__case") is not None:
+        fields["run__case"] = case_number(fields["run__case"])
     given = {k.replace("__", "."): v for k, v in fields.items() if v is not None}
     cfg = cfg.replace(**given) if given else cfg
     for case in {cfg.run.case, *cfg.rl.cases}:  # an unknown layout fails before anything is written
@@ -91,8 +88,8 @@ def option_list(text: str | None, cast, what: str) -> tuple | None:
         return None
     try:
         items = tuple(cast(x.strip()) for x in text.split(",") if x.strip())
-    except SwarmwallError:  # an item the cast names, e.g. an unknown layout
-        raise
+    except SwarmwallError as err:  # an item the cast names, e.g. an unknown layout
+        raise UserError(f"--{what} expects a comma-separated list, got {text!r}: {err}") from None
     except ValueError:
         raise UserError(f"--{what} expects a comma-separated list, got {text!r}") from None
     if not items:

@@ -4,7 +4,8 @@
 console is a terminal; otherwise a :class:`LogProgress`, which has the same methods the commands
 use (``add_task``, ``advance``, ``update``, ``remove_task``, ``console``) and prints one plain line
 per task every 5% of its total or every minute, whichever comes first, with done/total, elapsed
-time and ETA. A task added with ``log=False`` (a detail such as the running chunk) prints no lines.
+time and ETA (the first line once there is progress to show, so that an error before the work starts stays
+the only line). A task added with ``log=False`` (a detail such as the running chunk) prints no lines.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from rich.console import Console
@@ -49,8 +50,8 @@ class _Task:
     log: bool
     t0: float
     first: float  # completed when the task was added (a resumed run's done work)
-    shown_at: float = field(default=-1.0)  # completed at the last line
-    shown_t: float = field(default=0.0)
+    shown_at: float  # completed at the last line (or when added)
+    shown_t: float  # the clock then
 
 
 class LogProgress:
@@ -66,6 +67,11 @@ class LogProgress:
         self._tasks: dict[int, _Task] = {}
         self._next_id = 0
 
+    @property
+    def tasks(self) -> list[_Task]:
+        """The tasks, in the order they were added (like rich's ``Progress.tasks``)."""
+        return list(self._tasks.values())
+
     def __enter__(self) -> LogProgress:
         return self
 
@@ -77,8 +83,8 @@ class LogProgress:
         tid = self._next_id
         self._next_id += 1
         now = self.clock()
-        self._tasks[tid] = _Task(description, total, completed, dict(fields), log and visible, now, completed)
-        self._maybe_show(tid, force=True)
+        self._tasks[tid] = _Task(description, total, completed, dict(fields), log and visible, now, completed,
+                                 shown_at=completed, shown_t=now)
         return tid
 
     def remove_task(self, task_id: int) -> None:
@@ -101,19 +107,18 @@ class LogProgress:
         task.fields.update(fields)
         self._maybe_show(task_id)
 
-    def _maybe_show(self, task_id: int, force: bool = False) -> None:
+    def _maybe_show(self, task_id: int) -> None:
         task = self._tasks[task_id]
         if self.disable or not task.log:
             return
         now = self.clock()
         total = task.total or 0.0
         done = total > 0 and task.completed >= total
-        if not force:
-            if task.completed == task.shown_at:
-                return
-            step_due = total > 0 and task.completed - task.shown_at >= self.every_fraction * total
-            if not (done or step_due or now - task.shown_t >= self.every_s):
-                return
+        if task.completed == task.shown_at:
+            return
+        step_due = total > 0 and task.completed - task.shown_at >= self.every_fraction * total
+        if not (done or step_due or now - task.shown_t >= self.every_s):
+            return
         task.shown_at, task.shown_t = task.completed, now
         self.console.print(self.line(task, now), highlight=False, markup=False, soft_wrap=True)
 
