@@ -73,6 +73,7 @@ nav:
       - Architecture: architecture.md
       - The reproduction: reproduction.md
       - The RL-FSM hybrid: rl.md
+      - The policy's arithmetic: rl-arithmetic.md
       - The RL seed and reward study: rl-study.md
       - Baseline controllers: baselines.md
       - Walling while working: tasks.md

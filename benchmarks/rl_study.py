@@ -1,7 +1,7 @@
 """The RL seed and reward study (docs/rl-study.md): train, validate, select, evaluate, report.
 
-    python benchmarks/rl_study.py --out /work/rl_study                 # the whole study (hours)
-    python benchmarks/rl_study.py --out /tmp/rl_smoke --smoke          # the same pipeline, tiny
+    python benchmarks/rl_study.py --out results/rl_study               # the whole study (hours)
+    python benchmarks/rl_study.py --out results/rl_smoke --smoke       # the same pipeline, tiny
 
 Resumable: every phase keeps its outputs under --out and a rerun of the same command skips what is
 done (training through ``train --seeds``' resume, evaluations by their stored JSON, the selection
