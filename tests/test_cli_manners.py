@@ -146,6 +146,7 @@ def test_a_log_of_stdout_shows_progress_and_summary(tmp_path):
     text = log.read_text()
     line = re.compile(r"sm case 1: \d+/40 \(\d+%\), elapsed \d:\d\d:\d\d, ETA \d:\d\d:\d\d")
     progress = [ln for ln in text.splitlines() if line.match(ln)]
-    assert len(progress) >= 5 and progress[-1].startswith("sm case 1: 40/40 (100%)"), text
+    # simulate reports at its ~20 progress marks, rounded to its --save-every of 10 steps: 4 of them here
+    assert len(progress) == 4 and progress[-1].startswith("sm case 1: 40/40 (100%)"), text
     assert "agent-steps/s" in text and "results in" in text, text
     assert "\x1b[" not in text  # no terminal control codes in a log

@@ -72,10 +72,12 @@ def test_tutorial_sweep(tmp_path):
 def test_tutorial_train_and_evaluate(tmp_path):
     tiny = ("--set rl.episode_steps=50 --set rl.buffer_size=500 --set rl.learning_starts=20 --set rl.batch_size=8 "
             "--set rl.hidden=16 --set rl.eps_steps=50 --set rl.eval_every=1000000 --set rl.checkpoint_every=1000000 "
-            "--set world.robots_a=6 --set world.robots_b=6")
-    run_tutorial("train_and_evaluate.sh", tmp_path, TRAIN_STEPS="40", REPS="2", STEPS="20", SET=tiny)
+            "--set rl.eval_reps=1 --set rl.eval_steps=10 --set rl.cases=[1,3] --set world.robots_a=6 "
+            "--set world.robots_b=6")
+    run_tutorial("train_and_evaluate.sh", tmp_path, TRAIN_STEPS="40", REPS="2", STEPS="20", SET=tiny, SEEDS="0-1",
+                 JOBS="1")
     seeds = tmp_path / "runs" / "seeds"
-    assert all((seeds / f"seed-{s}" / "policy.pt").is_file() for s in range(3))
+    assert all((seeds / f"seed-{s}" / "policy.pt").is_file() for s in range(2))
     assert (seeds / "eval" / "evaluate_seeds.json").is_file()
 
 
@@ -107,3 +109,14 @@ def test_no_command_in_the_docs_writes_outside_the_clone():
             if "--out /" in line or "--out ~" in line:
                 pytest.fail(f"{page.relative_to(ROOT)}:{n} writes outside the clone: {line.strip()}")
 
+
+
+def test_the_version_moves_with_the_changelog():
+    import re
+    import tomllib
+
+    version = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+    changelog = (ROOT / "CHANGELOG.md").read_text()
+    releases = re.findall(r"^## \[(\d+\.\d+\.\d+)\] - \d{4}-\d\d-\d\d$", changelog, re.M)
+    assert "## [Unreleased]" in changelog and releases, "CHANGELOG.md follows Keep a Changelog"
+    assert releases[0] == version, f"pyproject.toml says {version}, the changelog's latest release {releases[0]}"

@@ -23,12 +23,14 @@ def sb3_ppo(cfg, steps: int) -> float:
     reward per robot and step of the trained (deterministic) policy on a fresh episode."""
     import supersuit as ss
     from stable_baselines3 import PPO
+    from stable_baselines3.common.utils import set_random_seed
 
     # one world of N robots -> N SB3 sub-environments; flat observations are a Box((7, 4))
     robots = ss.pettingzoo_env_to_vec_env_v1(parallel_env(cfg, max_cycles=200, obs_format="flat"))
     vec = ss.concat_vec_envs_v1(robots, 1, num_cpus=0, base_class="stable_baselines3")
-    vec.venv.reset(seed=0)
-    model = PPO("MlpPolicy", vec, n_steps=64, batch_size=256, n_epochs=1, seed=0, verbose=0)
+    vec.venv.reset(seed=0)  # world i of the stack: seed i; each reset moves it on to its next replication
+    set_random_seed(0)  # torch and NumPy (PPO's own seed= does not reach through SuperSuit's wrapper)
+    model = PPO("MlpPolicy", vec, n_steps=64, batch_size=256, n_epochs=1, verbose=0)
     model.learn(total_timesteps=steps)
 
     env = parallel_env(cfg, max_cycles=50, obs_format="flat")

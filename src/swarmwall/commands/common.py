@@ -31,7 +31,7 @@ def case_number(text: str | int) -> int:
 # A layout option; build_config turns the name or number into the layout's number (run.case).
 CaseOpt = Annotated[str | None, typer.Option(
     "--case", metavar="CASE", help="initial layout by number or name, e.g. 3 or crossing-trails "
-    "(docs: reference/layouts)")]
+    "(all: docs/reference/layouts.md)")]
 PolicyOpt = Annotated[str | None, typer.Option(
     help="RL policy: a shipped NAME (default: paper), a policy or checkpoint file, or a run dir")]
 PrecisionOpt = Annotated[str | None, typer.Option(
@@ -89,7 +89,7 @@ def option_list(text: str | None, cast, what: str) -> tuple | None:
     try:
         items = tuple(cast(x.strip()) for x in text.split(",") if x.strip())
     except SwarmwallError as err:  # an item the cast names, e.g. an unknown layout
-        raise UserError(f"--{what} expects a comma-separated list, got {text!r}: {err}") from None
+        raise UserError(f"{err}; --{what} expects a comma-separated list of them") from None
     except ValueError:
         raise UserError(f"--{what} expects a comma-separated list, got {text!r}") from None
     if not items:

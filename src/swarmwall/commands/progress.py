@@ -5,7 +5,9 @@ console is a terminal; otherwise a :class:`LogProgress`, which has the same meth
 use (``add_task``, ``advance``, ``update``, ``remove_task``, ``console``) and prints one plain line
 per task every 5% of its total or every minute, whichever comes first, with done/total, elapsed
 time and ETA (the first line once there is progress to show, so that an error before the work starts stays
-the only line). A task added with ``log=False`` (a detail such as the running chunk) prints no lines.
+the only line). A task added with ``log=False`` (a detail such as the running chunk) prints no lines; one
+with ``show_count=False`` (a total in internal units) shows its percentage without the counts, and a
+field ``extra`` (text) and ``eta`` (text, replacing the rate-based ETA) are appended.
 """
 
 from __future__ import annotations
@@ -127,12 +129,16 @@ class LogProgress:
         return f"{x:.0f}" if float(x).is_integer() or abs(x) >= 100 else f"{x:.1f}"
 
     def line(self, task: _Task, now: float) -> str:
-        """``description: done/total (pct%), elapsed h:mm:ss, ETA h:mm:ss[, extra]``."""
+        """``description: done/total (pct%), elapsed h:mm:ss, ETA h:mm:ss[, extra]`` (``description: pct%, ...``
+        without the counts)."""
         elapsed = now - task.t0
-        parts = [f"{task.description}: {self._num(task.completed)}"]
-        if task.total:
-            parts[0] += f"/{self._num(task.total)} ({100 * task.completed / task.total:.0f}%)"
-        parts.append(f"elapsed {hms(elapsed)}")
+        pct = f"{100 * task.completed / task.total:.0f}%" if task.total else ""
+        if task.fields.get("show_count", True):
+            count = self._num(task.completed) + (f"/{self._num(task.total)}" if task.total else "")
+            head = f"{count} ({pct})" if pct else count
+        else:
+            head = pct
+        parts = [f"{task.description}: {head}", f"elapsed {hms(elapsed)}"]
         eta = task.fields.get("eta")
         if isinstance(eta, str) and eta:
             parts.append(eta)

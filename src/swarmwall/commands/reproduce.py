@@ -101,7 +101,7 @@ class RichProgress(_runner.ChunkProgress):
         self.unit = max(1.0, total / 10_000)  # the bar counts in short numbers
         first = cost.part(pending[0]) if pending else "done"
         self.total = self.bar.add_task("all cells", total=total / self.unit, completed=self.done_units / self.unit,
-                                       **self._fields(first))
+                                       show_count=False, **self._fields(first))
 
     def chunk_started(self, chunk: Chunk) -> None:
         self._running = (chunk, time.perf_counter())
