@@ -1,13 +1,13 @@
 """Progress of the long commands: a live rich bar on a terminal, plain lines in a log.
 
 ``progress_bar`` takes the arguments of :class:`rich.progress.Progress` and returns one when its
-console is a terminal; otherwise a :class:`LogProgress`, which has the same methods the commands
-use (``add_task``, ``advance``, ``update``, ``remove_task``, ``console``) and prints one plain line
-per task every 5% of its total or every minute, whichever comes first, with done/total, elapsed
-time and ETA (the first line once there is progress to show, so that an error before the work starts stays
-the only line). A task added with ``log=False`` (a detail such as the running chunk) prints no lines; one
-with ``show_count=False`` (a total in internal units) shows its percentage without the counts, and a
-field ``extra`` (text) and ``eta`` (text, replacing the rate-based ETA) are appended.
+console is a terminal; otherwise a :class:`LogProgress`, which has the methods the commands use
+(``add_task``, ``advance``, ``update``, ``remove_task``, ``console``, ``tasks``) and prints a plain
+line per task every 5% of its total or every minute, whichever comes first: done/total, elapsed
+time, ETA. The first line comes once there is progress to show, so an error before the work starts
+stays the only line. Task options and fields it reads: ``log=False`` (a detail such as the running
+chunk: no lines), ``show_count=False`` (a total in internal units: the percentage alone), ``eta``
+(text replacing the rate-based ETA) and ``extra`` (text appended).
 """
 
 from __future__ import annotations
@@ -111,13 +111,11 @@ class LogProgress:
 
     def _maybe_show(self, task_id: int) -> None:
         task = self._tasks[task_id]
-        if self.disable or not task.log:
+        if self.disable or not task.log or task.completed == task.shown_at:
             return
         now = self.clock()
         total = task.total or 0.0
         done = total > 0 and task.completed >= total
-        if task.completed == task.shown_at:
-            return
         step_due = total > 0 and task.completed - task.shown_at >= self.every_fraction * total
         if not (done or step_due or now - task.shown_t >= self.every_s):
             return
@@ -129,8 +127,8 @@ class LogProgress:
         return f"{x:.0f}" if float(x).is_integer() or abs(x) >= 100 else f"{x:.1f}"
 
     def line(self, task: _Task, now: float) -> str:
-        """``description: done/total (pct%), elapsed h:mm:ss, ETA h:mm:ss[, extra]`` (``description: pct%, ...``
-        without the counts)."""
+        """``description: done/total (pct%), elapsed h:mm:ss, ETA h:mm:ss[, extra]``; with
+        ``show_count=False``, ``description: pct%, ...``."""
         elapsed = now - task.t0
         pct = f"{100 * task.completed / task.total:.0f}%" if task.total else ""
         if task.fields.get("show_count", True):

@@ -48,9 +48,9 @@ class RichProgress(_runner.ChunkProgress):
 
     def __init__(self, console: Console):
         self.bar = progress_bar(TextColumn("[bold]{task.description}"), BarColumn(bar_width=24),
-                            TextColumn("{task.percentage:>3.0f}%"), TextColumn("{task.fields[extra]}"),
-                            TimeElapsedColumn(), TextColumn("{task.fields[eta]}"),
-                            console=console, transient=True)
+                                TextColumn("{task.percentage:>3.0f}%"), TextColumn("{task.fields[extra]}"),
+                                TimeElapsedColumn(), TextColumn("{task.fields[eta]}"),
+                                console=console, transient=True)
         self.total: TaskID | None = None
         self.current: TaskID | None = None
         self.cells_left: dict[str, int] = {}
