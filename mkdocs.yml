@@ -75,6 +75,8 @@ nav:
       - The RL-FSM hybrid: rl.md
       - The policy's arithmetic: rl-arithmetic.md
       - The RL seed and reward study: rl-study.md
+      - Calibrating what the paper leaves out: calibration.md
+      - Walling as a MARL benchmark: marl-benchmark.md
       - Baseline controllers: baselines.md
       - Walling while working: tasks.md
       - Obstacles: obstacles.md
