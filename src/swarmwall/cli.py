@@ -53,7 +53,7 @@ class OneLineErrors(TyperGroup):
         except click_errors.ClickException as err:
             typer.echo(f"error: {usage_error_line(err)}", err=True)
             sys.exit(EXIT_USAGE if isinstance(err, click_errors.UsageError) else err.exit_code)
-        except click_errors.Abort:
+        except typer.Abort:
             typer.echo("aborted", err=True)
             sys.exit(1)
         sys.exit(rv if isinstance(rv, int) else 0)
