@@ -8,8 +8,9 @@ With ``--train STEPS``: RL training of the paper config instead (each checkout's
 evaluations and checkpoints off, one torch thread), steps/s over STEPS steps after learning_starts
 + 500, in wall time and in CPU time of the process.
 
-SM, case 3, 100 replications x 60 robots, the paper's metrics, 100 steps per timed run, median over
-``--seconds`` of runs; each pair runs the old checkout then this one, so both see the same load. The
+SM (or ``--controller``), case 3, 100 replications x 60 robots, the paper's metrics, 100 steps per
+timed run, median over ``--seconds`` of runs (``--plugin``: also the example plug-in controller in
+this checkout); each pair runs the old checkout then this one, so both see the same load. The
 old checkout is stepped the way its own benchmark stepped it (``advance(sense(...))`` per step), this
 one with ``Session.run``.
 """
@@ -26,7 +27,17 @@ CHILD = r"""
 import sys, time, numpy as np, numba
 numba.set_num_threads(int(sys.argv[1]))
 from swarmwall.config import load_config
-cfg = load_config(None, ['controller.name="sm"', "run.case=3"])
+name = sys.argv[3]
+policy = None
+if name == "rl":
+    from swarmwall.rl.policy import load_policy
+    policy = load_policy(None, precision="table")
+elif name == "retreat":  # the example plug-in (examples/controller-plugin), registered as its entry point would
+    sys.path.insert(0, sys.argv[4])
+    import swarmwall_retreat
+    from swarmwall.controllers import register
+    register(swarmwall_retreat.SPEC)
+cfg = load_config(None, [f'controller.name="{name}"', "run.case=3"])
 try:
     from swarmwall.simulation import Session
 except ImportError:
@@ -42,7 +53,7 @@ if Session is None:
         for _ in range(100):
             s, _ = advance(s, sense(s, p), p, 1, extra=False)
 else:
-    ses = Session(cfg, 100, extra=False)
+    ses = Session(cfg, 100, policy, extra=False)
     st0 = ses.state
     def run():
         ses.reset(st0)
@@ -76,10 +87,13 @@ print(steps / (w1 - w0), steps / (c1 - c0))
 """
 
 
-def measure(src: str, threads: int, seconds: float) -> float:
+PLUGIN = str(Path(__file__).resolve().parents[1] / "examples" / "controller-plugin")
+
+
+def measure(src: str, threads: int, seconds: float, controller: str = "sm") -> float:
     env = dict(os.environ, PYTHONPATH=src, OMP_WAIT_POLICY="PASSIVE")
-    out = subprocess.run([sys.executable, "-c", CHILD, str(threads), str(seconds)], env=env, check=True,
-                         capture_output=True, text=True).stdout
+    out = subprocess.run([sys.executable, "-c", CHILD, str(threads), str(seconds), controller, PLUGIN], env=env,
+                         check=True, capture_output=True, text=True).stdout
     return float(out.strip().splitlines()[-1])
 
 
@@ -99,6 +113,10 @@ if __name__ == "__main__":
     ap.add_argument("--pairs", type=int, default=3)
     ap.add_argument("--seconds", type=float, default=8.0)
     ap.add_argument("--train", type=int, default=0, help="compare RL training over this many steps instead")
+    ap.add_argument("--controller", default="sm", help="sm, rl (the shipped policy, table precision), or any "
+                    "controller of both checkouts")
+    ap.add_argument("--plugin", action="store_true", help="also time the example plug-in controller (retreat) "
+                    "in this checkout, after each pair")
     args = ap.parse_args()
     here = str(Path(__file__).resolve().parents[1] / "src")
     for _ in range(args.pairs if args.train else 0):
@@ -109,7 +127,11 @@ if __name__ == "__main__":
               f"({new_w / old_w:.2f}x wall, {new_c / old_c:.2f}x CPU), load average {load:.1f} -> "
               f"{os.getloadavg()[0]:.1f}", flush=True)
     for _ in range(0 if args.train else args.pairs):
-        old = measure(args.old_src, args.threads, args.seconds)
-        new = measure(here, args.threads, args.seconds)
-        print(f"threads {args.threads}: old {old / 1e6:.3f} M, this {new / 1e6:.3f} M agent-steps/s "
-              f"({new / old:.2f}x), load average {os.getloadavg()[0]:.1f}", flush=True)
+        old = measure(args.old_src, args.threads, args.seconds, args.controller)
+        new = measure(here, args.threads, args.seconds, args.controller)
+        line = (f"{args.controller}, threads {args.threads}: old {old / 1e6:.3f} M, this {new / 1e6:.3f} M "
+                f"agent-steps/s ({new / old:.2f}x)")
+        if args.plugin:
+            plug = measure(here, args.threads, args.seconds, "retreat")
+            line += f"; retreat plug-in {plug / 1e6:.3f} M ({plug / new:.2f}x this {args.controller})"
+        print(f"{line}, load average {os.getloadavg()[0]:.1f}", flush=True)

@@ -188,15 +188,14 @@ def compare(reps: int = 4, steps: int = 20, robots_per_swarm: int = 30, case: in
     """Agent-steps per second of this loop and of ``run_block`` on the same replications (SM,
     paper metrics), after stepping both once (JIT warm-up)."""
     from swarmwall.config import load_config
-    from swarmwall.controllers import SM_ID
+    from swarmwall.kernel.rollout import run_block
     from swarmwall.simulation import make_state
     from swarmwall.world.params import kernel_params
-    from swarmwall.world.rollout import run_block
 
     cfg = load_config(None, [f"world.robots_a={robots_per_swarm}", f"world.robots_b={robots_per_swarm}",
                              'controller.name="sm"'])
     p = kernel_params(cfg)
-    state = run_block(make_state(cfg, reps, case), p, SM_ID, 2, extra=False)
+    state = run_block(make_state(cfg, reps, case), p, "sm", 2, extra=False)
     run(state, p, 1)
     t0 = time.perf_counter()
     run(state, p, steps)
@@ -204,7 +203,7 @@ def compare(reps: int = 4, steps: int = 20, robots_per_swarm: int = 30, case: in
     times = []
     for _ in range(5):
         t0 = time.perf_counter()
-        run_block(state, p, SM_ID, steps, extra=False)
+        run_block(state, p, "sm", steps, extra=False)
         times.append(time.perf_counter() - t0)
     agents = reps * 2 * robots_per_swarm * steps
     fast = agents / sorted(times)[2]

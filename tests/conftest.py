@@ -18,9 +18,11 @@ import swarmwall  # noqa: E402, F401
 @pytest.fixture
 def no_simulation(monkeypatch):
     """Make any simulation fail: every stepper goes through ``simulation.Session`` (its reset and
-    its step) into the ``world.step`` wrappers of the kernels; all of them raise here."""
+    its step) into the Python entry points of the kernels; all of them raise here."""
+    import swarmwall.kernel.measure as measure
+    import swarmwall.kernel.rollout as kernels
+    import swarmwall.kernel.sense as sensing
     import swarmwall.simulation as sim
-    import swarmwall.world.step as kernels
 
     def boom(*args, **kwargs):
         raise AssertionError("this must read stored results only, never simulate")
@@ -29,8 +31,9 @@ def no_simulation(monkeypatch):
     monkeypatch.setattr(sim.Session, "_advance", boom)
     for name in ("sense", "advance", "state_metrics"):
         monkeypatch.setattr(sim, name, boom)
-    for name in ("sense", "advance", "step", "state_metrics"):
-        monkeypatch.setattr(kernels, name, boom)
+    for module, name in ((kernels, "advance"), (kernels, "step"), (kernels, "run_block"), (sensing, "sense"),
+                         (measure, "state_metrics")):
+        monkeypatch.setattr(module, name, boom)
 
 
 def pytest_configure(config):

@@ -10,15 +10,15 @@ from hypothesis import strategies as st
 
 from helpers import noiseless_params
 from swarmwall.config import load_config
-from swarmwall.controllers import CONTROLLERS, get_controller
+from swarmwall.controllers import CONTROLLERS
+from swarmwall.kernel import sense as step_module
+from swarmwall.kernel.rollout import step
 from swarmwall.simulation import make_state
 from swarmwall.spatial import cell_list
-from swarmwall.world import step as step_module
 from swarmwall.world.params import kernel_params
 from swarmwall.world.physics import resolve_overlaps, resolve_overlaps_row
 from swarmwall.world.sensing import sense_kernel, sense_kernel_wide
 from swarmwall.world.state import Readings
-from swarmwall.world.step import step
 
 HYP = settings(max_examples=60, deadline=None)
 
@@ -115,7 +115,7 @@ def test_robot_parallel_kernels_match_the_row_kernels(controller, monkeypatch):
     cfg = load_config(None, ["world.robots_a=150", "world.robots_b=150", "world.arena=22.0",
                              f'controller.name="{controller}"'])
     p = kernel_params(cfg)
-    cid = get_controller(controller).id
+    cid = controller
     threads = numba.get_num_threads()
     single = make_state(cfg, np.array([2]), 3)
     batch = make_state(cfg, np.arange(max(threads, 2) + 1), 3)

@@ -76,11 +76,12 @@ def test_every_controller_section_is_a_config_section():
     from swarmwall.controllers import CONTROLLERS
 
     sections = {s.section for s in CONTROLLERS.values() if s.section}
-    shared = {"world", "sensing", "controller", "run", "rl", "metrics", "task"}
+    shared = {"world", "sensing", "controller", "run", "rl", "metrics", "task", "plugins"}
     # every section that is not shared belongs to exactly the controller that names it
     assert sections == set(Config.model_fields) - shared
     for spec in CONTROLLERS.values():
         assert len(spec.marks) == len(spec.states) and spec.description
+        assert spec.config is None or spec.config is type(Config().section(spec.section))
 
 
 @pytest.mark.parametrize("override, message", [

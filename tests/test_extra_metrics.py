@@ -12,10 +12,11 @@ from scipy.spatial.distance import cdist
 from shapely.geometry import MultiPoint
 
 from helpers import hand_state, noiseless_params
-from swarmwall.controllers import CRW_ID
+from swarmwall.kernel.columns import EXTRA_COL, metric_names
+from swarmwall.kernel.measure import state_metrics
+from swarmwall.kernel.rollout import step
 from swarmwall.metrics.extra import EXTRA_METRICS, chebyshev_transform
 from swarmwall.world.state import WorldState
-from swarmwall.world.step import EXTRA_COL, metric_names, state_metrics, step
 
 HYP = settings(max_examples=40, deadline=None)
 
@@ -103,7 +104,7 @@ def test_stationary_counts_robots_that_did_not_move():
     # robot 0 and 1 meet (both cross-swarm within encounter distance: SM would wall; CRW moves),
     # robot 2 sits against the wall heading into it, so it stays put
     s = hand_state([[5.0, 5.0], [5.8, 5.0], [p.radius, 2.0]], [0, 1, 1], headings=[np.pi / 2, np.pi / 2, np.pi])
-    s1, m = step(s, p, CRW_ID)
+    s1, m = step(s, p, "crw")
     moved = np.linalg.norm(s1.pos[0] - s.pos[0], axis=1)
     thresh = p.stationary_frac * p.speed * p.dt
     assert m[0, EXTRA_COL + EXTRA_METRICS.index("n_stationary")] == np.sum(moved <= thresh) == 1

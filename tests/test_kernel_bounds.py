@@ -57,11 +57,12 @@ from swarmwall.config import load_config
 from swarmwall.controllers import get_controller
 from swarmwall.simulation import make_state
 from swarmwall.world.params import kernel_params
-from swarmwall.world.step import advance, sense
+from swarmwall.kernel.rollout import advance
+from swarmwall.kernel.sense import sense
 cfg = load_config(None, ["world.robots_a=70", "world.robots_b=70", "world.grid_min=1"])
 p = kernel_params(cfg)._replace(**{sys.argv[1]: float(sys.argv[2])})
 state = make_state(cfg, 2)
-cid = get_controller("sm").id
+cid = "sm"
 for _ in range(60):
     state, metrics = advance(state, sense(state, p), p, cid)
 print("done")

@@ -20,8 +20,8 @@ LAYERS: dict[str, int] = {
     "swarmwall.config": 0, "swarmwall.budget": 0, "swarmwall.spatial": 0,
     # 1: the parts of a world and what is measured on it
     "swarmwall.world": 1, "swarmwall.controllers": 1, "swarmwall.metrics": 1,
-    # 2: the step composition (sense, decide, physics, metrics), the kernels' root
-    "swarmwall.world.step": 2, "swarmwall.world.rollout": 2,
+    # 2: the step kernel by stage (sense, decide, physics, measure) and the one block loop
+    "swarmwall.kernel": 2,
     # 3: the stepper
     "swarmwall.simulation": 3,
     # 4: learning; one robot's controller (numpy only; takes its numbers from the config lazily)

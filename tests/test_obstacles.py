@@ -15,15 +15,14 @@ from typer.testing import CliRunner
 from helpers import hand_state, noiseless_params, tiny_config
 from swarmwall.cli import build_app
 from swarmwall.config import ConfigError, load_config
-from swarmwall.controllers import CRW_ID, get_controller
 from swarmwall.errors import LayoutError
+from swarmwall.kernel.rollout import run_block, step
+from swarmwall.kernel.sense import sense
 from swarmwall.simulation import Session, make_state
 from swarmwall.world.obstacles import clearance
 from swarmwall.world.params import kernel_params
-from swarmwall.world.rollout import run_block
 from swarmwall.world.sensing import sense_kernel, sense_kernel_wide
 from swarmwall.world.state import Readings
-from swarmwall.world.step import sense, step
 
 ARENA = 4.0
 
@@ -106,7 +105,7 @@ def test_a_robot_hitting_an_obstacle_is_pushed_out_and_reflected():
     p = noiseless_params(world__obstacles="[[[5, 4], [6, 4], [6, 6], [5, 6]]]")
     # robot 0 runs into the left face, robot 1 into the top face at an angle
     s = hand_state([[4.89, 5.0], [5.5, 6.11], [1.0, 1.0]], [0, 1, 1], headings=[0.0, -np.pi / 4, 0.0])
-    s1, _ = step(s, p, CRW_ID)
+    s1, _ = step(s, p, "crw")
     assert s1.pos[0, 0, 0] == pytest.approx(4.9) and s1.pos[0, 0, 1] == pytest.approx(5.0)
     assert abs(abs(s1.heading[0, 0]) - np.pi) < 1e-9
     assert s1.pos[0, 1, 1] == pytest.approx(6.1)
@@ -166,7 +165,7 @@ def test_rollout_with_line_of_sight_senses_the_visible_neighbours(sets):
     p = kernel_params(cfg)
     start = make_state(cfg, np.array([0, 5]))
     readings = Readings.empty(2, start.n_robots, p.k)
-    final = run_block(start, p, get_controller("crw").id, 30, readings_out=readings)
+    final = run_block(start, p, "crw", 30, readings_out=readings)
     polys = [q.tolist()[:n] for q, n in zip(p.obstacles, p.obstacle_sides, strict=True)]
     for b in range(2):
         pts = final.pos[b]

@@ -7,9 +7,9 @@ from scipy.spatial.distance import pdist
 
 from helpers import hand_state, noiseless_params, tiny_config
 from swarmwall.controllers import CONTROLLERS
+from swarmwall.kernel.rollout import step
 from swarmwall.simulation import Session
 from swarmwall.world.layouts import LAYOUTS
-from swarmwall.world.step import step
 
 TOL = 1e-3  # m: what overlap resolution may leave after its sweeps
 STEPS = 300
@@ -41,10 +41,9 @@ def test_long_run_invariants(controller, case):
 
 
 def test_walls_reflect_heading():
-    from swarmwall.controllers import CRW_ID
 
     p = noiseless_params()
     s = hand_state([[9.895, 5.0], [1.0, 1.0]], [0, 1], headings=[0.0, np.pi / 2])
-    s1, _ = step(s, p, CRW_ID)
+    s1, _ = step(s, p, "crw")
     assert s1.pos[0, 0, 0] == pytest.approx(9.9)
     assert abs(abs(s1.heading[0, 0]) - np.pi) < 1e-9

@@ -10,11 +10,10 @@ import numpy as np
 import pytest
 
 from swarmwall.config import load_config
-from swarmwall.controllers import SM_ID
+from swarmwall.kernel.columns import N_METRICS
+from swarmwall.kernel.rollout import run_block
 from swarmwall.simulation import make_state
 from swarmwall.world.params import kernel_params
-from swarmwall.world.rollout import run_block
-from swarmwall.world.step import N_METRICS
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import python_loop  # noqa: E402
@@ -27,7 +26,7 @@ def test_python_loop_equals_the_kernels(case, sets):
     state = make_state(cfg, np.array([0, 7]), case)
     metrics, worlds = python_loop.run(state, p, 25)
     out = np.empty((2, 25, N_METRICS))
-    final = run_block(state, p, SM_ID, 25, out)
+    final = run_block(state, p, "sm", 25, out)
     np.testing.assert_array_equal(metrics, out[:, :, :6])
     for b, w in enumerate(worlds):
         np.testing.assert_array_equal(np.column_stack([w["x"], w["y"]]), final.pos[b])

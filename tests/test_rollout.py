@@ -11,21 +11,22 @@ from hypothesis import strategies as st
 
 from helpers import noiseless_params
 from swarmwall.config import load_config
-from swarmwall.controllers import get_controller
+from swarmwall.kernel import sense as step_module
+from swarmwall.kernel.columns import N_METRICS, metric_columns
+from swarmwall.kernel.measure import extras_later
+from swarmwall.kernel.rollout import advance, run_block
+from swarmwall.kernel.sense import sense
 from swarmwall.simulation import make_state
 from swarmwall.spatial import neighbours
-from swarmwall.world import step as step_module
 from swarmwall.world.params import kernel_params
-from swarmwall.world.rollout import extras_later, run_block
 from swarmwall.world.state import Readings
-from swarmwall.world.step import N_METRICS, advance, metric_columns, sense
 
 FIELDS = ("pos", "heading", "vel", "ctrl", "timer", "moving", "still")
 
 
 def _setting(controller, sets):
     cfg = load_config(None, [f'controller.name="{controller}"', "run.seed=5", *sets])
-    return cfg, kernel_params(cfg), get_controller(controller).id
+    return cfg, kernel_params(cfg), controller
 
 
 def _stepwise(state, p, cid, steps, extra=True):
@@ -134,7 +135,7 @@ def test_block_rejects_rl_and_bad_buffers():
     cfg, p, _ = _setting("sm", [])
     state = make_state(cfg, 2, 3)
     with pytest.raises(ValueError, match="policy"):
-        run_block(state, p, get_controller("rl").id, 3)
+        run_block(state, p, "rl", 3)
     with pytest.raises(ValueError, match="metrics_out"):
         run_block(state, p, 1, 3, np.empty((2, 4, N_METRICS)))
 

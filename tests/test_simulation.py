@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from helpers import standin_policy, tiny_config
+from swarmwall.kernel.columns import HULL_METRICS
 from swarmwall.metrics.extra import EXTRA_METRICS
 from swarmwall.simulation import PolicyRequired, Session, run
-from swarmwall.world.step import HULL_METRICS
 
 
 def test_steps_one_at_a_time_equal_run():

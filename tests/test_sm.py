@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from helpers import hand_state, noiseless_params
-from swarmwall.controllers import CRW_ID, SM_ID
 from swarmwall.controllers.sm import AVOIDING, MOVING, WALLING
-from swarmwall.world.step import sense, step
+from swarmwall.kernel.rollout import step
+from swarmwall.kernel.sense import sense
 
 A, B = 0, 1
 
@@ -14,7 +14,7 @@ A, B = 0, 1
 def test_meeting_a_non_nestmate_walls_both():
     p = noiseless_params()
     s = hand_state([[5.0, 5.0], [5.8, 5.0]], [A, B])
-    s1, _ = step(s, p, SM_ID)
+    s1, _ = step(s, p, "sm")
     assert list(s1.ctrl[0]) == [WALLING, WALLING]
     assert list(s1.timer[0]) == [p.timer_steps, p.timer_steps] == [30, 30]
     np.testing.assert_array_equal(s1.pos, s.pos)  # walls stand still
@@ -24,7 +24,7 @@ def test_meeting_a_non_nestmate_walls_both():
 def test_nestmate_does_not_trigger_walling():
     p = noiseless_params()
     s = hand_state([[5.0, 5.0], [5.8, 5.0]], [A, A], headings=[np.pi / 2, np.pi / 2])
-    s1, _ = step(s, p, SM_ID)
+    s1, _ = step(s, p, "sm")
     assert list(s1.ctrl[0]) == [MOVING, MOVING]
     assert np.allclose(s1.pos[0, :, 1], 5.0 + p.speed * p.dt)
 
@@ -32,7 +32,7 @@ def test_nestmate_does_not_trigger_walling():
 def test_beyond_encounter_distance_keeps_moving():
     p = noiseless_params()
     s = hand_state([[5.0, 5.0], [6.05, 5.0]], [A, B], headings=[np.pi / 2, np.pi / 2])
-    s1, _ = step(s, p, SM_ID)
+    s1, _ = step(s, p, "sm")
     assert list(s1.ctrl[0]) == [MOVING, MOVING]
 
 
@@ -43,7 +43,7 @@ def test_moving_nestmate_resets_the_timer(nestmate_moving, reset, expected):
     # enough not to matter but keeps robot 0 from being alone.
     s = hand_state([[5.0, 5.0], [5.5, 5.0], [2.0, 2.0]], [A, A, B], ctrl=[WALLING, MOVING, MOVING],
                    timer=[10, 0, 0], moving=[0, nestmate_moving, 1])
-    s1, _ = step(s, p, SM_ID)
+    s1, _ = step(s, p, "sm")
     assert s1.ctrl[0, 0] == WALLING
     assert s1.timer[0, 0] == expected
 
@@ -52,13 +52,13 @@ def test_expiry_leads_to_avoiding_until_beyond_safedist_then_moving():
     p = noiseless_params()
     # robot 0 (A) is about to finish walling; robot 1 (B) 1.21 m to its right walls for a long time
     s = hand_state([[5.0, 5.0], [6.21, 5.0]], [A, B], ctrl=[WALLING, WALLING], timer=[1, 10_000], moving=[0, 0])
-    s, _ = step(s, p, SM_ID)
+    s, _ = step(s, p, "sm")
     assert s.ctrl[0, 0] == AVOIDING
     assert s.pos[0, 0, 0] == pytest.approx(5.0 - p.speed * p.dt)  # straight away from the B robot
     assert s.pos[0, 0, 1] == pytest.approx(5.0)
     states = [s.ctrl[0, 0]]
     for _ in range(30):
-        s, _ = step(s, p, SM_ID)
+        s, _ = step(s, p, "sm")
         states.append(s.ctrl[0, 0])
     gap = 6.21 - s.pos[0, 0, 0]
     assert gap > p.safe_dist
@@ -73,10 +73,10 @@ def test_timer_zero_stands_still_exactly_one_step():
     p = noiseless_params(controller__timer_s=0)
     assert p.timer_steps == 0
     s = hand_state([[5.0, 5.0], [5.8, 5.0]], [A, B])
-    s1, _ = step(s, p, SM_ID)
+    s1, _ = step(s, p, "sm")
     assert list(s1.ctrl[0]) == [WALLING, WALLING]
     np.testing.assert_array_equal(s1.pos, s.pos)
-    s2, _ = step(s1, p, SM_ID)
+    s2, _ = step(s1, p, "sm")
     assert list(s2.ctrl[0]) == [AVOIDING, AVOIDING]
     assert s2.pos[0, 0, 0] < 5.0 and s2.pos[0, 1, 0] > 5.8
 
@@ -86,7 +86,7 @@ def test_three_second_timer_holds_for_thirty_steps():
     s = hand_state([[5.0, 5.0], [5.8, 5.0]], [A, B])
     still = 0
     for _ in range(40):
-        s, _ = step(s, p, SM_ID)
+        s, _ = step(s, p, "sm")
         if s.ctrl[0, 0] == WALLING:
             still += 1
     assert still == 30
@@ -96,7 +96,7 @@ def test_collision_avoidance_turns_away_from_a_robot_in_front():
     p = noiseless_params()
     # nestmate 0.25 m straight ahead of robot 0 (heading 0): robot 0 turns to face pi
     s = hand_state([[5.0, 5.0], [5.25, 5.0]], [A, A], headings=[0.0, np.pi / 2])
-    for cid in (SM_ID, CRW_ID):
+    for cid in ("sm", "crw"):
         s1, _ = step(s, p, cid)
         assert abs(abs(s1.heading[0, 0]) - np.pi) < 1e-9
         assert s1.pos[0, 0, 0] < 5.0

@@ -9,9 +9,11 @@ from helpers import hand_state, noiseless_params
 from swarmwall import config as config_mod
 from swarmwall.cli import build_app
 from swarmwall.config import ConfigError, load_config
-from swarmwall.controllers import SM_ID
 from swarmwall.controllers.sm import AVOIDING, MOVING, WALLING
 from swarmwall.errors import LayoutError
+from swarmwall.kernel.columns import metric_columns
+from swarmwall.kernel.measure import state_metrics
+from swarmwall.kernel.rollout import step
 from swarmwall.metrics.hull import (
     make_pair_scratch,
     make_scratch,
@@ -23,7 +25,6 @@ from swarmwall.simulation import Session, make_state, run
 from swarmwall.world import state as state_mod
 from swarmwall.world.layouts import initial_state
 from swarmwall.world.params import kernel_params
-from swarmwall.world.step import metric_columns, state_metrics, step
 
 A, B, C = 0, 1, 2
 
@@ -147,18 +148,17 @@ def test_three_swarm_extra_metrics_against_brute_force(grid_min):
 def test_the_sm_walls_against_every_other_swarm(me, other):
     p = noiseless_params(world__swarm_sizes="[1, 1, 1]")
     s = hand_state([[5.0, 5.0], [5.8, 5.0]], [me, other], headings=[np.pi / 2, np.pi / 2])
-    s1, _ = step(s, p, SM_ID)
+    s1, _ = step(s, p, "sm")
     assert list(s1.ctrl[0]) == [WALLING, WALLING]
     mates = hand_state([[5.0, 5.0], [5.8, 5.0]], [other, other], headings=[np.pi / 2, np.pi / 2])
-    assert list(step(mates, p, SM_ID)[0].ctrl[0]) == [MOVING, MOVING]
+    assert list(step(mates, p, "sm")[0].ctrl[0]) == [MOVING, MOVING]
 
 
 @pytest.mark.parametrize("controller", ["sm", "potential", "minimal", "crw"])
 def test_every_controller_treats_every_other_swarm_alike(controller):
-    from swarmwall.controllers import get_controller
 
     p = noiseless_params(world__swarm_sizes="[2, 2, 2]")
-    cid = get_controller(controller).id
+    cid = controller
     pos = [[5.0, 5.0], [5.6, 5.3], [4.5, 5.9], [6.0, 4.2], [3.0, 3.0], [7.0, 7.5]]
     heads = [0.3, 2.0, -1.0, 1.5, 0.0, -2.5]
     runs = []
@@ -177,7 +177,7 @@ def test_the_sm_avoids_both_other_swarms_at_once():
     # robot 0 (A) stops walling; B 1.2 m to its right and C 1.2 m above it keep walling
     s = hand_state([[5.0, 5.0], [6.2, 5.0], [5.0, 6.2]], [A, B, C], ctrl=[WALLING, WALLING, WALLING],
                    timer=[1, 10_000, 10_000], moving=[0, 0, 0])
-    s1, _ = step(s, p, SM_ID)
+    s1, _ = step(s, p, "sm")
     assert s1.ctrl[0, 0] == AVOIDING
     d = s1.pos[0, 0] - s.pos[0, 0]
     np.testing.assert_allclose(d / np.linalg.norm(d), [-np.sqrt(0.5), -np.sqrt(0.5)], atol=1e-9)

@@ -30,9 +30,9 @@ def core() -> None:
 def rest() -> None:
     import numpy as np
 
+    from swarmwall.kernel.sense import WIDE_MIN
     from swarmwall.rl.policy import load_policy
     from swarmwall.rl.train import train
-    from swarmwall.world.step import WIDE_MIN
 
     # the wide world first: by the time training needs the per-row kernels, ``core`` has cached them
     run(tiny_config("run.steps=2", "run.reps=1", "world.arena=40.0", robots=WIDE_MIN // 2))

@@ -12,8 +12,8 @@ from collections.abc import Callable
 import numba
 
 from swarmwall.config import load_config
+from swarmwall.kernel.rollout import run_block
 from swarmwall.simulation import Session
-from swarmwall.world.rollout import run_block
 
 # How a timed run steps the world: "block", ``Session.run`` (for controllers without a policy the
 # multi-step kernel, what ``simulate`` and ``reproduce`` run); "step", ``Session.step`` once per
@@ -46,10 +46,10 @@ def time_steps(controller: str, case: int, reps: int, robots_per_swarm: int, ste
         elif path == "block":
             session.run(steps)
         else:
-            run_block(start, session.params, session.spec.id, steps, extra=extra, lists=False)
+            run_block(start, session.params, session.controller, steps, extra=extra, lists=False)
 
     if path == "search":
-        run_block(start, session.params, session.spec.id, 1, extra=extra, lists=False)
+        run_block(start, session.params, session.controller, 1, extra=extra, lists=False)
     times = []
     for _ in range(repeats):
         session.reset(start)

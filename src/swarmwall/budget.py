@@ -22,7 +22,7 @@ DEFAULT_AGENT_STEPS = 1e12
 
 # Bytes per robot of one replication: state (positions, velocities, heading, modes, timers) plus
 # scratch of the metrics (hulls, cell lists), and per sensed neighbour slot (ids, distance, angle,
-# flags, RL tokens). Upper bounds read off world/state.py and world/step.py.
+# flags, RL tokens). Upper bounds read off world/state.py and kernel/columns.py.
 _ROBOT_BYTES = 400
 _SLOT_BYTES = 64
 # Bytes per metric value kept per step: the float64 array, plus the tidy table built from it

@@ -20,6 +20,7 @@ COMMAND_MODULES = [
     "swarmwall.commands.sweep",
     "swarmwall.commands.export",
     "swarmwall.commands.verify",
+    "swarmwall.commands.controllers",
 ]
 
 

@@ -327,6 +327,28 @@ class TaskConfig(_Section):
         return self
 
 
+# Config sections of controllers from other packages (docs/plugins.md): name -> pydantic model,
+# registered by the controller registry (``swarmwall.controllers``) as it loads them.
+_PLUGIN_SECTIONS: dict[str, type[BaseModel]] = {}
+PLUGIN_GROUP = "swarmwall.controllers"
+"""The entry-point group of controllers from other packages."""
+
+
+def register_section(name: str, model: type[BaseModel]) -> None:
+    """Accept a top-level config section ``name``, validated by ``model`` (a controller's own)."""
+    _PLUGIN_SECTIONS[name] = model
+
+
+def _plugin_section(name: str) -> bool:
+    """Whether ``name`` is a registered plug-in section, or the name of an installed plug-in
+    controller not loaded yet (its section is then validated when the controller is)."""
+    if name in _PLUGIN_SECTIONS:
+        return True
+    from importlib.metadata import entry_points
+
+    return any(ep.name == name for ep in entry_points(group=PLUGIN_GROUP))
+
+
 class Config(_Section):
     world: WorldConfig = WorldConfig()
     sensing: SensingConfig = SensingConfig()
@@ -337,6 +359,37 @@ class Config(_Section):
     potential: PotentialConfig = PotentialConfig()
     minimal: MinimalConfig = MinimalConfig()
     task: TaskConfig = TaskConfig()
+    # the sections of plug-in controllers, written as top-level sections in files and dumps
+    plugins: dict[str, Any] = Field(default_factory=dict)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _gather_plugins(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        data = dict(data)
+        plugins = dict(data.pop("plugins", None) or {})
+        for key in [k for k in data if k not in cls.model_fields and _plugin_section(k)]:
+            plugins[key] = data.pop(key)
+        for key, value in plugins.items():
+            model = _PLUGIN_SECTIONS.get(key)
+            plugins[key] = model.model_validate(value) if model is not None else value
+        if plugins:
+            data["plugins"] = plugins
+        return data
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler: Any) -> dict[str, Any]:
+        data = handler(self)
+        data.update(data.pop("plugins", None) or {})
+        return data
+
+    def section(self, name: str) -> Any:
+        """The config section ``name``: a built-in one, a plug-in controller's (a dict while that
+        controller is not loaded), or None when a plug-in's section is not given."""
+        if name in type(self).model_fields and name != "plugins":
+            return getattr(self, name)
+        return self.plugins.get(name)
 
     @model_validator(mode="after")
     def _task_fits(self) -> Config:

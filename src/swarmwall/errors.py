@@ -25,6 +25,10 @@ class LayoutError(SwarmwallError, ValueError):
     """An unknown layout, or a layout that cannot fit its robots."""
 
 
+class ControllerError(SwarmwallError, ValueError):
+    """A controller that cannot be used: a broken plug-in, or two controllers of one name."""
+
+
 class UnknownControllerError(SwarmwallError, ValueError):
     """A controller name that is not registered."""
 

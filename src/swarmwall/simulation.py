@@ -2,10 +2,10 @@
 (``simulate``, ``reproduce``, the viewer and video, the environments, RL training and evaluation,
 the benchmarks) drives it; nothing else calls the step kernels.
 
-A session owns what a rollout needs besides the state: the kernel parameters, the controller
-spec, the metric columns it reports (by name), the policy that free robots (``timer == 0``) ask
-when no actions are given, whether the extra metrics are computed, and the thread rules of
-``runtime``. ``reset()`` and ``step()`` return a :class:`StepResult` (state, readings, metrics by
+A session owns what a rollout needs besides the state: the kernel parameters, the controller (its
+spec and parameter record), the metric columns it reports (by name), the policy that free robots
+(``timer == 0``) ask when no actions are given, whether the extra metrics are computed, and the
+thread rules of ``runtime``. ``reset()`` and ``step()`` return a :class:`StepResult` (state, readings, metrics by
 name); ``run()`` records a whole rollout into a preallocated (B, T + 1, M) array.
 """
 
@@ -21,12 +21,14 @@ from swarmwall import runtime
 from swarmwall.config import Config
 from swarmwall.controllers import get_controller
 from swarmwall.errors import SwarmwallError
+from swarmwall.kernel.columns import metric_columns
+from swarmwall.kernel.measure import state_metrics
+from swarmwall.kernel.rollout import advance, bind, run_block
+from swarmwall.kernel.sense import sense
 from swarmwall.metrics.task import throughput
 from swarmwall.world.layouts import initial_state
 from swarmwall.world.params import kernel_params
-from swarmwall.world.rollout import run_block
 from swarmwall.world.state import Readings, WorldState
-from swarmwall.world.step import advance, metric_columns, sense, state_metrics
 
 # A policy maps RL observations to modes: (tokens (B, N, K, 3) float32, mask (B, N, K) bool) ->
 # actions (B, N) integer. Only rows/robots that are free to decide matter; others are ignored.
@@ -130,6 +132,7 @@ class Session:
         self.cfg = cfg
         self.spec = get_controller(cfg.controller.name)
         self.params = kernel_params(cfg)
+        self.controller = bind(self.spec, cfg)
         self.policy = policy if self.spec.needs_policy else None
         self.extra = bool(extra)
         self.task = cfg.task.kind != "crw"
@@ -188,7 +191,7 @@ class Session:
             if self.policy is None:
                 raise PolicyRequired(f"controller {self.spec.name!r} needs actions (B, N) or a policy")
             actions = self._policy_actions()
-        self.state, m = advance(self.state, self.readings, self.params, self.spec.id, actions, self.extra)
+        self.state, m = advance(self.state, self.readings, self.params, self.controller, actions, self.extra)
         t1 = time.perf_counter()
         self.readings = sense(self.state, self.params)
         self.seconds["advance"] += t1 - t0
@@ -204,7 +207,7 @@ class Session:
         ``positions_out`` (B, n // save_every, N, 2) float32.
 
         The one place a whole-rollout kernel plugs in: for controllers without a policy, one call of
-        ``world.rollout.run_block`` (all ``n`` steps in one kernel call, bit-identical to stepping);
+        ``kernel.rollout.run_block`` (all ``n`` steps in one kernel call, bit-identical to stepping);
         with a policy that has a ``run_block`` of its own (the table policy: ``FusedPolicy.run_block``),
         one call of that, unless it declines (None); else ``n`` steps. It leaves ``state``,
         ``readings`` and the last metric row as ``n`` calls of :meth:`step` would.
@@ -214,7 +217,7 @@ class Session:
         saving = {"save_every": save_every, "positions_out": positions_out}
         if self.spec.needs_policy:
             block = getattr(self.policy, "run_block", None)
-            nxt = None if block is None else block(self.state, self.params, self.spec.id, n, out, self._cols,
+            nxt = None if block is None else block(self.state, self.params, self.controller, n, out, self._cols,
                                                    self.extra, readings, **saving)
             if nxt is None:
                 for j in range(n):
@@ -223,7 +226,7 @@ class Session:
                         positions_out[:, (j + 1) // save_every - 1] = self.state.pos
                 return
         else:
-            nxt = run_block(self.state, self.params, self.spec.id, n, out, self._cols, extra=self.extra,
+            nxt = run_block(self.state, self.params, self.controller, n, out, self._cols, extra=self.extra,
                             readings_out=readings, **saving)
         self.state = nxt
         self.readings = readings

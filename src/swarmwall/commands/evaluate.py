@@ -21,7 +21,7 @@ from swarmwall.commands.common import (
     option_list,
 )
 from swarmwall.config import Config
-from swarmwall.world.step import hull_metric_names, metric_label
+from swarmwall.kernel.columns import hull_metric_names, metric_label
 
 REPORT_STEPS = (100, 300, 1000, 5000)
 

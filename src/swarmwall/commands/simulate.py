@@ -27,11 +27,11 @@ from swarmwall.config import MAX_STEPS, Config
 from swarmwall.controllers import get_controller
 from swarmwall.experiments.store import metrics_table
 from swarmwall.io import git_commit, versions, write_json, write_npz, write_table
+from swarmwall.kernel.columns import hull_metric_names, metric_label
 from swarmwall.metrics.task import task_summary
 from swarmwall.simulation import Rollout, run
 from swarmwall.viz.draw import frames_figure
 from swarmwall.world.layouts import obstacle_polygons
-from swarmwall.world.step import hull_metric_names, metric_label
 
 SUMMARY_STEPS = (0, 100, 300, 1000, 5000)
 

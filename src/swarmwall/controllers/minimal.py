@@ -12,16 +12,40 @@ stored ``n_<state>`` columns count what the robots see.
 
 from __future__ import annotations
 
+import math
+from typing import NamedTuple
+
 from numba import njit
 
-from swarmwall.controllers.spec import EXTRA, ControllerSpec
+from swarmwall.config import MinimalConfig
+from swarmwall.controllers.api import EXTRA, ControllerSpec, go
 
 NOTHING = 0
 KIN = 1
 NON_KIN = 2
 STATES = ("nothing", "kin", "non_kin")
-SPEC = ControllerSpec("minimal", 4, STATES, EXTRA[:3], needs_policy=False, section="minimal",
-                      description="ternary line-of-sight sensor to wheel speeds (Mitrano et al. 2019 baseline)")
+
+
+class MinimalParams(NamedTuple):
+    """The ``minimal`` section in SI units (``MinimalConfig``): the beam's half-angle in radians,
+    the wheel speeds as fractions of ``world.speed``."""
+
+    beam: float
+    sensor_range: float
+    wheel_base: float
+    nothing_l: float
+    nothing_r: float
+    kin_l: float
+    kin_r: float
+    other_l: float
+    other_r: float
+
+
+def params(cfg, section: MinimalConfig) -> MinimalParams:
+    return MinimalParams(math.radians(section.beam_deg), float(section.sensor_range), float(section.wheel_base),
+                         float(section.wheels_nothing[0]), float(section.wheels_nothing[1]),
+                         float(section.wheels_kin[0]), float(section.wheels_kin[1]),
+                         float(section.wheels_other[0]), float(section.wheels_other[1]))
 
 
 @njit(cache=True, error_model="numpy")
@@ -43,20 +67,28 @@ def read_sensor(b, i, dist, aoa, same, valid, beam, sensor_range):
 
 
 @njit(cache=True, error_model="numpy")
-def wheel_speeds(seen, p):
-    """(v_left, v_right) in m/s for a sensor reading."""
+def wheel_speeds(seen, speed, c):
+    """(v_left, v_right) in m/s for a sensor reading; ``speed`` the top speed, ``c`` the
+    controller's parameters."""
     if seen == KIN:
-        return p.min_kin_l * p.speed, p.min_kin_r * p.speed
+        return c.kin_l * speed, c.kin_r * speed
     if seen == NON_KIN:
-        return p.min_other_l * p.speed, p.min_other_r * p.speed
-    return p.min_nothing_l * p.speed, p.min_nothing_r * p.speed
+        return c.other_l * speed, c.other_r * speed
+    return c.nothing_l * speed, c.nothing_r * speed
 
 
 @njit(cache=True, error_model="numpy")
-def decide(b, i, heading, dist, aoa, same, valid, p):
-    """Returns (state, heading, speed): the reading, the turned heading and the signed speed."""
-    seen = read_sensor(b, i, dist, aoa, same, valid, p.min_beam, p.min_range)
-    vl, vr = wheel_speeds(seen, p)
+def decide(b, i, rep, seed, step, state, timer, heading, beacon, action, vel0, nbr, dist, aoa, same, mov, valid,
+           wp, cp):
+    """The reading is the state; the heading turns by omega dt, the robot moves at the signed speed
+    (``controllers.api``) and broadcasts the moving bit unless that speed is 0."""
+    seen = read_sensor(b, i, dist, aoa, same, valid, cp.beam, cp.sensor_range)
+    vl, vr = wheel_speeds(seen, wp.speed, cp)
     v = 0.5 * (vl + vr)
-    omega = (vr - vl) / p.min_wheel_base
-    return seen, heading + omega * p.dt, v
+    omega = (vr - vl) / cp.wheel_base
+    return go(seen, 0, heading + omega * wp.dt, v, v != 0.0)
+
+
+SPEC = ControllerSpec("minimal", STATES, EXTRA[:3], needs_policy=False, decide=decide, params=params,
+                      section="minimal", config=MinimalConfig,
+                      description="ternary line-of-sight sensor to wheel speeds (Mitrano et al. 2019 baseline)")

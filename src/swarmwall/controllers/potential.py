@@ -17,23 +17,49 @@ velocity v_i + u_i dt to the robots' top speed.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
-from swarmwall.controllers.spec import ControllerSpec
+from swarmwall.config import PotentialConfig
+from swarmwall.controllers.api import ControllerSpec, go_velocity
 
 MOVING = 0
 STATES = ("moving",)
-SPEC = ControllerSpec("potential", 3, STATES, (None,), needs_policy=False, section="potential",
-                      description="differential potentials, double integrators (Santos et al. 2014 baseline)")
+
+
+class PotentialParams(NamedTuple):
+    """The ``potential`` section in SI units (``PotentialConfig``)."""
+
+    alpha: float
+    d_same: float
+    d_other: float
+    damping: float
+    accel: float
+
+
+def params(cfg, section: PotentialConfig) -> PotentialParams:
+    return PotentialParams(float(section.alpha), float(section.d_same), float(section.d_other),
+                           float(section.damping), float(section.accel_max))
 
 
 @njit(cache=True, error_model="numpy")
-def decide(b, i, heading, beacon, vel0, nbr, dist, aoa, same, valid, p):
+def decide(b, i, rep, seed, step, state, timer, heading, beacon, action, vel0, nbr, dist, aoa, same, mov, valid,
+           wp, cp):
+    """The new velocity of robot ``i`` of row ``b`` (``controllers.api``); its neighbours'
+    velocities are what they broadcast (``vel0``)."""
+    vx, vy = velocity(b, i, heading, beacon, vel0, nbr, dist, aoa, same, valid, wp, cp)
+    return go_velocity(MOVING, 0, heading, vx, vy)
+
+
+@njit(cache=True, error_model="numpy")
+def velocity(b, i, heading, beacon, vel0, nbr, dist, aoa, same, valid, p, c):
     """New velocity (vx, vy) of robot ``i`` of row ``b``. ``vel0`` (N, 2) is the row's velocities at
-    the start of the step (what the robots broadcast); readings are the (B, N, K) arrays. With a
-    task, ``beacon`` (the sensed bearing, NaN without one) adds a constant pull ``task_pot_gain``
-    towards the robot's target to the control (docs/tasks.md)."""
+    the start of the step (what the robots broadcast); readings are the (B, N, K) arrays; ``p`` the
+    world parameters, ``c`` the controller's. With a task, ``beacon`` (the sensed bearing, NaN
+    without one) adds a constant pull ``task_pot_gain`` towards the robot's target to the control
+    (docs/tasks.md)."""
     k = dist.shape[2]
     vx = vel0[i, 0]
     vy = vel0[i, 1]
@@ -45,19 +71,19 @@ def decide(b, i, heading, beacon, vel0, nbr, dist, aoa, same, valid, p):
         if valid[b, i, s] == 0:
             break
         r = max(dist[b, i, s], r_min)
-        d = p.pot_d_same if same[b, i, s] == 1 else p.pot_d_other
-        f = p.pot_alpha * (r - d) * (1.0 + 1.0 / (r * r))
+        d = c.d_same if same[b, i, s] == 1 else c.d_other
+        f = c.alpha * (r - d) * (1.0 + 1.0 / (r * r))
         a = heading + aoa[b, i, s]
         j = nbr[b, i, s]
-        ux += f * np.cos(a) - p.pot_damping * (vx - vel0[j, 0])
-        uy += f * np.sin(a) - p.pot_damping * (vy - vel0[j, 1])
+        ux += f * np.cos(a) - c.damping * (vx - vel0[j, 0])
+        uy += f * np.sin(a) - c.damping * (vy - vel0[j, 1])
     if not np.isnan(beacon):
         ux += p.task_pot_gain * np.cos(heading + beacon)
         uy += p.task_pot_gain * np.sin(heading + beacon)
     un = np.sqrt(ux * ux + uy * uy)
-    if un > p.pot_accel:
-        ux *= p.pot_accel / un
-        uy *= p.pot_accel / un
+    if un > c.accel:
+        ux *= c.accel / un
+        uy *= c.accel / un
     vx += ux * p.dt
     vy += uy * p.dt
     vn = np.sqrt(vx * vx + vy * vy)
@@ -65,3 +91,8 @@ def decide(b, i, heading, beacon, vel0, nbr, dist, aoa, same, valid, p):
         vx *= p.speed / vn
         vy *= p.speed / vn
     return vx, vy
+
+
+SPEC = ControllerSpec("potential", STATES, (None,), needs_policy=False, decide=decide, params=params,
+                      section="potential", config=PotentialConfig,
+                      description="differential potentials, double integrators (Santos et al. 2014 baseline)")

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from swarmwall.controllers.api import AWAY_OTHER, AWAY_SAME, STILL, ControllerSpec, go
 from swarmwall.controllers.behaviours import (
     OTHER,
     SAME,
@@ -21,7 +22,6 @@ from swarmwall.controllers.behaviours import (
     crw_heading,
     task_steer,
 )
-from swarmwall.controllers.spec import AWAY_OTHER, AWAY_SAME, STILL, ControllerSpec
 
 AVOID_NESTMATE = 0
 AVOID_NON_NESTMATE = 1
@@ -29,13 +29,20 @@ STANDSTILL = 2
 RANDOM_WALK = 3
 MODES = ("avoid_nestmate", "avoid_non_nestmate", "standstill", "random_walk")
 STATES = MODES
-SPEC = ControllerSpec("rl", 2, STATES, (AWAY_SAME, AWAY_OTHER, STILL, None), needs_policy=True,
-                      description="the paper's RL-FSM hybrid (DQN picks the mode)")
 N_ACTIONS = 4
 
 
 @njit(cache=True, error_model="numpy")
-def decide(b, i, rep, seed, step, heading, beacon, mode, timer, action, dist, aoa, same, mov, valid, p):
+def decide(b, i, rep, seed, step, state, timer, heading, beacon, action, vel0, nbr, dist, aoa, same, mov, valid,
+           wp, cp):
+    """The mode's execution (``controllers.api``); every mode but STANDSTILL broadcasts the moving bit."""
+    st, tm, h, v = execute(b, i, rep, seed, step, heading, beacon, state, timer, action, dist, aoa, same, mov,
+                           valid, wp)
+    return go(st, tm, h, v, 0 if st == STANDSTILL else 1)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def execute(b, i, rep, seed, step, heading, beacon, mode, timer, action, dist, aoa, same, mov, valid, p):
     """Returns (mode, timer, heading, speed). ``timer`` counts the standstill steps still owed;
     a robot with ``timer > 0`` ignores ``action``. ``beacon``: the sensed task bearing (NaN without
     a task); RANDOM_WALK follows it (the task's "work" mode)."""
@@ -57,3 +64,7 @@ def decide(b, i, rep, seed, step, heading, beacon, mode, timer, action, dist, ao
     if not np.isnan(ca):
         h = ca
     return action, 0, h, p.speed
+
+
+SPEC = ControllerSpec("rl", STATES, (AWAY_SAME, AWAY_OTHER, STILL, None), needs_policy=True, decide=decide,
+                      description="the paper's RL-FSM hybrid (DQN picks the mode)")

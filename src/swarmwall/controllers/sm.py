@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from swarmwall.controllers.api import AWAY_OTHER, STILL, ControllerSpec, go
 from swarmwall.controllers.behaviours import (
     OTHER,
     SAME,
@@ -22,18 +23,23 @@ from swarmwall.controllers.behaviours import (
     crw_heading,
     task_steer,
 )
-from swarmwall.controllers.spec import AWAY_OTHER, STILL, ControllerSpec
 
 MOVING = 0
 WALLING = 1
 AVOIDING = 2
 STATES = ("moving", "walling", "avoiding")
-SPEC = ControllerSpec("sm", 1, STATES, (None, STILL, AWAY_OTHER), needs_policy=False,
-                      description="the paper's finite-state-machine walling controller")
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def decide(b, i, rep, seed, step, heading, beacon, state, timer, dist, aoa, same, mov, valid, p):
+def decide(b, i, rep, seed, step, state, timer, heading, beacon, action, vel0, nbr, dist, aoa, same, mov, valid,
+           wp, cp):
+    """The SM's decision (``controllers.api``); it broadcasts the moving bit in MOVING only."""
+    st, tm, h, v = transition(b, i, rep, seed, step, heading, beacon, state, timer, dist, aoa, same, mov, valid, wp)
+    return go(st, tm, h, v, 1 if st == MOVING else 0)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def transition(b, i, rep, seed, step, heading, beacon, state, timer, dist, aoa, same, mov, valid, p):
     """Returns (state, timer, heading, speed) of robot ``i`` of row ``b`` after this step's
     transitions. ``beacon``: the sensed task bearing (NaN without a task), followed in MOVING."""
     if state == WALLING:
@@ -57,3 +63,7 @@ def decide(b, i, rep, seed, step, heading, beacon, state, timer, dist, aoa, same
     ca = collision_heading(b, i, heading, dist, aoa, valid, p.r_avoid)
     h = task_steer(heading, beacon, p.task_gain) if np.isnan(ca) else ca
     return MOVING, 0, crw_heading(seed, rep, step, i, h, p.crw_sigma), p.speed
+
+
+SPEC = ControllerSpec("sm", STATES, (None, STILL, AWAY_OTHER), needs_policy=False, decide=decide,
+                      description="the paper's finite-state-machine walling controller")

@@ -34,10 +34,10 @@ import numpy as np
 from swarmwall.config import Config, apply_overrides, load_config, validate
 from swarmwall.controllers import get_controller
 from swarmwall.env.spaces import check_actions, check_obs_format, format_obs
+from swarmwall.kernel.columns import metric_columns
 from swarmwall.simulation import Policy, Session
 from swarmwall.world.reward import reward
 from swarmwall.world.state import Readings, WorldState, swarm_ids
-from swarmwall.world.step import metric_columns
 
 
 def env_config(cfg: Config | None = None, case: int | str | None = None, controller: str | None = None,

@@ -1,7 +1,7 @@
 """Fused greedy inference of the folded Q-network: one GEMM for the Q/K projection of all present
 tokens, everything else in numba kernels that run in the step kernels' threading layer.
 
-The eval-mode network is folded as in ``policy._fold`` (BatchNorm into the token embedding,
+The eval-mode network is folded as in ``greedy._fold`` (BatchNorm into the token embedding,
 1/sqrt(d) into the query projection, value, output projection and head into one map per head),
 and restructured without changing the function:
 
@@ -33,12 +33,13 @@ import numpy as np
 from numba import prange
 
 from swarmwall import runtime
+from swarmwall.kernel.rollout import PolicyStage, run_block
+from swarmwall.kernel.sense import wide_rows
 from swarmwall.rl import fused_table, require_torch
 from swarmwall.rl.gemm import gemm
+from swarmwall.rl.greedy import GreedyPolicy
 from swarmwall.rl.lanes import LANES, head_scores, softmax_pool
-from swarmwall.rl.table_rollout import table_rollout_kernel
-from swarmwall.world.rollout import run_block
-from swarmwall.world.step import wide_rows
+from swarmwall.rl.table_rollout import choose, table_scratch
 
 torch = require_torch()
 
@@ -305,8 +306,6 @@ class FusedPolicy:
         lead = tok.shape[:-2]
         k = tok.shape[-2]
         if k > LANES:
-            from swarmwall.rl.policy import GreedyPolicy
-
             return GreedyPolicy(self.net, "bf16" if self.precision == "bf16" else "fp32").q_values(tok, msk)
         x = tok.reshape(-1, k, 3)
         m = msk.reshape(-1, k)
@@ -345,17 +344,17 @@ class FusedPolicy:
         return (f["w_e"], f["b_e"], t["w"], t["table"], t["cross_ptr"], t["cross_idx"], t["grid"], f["b_q"],
                 f["c"], f["b_head"], np.int64(self._heads))
 
-    def run_block(self, state, p, controller_id: int, steps: int, metrics_out: np.ndarray, cols: np.ndarray,
+    def run_block(self, state, p, controller, steps: int, metrics_out: np.ndarray, cols: np.ndarray,
                   extra: bool, readings_out, save_every: int = 0, positions_out: np.ndarray | None = None):
         """``steps`` RL steps of ``state`` deciding inside one kernel call (``rl.table_rollout``): the
-        ``world.rollout.run_block`` of this policy, bit-identical to stepping with it. None where it
+        ``kernel.rollout.run_block`` of this policy, bit-identical to stepping with it. None where it
         cannot (another precision than "table", more than LANES neighbour slots, rows of many
         robots): then the caller steps."""
         if self.precision != "table" or p.k > LANES or wide_rows(state, p):
             return None
-        return run_block(state, p, controller_id, steps, metrics_out, cols, extra=extra, readings_out=readings_out,
-                         save_every=save_every, positions_out=positions_out, policy_kernel=table_rollout_kernel,
-                         policy_args=self._table_args())
+        stage = PolicyStage(choose, table_scratch, self._table_args())
+        return run_block(state, p, controller, steps, metrics_out, cols, extra=extra, readings_out=readings_out,
+                         save_every=save_every, positions_out=positions_out, policy=stage)
 
     def _gemm(self, h: np.ndarray, h16: np.ndarray, v: int) -> tuple[np.ndarray, np.ndarray]:
         """The Q/K projection of the embedded tokens, through torch (``own_gemm``: ``rl.gemm``):

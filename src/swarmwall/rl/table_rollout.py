@@ -1,25 +1,23 @@
-"""Whole RL rollouts in one kernel call: the table policy (``rl.fused_table``) decides inside the
-multi-step kernel of ``world.rollout``, so a thread runs its replications to the end of the block
-with no Python, no per-step barrier and the candidate-list sensing of the SM's rollouts.
+"""The RL controller's in-kernel policy: the table policy (``rl.fused_table``) as the policy stage
+of the one block loop (``kernel.rollout``), so a thread runs its replications to the end of the
+block with no Python, no per-step barrier and the candidate-list sensing of the SM's rollouts.
 
-Per row and step: sense (``world.rollout.sense_row_listed``), the tokens of every robot free to decide
-(timer 0) exactly as ``Readings.tokens`` makes them, ``fused_table.robot_q`` for each of them and
-the first best mode (``argmax``), then ``world.step.advance_row``. Every robot's Q-values depend
-on its own tokens only, so this is the trajectory of stepping ``Session`` with the same table
-policy, bit for bit (tests/test_table_rollout.py). ``FusedPolicy.run_block`` is the entry point.
+Per row and step, after sensing: the tokens of every robot free to decide (timer 0) exactly as
+``Readings.tokens`` makes them, ``fused_table.robot_q`` for each of them and the first best mode
+(``argmax``); then the step. Every robot's Q-values depend on its own tokens only, so this is the
+trajectory of stepping ``Session`` with the same table policy, bit for bit
+(tests/test_table_rollout.py). ``FusedPolicy.run_block`` passes :data:`TABLE_STAGE` with its arrays.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from swarmwall.rl.fused_table import robot_buffers, robot_q
-from swarmwall.world.rollout import close_step, extras_later, later_buffers, sense_row_listed, start_row, step_buffers
-from swarmwall.world.step import advance_row
 
 
-# without reference counting (see world.step.decide_row): the table's arrays pass through inlined
+# without reference counting (see kernel.decide.decide_row): the table's arrays pass through inlined
 # helpers for every token
 @njit(cache=True, error_model="numpy", _nrt=False)
 def decide_modes(b, timer, dist, aoa, same, valid, p, tok, msk, q, buf, actions,
@@ -50,38 +48,21 @@ def decide_modes(b, timer, dist, aoa, same, valid, p, tok, msk, q, buf, actions,
         actions[b, i] = best
 
 
-@njit(parallel=True, cache=True, error_model="numpy")
-def table_rollout_kernel(cid, reps, seed, step0, steps, pos, heading, vel, ctrl, timer, moving, still, swarm,
-                         target, trips, p, extra, cols, metrics_out, save_every, pos_out,
-                         nbr, dist, aoa, same, mov, valid,
-                         w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head, heads):
-    """``world.rollout.rollout_kernel`` (same arguments, sensing always from candidate lists) with
-    the RL modes of the free robots chosen by the table policy (its arrays after ``valid``: see
-    ``fused_table.robot_q``)."""
-    nb, n = heading.shape
-    k = p.k
+@njit(cache=True, error_model="numpy")
+def table_scratch(n, k, policy):
+    """Per-row scratch of :func:`choose`: tokens (N, K, 3), mask (N, K), Q-values (N, A) and
+    ``robot_buffers``."""
+    w, b_q, b_head = policy[2], policy[7], policy[9]
     n_act = b_head.shape[0]
-    actions, m = step_buffers(nb, n)
-    later = extras_later(p, n, extra, True)
-    for b_ in prange(nb):
-        b = np.int64(b_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
-        rep = reps[b]
-        sc, ref, nl = start_row(pos, b, p)
-        knn_out, d2, parent = later_buffers(n, later)
-        tok = np.zeros((n, k, 3), np.float32)
-        msk = np.zeros((n, k), np.bool_)
-        q = np.empty((n, n_act), np.float32)
-        buf = robot_buffers(w.shape[1], b_q.shape[0], n_act)
-        for s in range(steps + 1):
-            t = step0 + s
-            nl = sense_row_listed(b, rep, seed, t, pos, heading, swarm, moving, p, nl, ref, sc,
-                                  nbr, dist, aoa, same, mov, valid, knn_out)
-            if s > 0:  # the previous step's metrics are complete once this step has sensed
-                close_step(b, s - 1, pos, swarm, p, later, nl, knn_out, d2, parent, m, cols, metrics_out, save_every,
-                           pos_out)
-            if s == steps:
-                break  # the final state's readings stay in the buffers
-            decide_modes(b, timer, dist, aoa, same, valid, p, tok, msk, q, buf, actions,
-                         w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head, heads)
-            advance_row(cid, b, rep, seed, t, pos, heading, vel, ctrl, timer, moving, still, swarm, target, trips,
-                        nbr, dist, aoa, same, mov, valid, actions, p, extra, m, later)
+    return (np.zeros((n, k, 3), np.float32), np.zeros((n, k), np.bool_), np.empty((n, n_act), np.float32),
+            robot_buffers(w.shape[1], b_q.shape[0], n_act))
+
+
+@njit(cache=True, error_model="numpy")
+def choose(b, timer, dist, aoa, same, valid, p, actions, scratch, policy):
+    """The policy stage (``kernel.rollout.PolicyStage``): ``decide_modes`` with the table's arrays
+    ``policy`` (w_e .. heads, as ``fused_table.robot_q`` takes them)."""
+    tok, msk, q, buf = scratch
+    w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head, heads = policy
+    decide_modes(b, timer, dist, aoa, same, valid, p, tok, msk, q, buf, actions,
+                 w_e, b_e, w, table, cross_ptr, cross_idx, grid, b_q, c, b_head, heads)

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from swarmwall.config import Config, ConfigError
-from swarmwall.controllers import CONTROLLERS, get_controller
+from swarmwall.controllers import all_controllers, get_controller
 from swarmwall.errors import SwarmwallError
 from swarmwall.io import atomic_write_bytes
 from swarmwall.viz.scene import DrawOptions, LiveWorld, Scene, png_bytes
@@ -187,7 +187,7 @@ class Viewer:
         self._reconfigure(**{"run.case": case})
 
     def cycle_controller(self) -> None:
-        names = list(CONTROLLERS)
+        names = list(all_controllers())
         start = names.index(self.cfg.controller.name) if self.cfg.controller.name in names else -1
         errors = []
         for k in range(1, len(names)):

@@ -1,9 +1,9 @@
-"""The config flattened into the plain tuple the numba kernels take (no defaults of its own: every
-value comes from the :class:`~swarmwall.config.Config`)."""
+"""The world's numbers flattened into the plain record the numba kernels take (no defaults of its
+own: every value comes from the :class:`~swarmwall.config.Config`). A controller's own numbers are
+not here: each controller has its own record (``ControllerSpec.params``)."""
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
@@ -18,7 +18,8 @@ TASK_FORAGE = 1
 
 
 class KernelParams(NamedTuple):
-    """Every model number the kernels use, in SI units (angles in radians, timers in steps)."""
+    """The numbers of the world, its sensing, physics, metrics and task that the kernels use, in SI
+    units (angles in radians, timers in steps)."""
 
     arena: float
     dt: float
@@ -36,26 +37,12 @@ class KernelParams(NamedTuple):
     r_avoid: float
     timer_steps: int
     nestmate_reset: bool  # sm: moving nestmates reset the walling timer (the paper's rule)
-    # cell lists, metrics and the baseline controllers
+    # cell lists and metrics
     grid_min: int
     cluster_dist: float
     knn: int
     contact_tol: float
     stationary_frac: float
-    pot_alpha: float
-    pot_d_same: float
-    pot_d_other: float
-    pot_damping: float
-    pot_accel: float
-    min_beam: float
-    min_range: float
-    min_wheel_base: float
-    min_nothing_l: float
-    min_nothing_r: float
-    min_kin_l: float
-    min_kin_r: float
-    min_other_l: float
-    min_other_r: float
     # swarms in the world (2..4): the hull metrics of more than two swarms
     n_swarms: int
     # obstacles (world/obstacles.py): the layout's own then world.obstacles, M = 0 when none
@@ -96,7 +83,6 @@ def task_sites(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
 
 def kernel_params(cfg: Config) -> KernelParams:
     w, s = cfg.world, cfg.sensing
-    pot, mn = cfg.potential, cfg.minimal
     verts, sides = obstacles.pack(obstacle_polygons(cfg.run.case, w.arena, w.obstacles))
     nests, foods = task_sites(cfg)
     return KernelParams(
@@ -121,20 +107,6 @@ def kernel_params(cfg: Config) -> KernelParams:
         knn=int(cfg.metrics.knn),
         contact_tol=float(cfg.metrics.contact_tol),
         stationary_frac=float(cfg.metrics.stationary_frac),
-        pot_alpha=float(pot.alpha),
-        pot_d_same=float(pot.d_same),
-        pot_d_other=float(pot.d_other),
-        pot_damping=float(pot.damping),
-        pot_accel=float(pot.accel_max),
-        min_beam=math.radians(mn.beam_deg),
-        min_range=float(mn.sensor_range),
-        min_wheel_base=float(mn.wheel_base),
-        min_nothing_l=float(mn.wheels_nothing[0]),
-        min_nothing_r=float(mn.wheels_nothing[1]),
-        min_kin_l=float(mn.wheels_kin[0]),
-        min_kin_r=float(mn.wheels_kin[1]),
-        min_other_l=float(mn.wheels_other[0]),
-        min_other_r=float(mn.wheels_other[1]),
         n_swarms=int(cfg.n_swarms),
         obstacles=verts,
         obstacle_sides=sides,

@@ -140,7 +140,7 @@ def push_apart(b, pos, i, j, dx, dy, d2, dmin):
     return dmin - d
 
 
-# without reference counting (see world.step.decide_row): ``pos`` passes through ``push_apart``
+# without reference counting (see kernel.decide.decide_row): ``pos`` passes through ``push_apart``
 # for every overlapping pair
 @njit(cache=True, error_model="numpy", _nrt=False)
 def resolve_overlaps_row(b, pos, radius, arena, iters):

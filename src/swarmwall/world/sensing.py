@@ -251,7 +251,7 @@ def emit_readings(b, i, rep, seed, step, pos, heading, swarm, moving, p, sc, cnt
         valid[b, i, s] = 0
 
 
-# without the runtime's reference counting: see world.step.decide_row
+# without the runtime's reference counting: see kernel.decide.decide_row
 @njit(cache=True, error_model="numpy", _nrt=False)
 def sense_robots(b, lo, hi, rep, seed, step, pos, heading, swarm, moving, p, g, sc,
                  nbr, dist, aoa, same, mov, valid):
