@@ -18,9 +18,10 @@ from swarmwall import config as config_module
 from swarmwall import controllers as registry
 from swarmwall.cli import build_app
 from swarmwall.config import ConfigError, load_config
+from swarmwall.kernel.columns import N_METRICS
 from swarmwall.kernel.rollout import advance, bind, run_block
 from swarmwall.kernel.sense import sense
-from swarmwall.simulation import make_state
+from swarmwall.simulation import Session, make_state
 from swarmwall.world.params import kernel_params
 
 PLUGIN = Path(__file__).resolve().parents[1] / "examples" / "controller-plugin"
@@ -104,19 +105,18 @@ def test_its_block_loop_equals_its_steps(plugin):
     cfg = tiny_config('controller.name="retreat"', "run.seed=3", "sensing.p_loss=0.1")
     p, ctl = kernel_params(cfg), bind("retreat", cfg)
     state = make_state(cfg, np.array([0, 5]))
-    out = np.empty((2, 30, 40))
-    cols = np.arange(40)
-    block = run_block(state, p, ctl, 30, out, cols)
+    out = np.empty((2, 30, N_METRICS))
+    block = run_block(state, p, ctl, 30, out)
     s = state
     for t in range(30):
         s, m = advance(s, sense(s, p), p, ctl)
-        np.testing.assert_array_equal(m[:, :40], out[:, t])
+        np.testing.assert_array_equal(m, out[:, t])
     for f in ("pos", "heading", "vel", "ctrl", "timer", "moving", "still"):
         np.testing.assert_array_equal(getattr(s, f), getattr(block, f))
 
 
 def test_simulate(plugin, tmp_path):
-    invoke("simulate", "--controller", "retreat", "--reps", 2, "--steps", 40, "--out", tmp_path / "s",
+    invoke("simulate", "--controller", "retreat", "--case", 5, "--reps", 2, "--steps", 40, "--out", tmp_path / "s",
            "--set", "world.robots_a=10", "--set", "world.robots_b=10", "--set", "retreat.flee_dist=1.0")
     t = pq.read_table(tmp_path / "s" / "metrics.parquet").to_pandas()
     assert {"n_roaming", "n_retreating", "mixing"} <= set(t.columns)
@@ -174,3 +174,40 @@ def test_an_entry_point_that_is_not_a_controller_is_one_line(plugin, tmp_path, m
     res = runner.invoke(build_app(), ["controllers"])
     assert res.exit_code == 2 and "is not a controller" in res.output and "broken 1.0" in res.output
     registry.CONTROLLERS.pop("broken", None)
+
+
+def minimal_in_python(readings, state, wp, cp):
+    """The ``minimal`` controller as a plain-Python vectorised prototype (``ControllerSpec.python``)."""
+    from swarmwall.controllers.minimal import KIN, NON_KIN, NOTHING
+
+    r = readings
+    seen_by = (r.valid != 0) & (np.abs(r.aoa) <= cp.beam) & (r.dist <= cp.sensor_range)
+    nearest = np.where(seen_by, r.dist, np.inf).argmin(axis=-1)
+    same = np.take_along_axis(r.same, nearest[..., None], -1)[..., 0]
+    seen = np.where(seen_by.any(axis=-1), np.where(same == 1, KIN, NON_KIN), NOTHING)
+    left = np.array([cp.nothing_l, cp.kin_l, cp.other_l])[seen] * wp.speed
+    right = np.array([cp.nothing_r, cp.kin_r, cp.other_r])[seen] * wp.speed
+    v = 0.5 * (left + right)
+    omega = (right - left) / cp.wheel_base
+    return seen, 0, state.heading + omega * wp.dt, v, v != 0.0
+
+
+def test_a_plain_python_controller_steps_like_its_kernel_twin():
+    from swarmwall.config import MinimalConfig
+    from swarmwall.controllers import minimal
+    from swarmwall.controllers.api import EXTRA, ControllerSpec
+
+    spec = ControllerSpec("minimal_py", minimal.STATES, EXTRA[:3], needs_policy=False, python=minimal_in_python,
+                          params=minimal.params, section="minimal", config=MinimalConfig,
+                          description="the minimal controller, in NumPy")
+    registry.register(spec)
+    try:
+        cfg = tiny_config("run.seed=2", "run.case=3", "sensing.p_loss=0.1", "minimal.beam_deg=40")
+        kernel = Session(cfg.replace(**{"controller.name": "minimal"}), 3).run(40)
+        python = Session(cfg.replace(**{"controller.name": "minimal_py"}), 3).run(40)
+        assert python.names == kernel.names
+        np.testing.assert_array_equal(python.metrics, kernel.metrics)
+        for f in ("pos", "heading", "vel", "ctrl", "moving", "still"):
+            np.testing.assert_array_equal(getattr(python.final, f), getattr(kernel.final, f))
+    finally:
+        registry.CONTROLLERS.pop("minimal_py", None)

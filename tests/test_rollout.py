@@ -137,7 +137,7 @@ def test_block_rejects_rl_and_bad_buffers():
     with pytest.raises(ValueError, match="policy"):
         run_block(state, p, "rl", 3)
     with pytest.raises(ValueError, match="metrics_out"):
-        run_block(state, p, 1, 3, np.empty((2, 4, N_METRICS)))
+        run_block(state, p, "sm", 3, np.empty((2, 4, N_METRICS)))
 
 
 def _brute(pos, i, k, r2):

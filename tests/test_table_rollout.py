@@ -82,10 +82,10 @@ def test_other_precisions_and_wide_rows_step(table, monkeypatch):
     cfg = load_config(None, ['controller.name="rl"', "run.case=3"])
     gemm = load_policy(None, "bf16")
     s = Session(cfg, 2, gemm)
-    assert gemm.run_block(s.state, s.params, s.spec.id, 5, None, None, True, None) is None
+    assert gemm.run_block(s.state, s.params, s.controller, 5, None, None, True, None) is None
     from swarmwall.rl import fused
 
     monkeypatch.setattr(fused, "wide_rows", lambda state, p: True)
-    assert table.run_block(s.state, s.params, s.spec.id, 5, None, None, True, None) is None
+    assert table.run_block(s.state, s.params, s.controller, 5, None, None, True, None) is None
     a, ra, b, rb = both(cfg, table, 2, 20)  # both step now
     assert_same(a, ra, b, rb)

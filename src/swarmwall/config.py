@@ -373,7 +373,7 @@ class Config(_Section):
             plugins[key] = data.pop(key)
         for key, value in plugins.items():
             model = _PLUGIN_SECTIONS.get(key)
-            plugins[key] = model.model_validate(value) if model is not None else value
+            plugins[key] = validate_section(model, key, value) if model is not None else value
         if plugins:
             data["plugins"] = plugins
         return data
@@ -499,9 +499,20 @@ def field_range(loc: tuple[Any, ...]) -> str:
     return f"{lo}{loc[-1]}{hi}" if lo or hi else ""
 
 
-def _first_error(err: ValidationError) -> str:
+def validate_section(model: type[BaseModel], name: str, value: Any) -> BaseModel:
+    """``value`` (a dict, or None for the defaults) as the section ``name`` of model ``model``;
+    ConfigError (one line, naming ``name.key``) when it does not validate."""
+    try:
+        return model.model_validate(value or {})
+    except ValidationError as err:
+        raise ConfigError(_first_error(err, (name,))) from None
+
+
+def _first_error(err: ValidationError, prefix: tuple[str, ...] = ()) -> str:
     e = err.errors()[0]
-    where = ".".join(str(p) for p in e["loc"]) or "config"
+    if e["type"] == "value_error" and isinstance(e.get("ctx", {}).get("error"), ConfigError):
+        return str(e["ctx"]["error"])  # a plug-in section's own message, already naming its key
+    where = ".".join(str(p) for p in prefix + tuple(e["loc"])) or "config"
     if e["type"] == "extra_forbidden":
         return f"invalid config: {where}: unknown key"
     got = e.get("input")

@@ -5,8 +5,10 @@ the benchmarks) drives it; nothing else calls the step kernels.
 A session owns what a rollout needs besides the state: the kernel parameters, the controller (its
 spec and parameter record), the metric columns it reports (by name), the policy that free robots
 (``timer == 0``) ask when no actions are given, whether the extra metrics are computed, and the
-thread rules of ``runtime``. ``reset()`` and ``step()`` return a :class:`StepResult` (state, readings, metrics by
-name); ``run()`` records a whole rollout into a preallocated (B, T + 1, M) array.
+thread rules of ``runtime``. ``reset()`` and ``step()`` return a :class:`StepResult` (state,
+readings, metrics by name); ``run()`` records a whole rollout into a preallocated (B, T + 1, M)
+array. A plain-Python controller (``ControllerSpec.python``) is asked for its decisions each step,
+which the kernels then carry out (the slow path, docs/plugins.md).
 """
 
 from __future__ import annotations
@@ -19,11 +21,12 @@ import numpy as np
 
 from swarmwall import runtime
 from swarmwall.config import Config
-from swarmwall.controllers import get_controller
+from swarmwall.controllers import ControllerSpec, get_controller
+from swarmwall.controllers.api import given, python_decisions
 from swarmwall.errors import SwarmwallError
 from swarmwall.kernel.columns import metric_columns
 from swarmwall.kernel.measure import state_metrics
-from swarmwall.kernel.rollout import advance, bind, run_block
+from swarmwall.kernel.rollout import Controller, advance, bind, run_block
 from swarmwall.kernel.sense import sense
 from swarmwall.metrics.task import throughput
 from swarmwall.world.layouts import initial_state
@@ -34,6 +37,11 @@ from swarmwall.world.state import Readings, WorldState
 # actions (B, N) integer. Only rows/robots that are free to decide matter; others are ignored.
 Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
 Metrics = Mapping[str, np.ndarray]
+
+
+# What the kernels run for a plain-Python controller: the decisions it made before the step.
+_GIVEN = ControllerSpec("given", ("state",), (None,), needs_policy=False, decide=given,
+                        description="the decisions of a plain-Python controller")
 
 
 class PolicyRequired(SwarmwallError, ValueError):
@@ -191,7 +199,10 @@ class Session:
             if self.policy is None:
                 raise PolicyRequired(f"controller {self.spec.name!r} needs actions (B, N) or a policy")
             actions = self._policy_actions()
-        self.state, m = advance(self.state, self.readings, self.params, self.controller, actions, self.extra)
+        ctl = self.controller
+        if self.spec.python is not None:  # the slow path: the Python decisions, then the kernels' step
+            ctl = Controller(_GIVEN, python_decisions(self.spec, self.readings, self.state, self.params, ctl.params))
+        self.state, m = advance(self.state, self.readings, self.params, ctl, actions, self.extra)
         t1 = time.perf_counter()
         self.readings = sense(self.state, self.params)
         self.seconds["advance"] += t1 - t0
@@ -215,7 +226,7 @@ class Session:
         t0 = time.perf_counter()
         readings = Readings.empty(self.batch, self.state.n_robots, self.params.k)
         saving = {"save_every": save_every, "positions_out": positions_out}
-        if self.spec.needs_policy:
+        if self.spec.needs_policy or self.spec.python is not None:
             block = getattr(self.policy, "run_block", None)
             nxt = None if block is None else block(self.state, self.params, self.controller, n, out, self._cols,
                                                    self.extra, readings, **saving)

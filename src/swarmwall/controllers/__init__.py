@@ -16,12 +16,10 @@ from importlib import metadata
 from types import ModuleType
 from typing import Any
 
-from pydantic import ValidationError
-
-from swarmwall.config import PLUGIN_GROUP, Config, _first_error, register_section
+from swarmwall.config import PLUGIN_GROUP, Config, register_section, validate_section
 from swarmwall.controllers import crw, minimal, potential, rl, sm
 from swarmwall.controllers.spec import MAX_STATES, ControllerSpec
-from swarmwall.errors import ConfigError, ControllerError, UnknownControllerError
+from swarmwall.errors import ControllerError, UnknownControllerError
 
 _BUILT_IN = (sm, rl, crw, potential, minimal)
 
@@ -30,7 +28,7 @@ _loaded_plugins = False
 
 
 def _spec_of(obj: Any, where: str) -> ControllerSpec:
-    spec = obj.SPEC if isinstance(obj, ModuleType) else obj
+    spec = getattr(obj, "SPEC", None) if isinstance(obj, ModuleType) else obj
     if not isinstance(spec, ControllerSpec):
         raise ControllerError(f"{where} is not a controller (a module with a SPEC, or a ControllerSpec)")
     return spec
@@ -90,13 +88,17 @@ def section_of(spec: ControllerSpec, cfg: Config) -> Any:
     if spec.config is None:
         return None
     value = cfg.section(spec.section)
-    if isinstance(value, spec.config):
-        return value
-    try:
-        return spec.config.model_validate(value or {})
-    except ValidationError as err:
-        msg = _first_error(err).replace("invalid config: ", f"invalid config: {spec.section}.", 1)
-        raise ConfigError(msg) from None
+    return value if isinstance(value, spec.config) else validate_section(spec.config, spec.section, value)
+
+
+def full_dump(cfg: Config) -> dict[str, Any]:
+    """``cfg.to_dict()`` with the section of every controller loaded, at its defaults where ``cfg``
+    has none (what a value of a plug-in's section is, before it is set)."""
+    data = cfg.to_dict()
+    for spec in all_controllers().values():
+        if spec.config is not None and spec.section not in data:
+            data[spec.section] = section_of(spec, cfg).model_dump(mode="json")
+    return data
 
 
 def controller_params(spec: ControllerSpec, cfg: Config) -> tuple:
@@ -105,4 +107,4 @@ def controller_params(spec: ControllerSpec, cfg: Config) -> tuple:
 
 
 __all__ = ["CONTROLLERS", "ControllerSpec", "UnknownControllerError", "get_controller", "MAX_STATES", "register",
-           "load_plugins", "all_controllers", "section_of", "controller_params"]
+           "load_plugins", "all_controllers", "section_of", "controller_params", "full_dump"]

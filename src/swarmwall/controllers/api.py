@@ -59,6 +59,33 @@ def go_velocity(state, timer, heading, vx, vy):
     return state, timer, h, v, vx, vy, v > 0.0
 
 
+@njit(inline="always", cache=True, error_model="numpy")
+def given(b, i, rep, seed, step, state, timer, heading, beacon, action, vel0, nbr, dist, aoa, same, mov, valid,
+          wp, cp):
+    """The decision of a plain-Python controller (``ControllerSpec.python``), made before the step
+    for every robot: ``cp`` is its (state, timer, heading, speed, moving) (B, N) arrays."""
+    return go(cp[0][b, i], cp[1][b, i], cp[2][b, i], cp[3][b, i], cp[4][b, i])
+
+
+def python_decisions(spec: ControllerSpec, readings, state, wp, cp) -> tuple:
+    """The step's decisions of the plain-Python controller ``spec``: it is called as
+    ``spec.python(readings, state, wp, cp)`` with this step's ``world.state.Readings`` (B, N, K
+    arrays), the ``WorldState`` (its ``ctrl``, ``timer``, ``heading`` (B, N), ``reps``, ``step``),
+    the world parameters and its own record, and returns (state, timer, heading, speed, moving), each
+    (B, N) or broadcastable to it; the kernel then wraps the headings and moves the robots as
+    :func:`go` does. The task beacon is not given: such a controller ignores a task."""
+    shape = state.ctrl.shape
+    out = spec.python(readings, state, wp, cp)
+    if len(out) != 5:
+        raise ValueError(f"controller {spec.name}: python must return (state, timer, heading, speed, moving)")
+    kinds = (np.int64, np.int64, np.float64, np.float64, np.int64)
+    arrays = tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(a, k), shape))
+                   for a, k in zip(out, kinds, strict=True))
+    if arrays[0].size and not (0 <= arrays[0].min() and arrays[0].max() < len(spec.states)):
+        raise ValueError(f"controller {spec.name}: state codes must be 0..{len(spec.states) - 1}")
+    return arrays
+
+
 __all__ = ["AWAY_OTHER", "AWAY_SAME", "EXTRA", "MAX_STATES", "OTHER", "SAME", "STILL", "ControllerSpec",
-           "any_within", "away_heading", "collision_heading", "crw_heading", "go", "go_velocity", "no_params",
-           "task_steer"]
+           "any_within", "away_heading", "collision_heading", "crw_heading", "given", "go", "go_velocity",
+           "no_params", "python_decisions", "task_steer"]

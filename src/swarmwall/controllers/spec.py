@@ -36,7 +36,9 @@ class ControllerSpec:
     NamedTuple of numbers and arrays, or ``()``) from the config and its validated section;
     ``section``/``config``: the name of its config section and the pydantic model of it (None: it
     has no numbers of its own); ``source``: where it comes from ("swarmwall", or the distribution
-    and entry point that installed it).
+    and entry point that installed it). ``python``: instead of ``decide``, a plain-Python
+    vectorised decision over every robot of every replication, called by ``Session`` each step (the
+    slow path, for prototyping; ``controllers.api.python_decisions`` states its arguments).
     """
 
     name: str
@@ -44,11 +46,12 @@ class ControllerSpec:
     marks: tuple[Mark, ...]
     needs_policy: bool
     description: str
-    decide: Any
+    decide: Any = None
     params: Callable[[Any, Any], tuple] = no_params
     section: str | None = None
     config: type | None = None
     source: str = "swarmwall"
+    python: Callable[..., tuple] | None = None
 
     def __post_init__(self) -> None:
         if not self.name.isidentifier():
@@ -59,8 +62,10 @@ class ControllerSpec:
             raise ValueError(f"controller {self.name}: one mark per state ({len(self.states)}), got {len(self.marks)}")
         if (self.section is None) != (self.config is None):
             raise ValueError(f"controller {self.name}: give both section and config, or neither")
-        if not hasattr(self.decide, "py_func"):
-            raise ValueError(f"controller {self.name}: decide must be a numba @njit function")
+        if self.python is None and not hasattr(self.decide, "py_func"):
+            raise ValueError(f"controller {self.name}: decide must be a numba @njit function (or give python)")
+        if self.python is not None and (self.decide is not None or self.needs_policy):
+            raise ValueError(f"controller {self.name}: a python controller has no numba decide and no policy")
 
     def config_keys(self) -> list[str]:
         """``section.key`` of each of its own config values."""

@@ -85,7 +85,9 @@ def check_param(base: Config, path: str) -> None:
     if path in RESERVED:
         raise ExperimentError(f"--param {path} is an axis of the sweep itself; use --controllers / --cases / "
                               "--reps / --steps / --seed")
-    node: Any = base.to_dict()
+    from swarmwall.controllers import full_dump
+
+    node: Any = full_dump(base)  # plug-in controllers' sections too
     keys = path.split(".")
     if len(keys) < 2 or not all(keys):
         raise ExperimentError(f"--param expects section.key (e.g. sensing.sigma_d), got {path!r}")

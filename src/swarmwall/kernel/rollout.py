@@ -55,7 +55,7 @@ def close_step(b, s, pos, swarm, p, later, lists, knn_out, d2, parent, m, cols, 
 
 @njit(cache=True)
 def step_buffers(nb, n):
-    """Zero RL actions (B, N) and the step's metrics (B, N_METRICS)."""
+    """Zero modes (B, N) and the step's metrics (B, N_METRICS)."""
     return np.zeros((nb, n), np.int8), np.zeros((nb, N_METRICS))
 
 
@@ -138,10 +138,11 @@ def rollout_kernel_wide(reps, seed, step0, steps, pos, heading, vel, ctrl, timer
                              target, trips, nbr, dist, aoa, same, mov, valid, actions, p, cp, extra, m)
             record_step(b, s, pos, m, cols, metrics_out, save_every, pos_out)
 
+
 # The kernels on the path from the entry points to the controller's calls: specialised per controller.
 _TEMPLATES = (decide._decide_robot, decide.decide_row, step_rows.advance_row, step_rows.advance_row_wide,
               step_rows.advance_kernel, step_rows.advance_kernel_wide, rollout_kernel, rollout_kernel_wide)
-_KERNELS: dict[tuple[str, str], dict[str, Any]] = {}
+_KERNELS: dict[tuple[Any, Any, Any], dict[str, Any]] = {}
 
 
 @dataclass(frozen=True)
@@ -173,15 +174,17 @@ def bind(controller: str | ControllerSpec | Controller, cfg: Config | None = Non
 
 
 def kernels(spec: ControllerSpec, stage: PolicyStage | None = None) -> dict[str, Any]:
-    """The kernels of ``controller`` (name -> numba function) with its ``decide`` bound, and the
-    policy stage ``stage`` (none: the modes stay 0); made once per process, cached on disk."""
+    """The kernels (name -> numba function) of the controller ``spec``, its ``decide`` bound, and of
+    the policy stage ``stage`` (None: the modes stay 0); made once per process, cached on disk."""
+    if spec.decide is None:
+        raise ValueError(f"controller {spec.name!r} decides in Python: it runs through simulation.Session")
     choose = no_choice if stage is None else stage.choose
     scratch = no_policy_scratch if stage is None else stage.scratch
-    tag = f"{spec.name}_{source_tag(spec.decide, choose, scratch)}"
-    made = _KERNELS.get((spec.name, tag))
+    made = _KERNELS.get((spec.decide, choose, scratch))
     if made is None:
+        tag = f"{spec.name}_{source_tag(spec.decide, choose, scratch)}"
         binds = {"DECIDE": spec.decide, "CHOOSE": choose, "POLICY_SCRATCH": scratch}
-        made = _KERNELS[(spec.name, tag)] = specialise(list(_TEMPLATES), binds, tag)
+        made = _KERNELS[(spec.decide, choose, scratch)] = specialise(list(_TEMPLATES), binds, tag)
     return made
 
 
@@ -225,7 +228,7 @@ def run_block(state: WorldState, p: KernelParams, controller: str | ControllerSp
 
     ``cols`` (M,) int: the kernel metric columns to keep (``[j for _, j in kernel.columns.metric_columns(name)]``;
     default all ``N_METRICS``); ``metrics_out`` (B, steps, M) float64, if given, receives at ``[:, s]``
-    the metrics of the block's step s (what ``step.advance`` returns for it); ``positions_out``
+    the metrics of the block's step s (what :func:`advance` returns for it); ``positions_out``
     (B, steps // save_every, N, 2) float32, if given with ``save_every`` > 0, the positions after
     every ``save_every`` steps of the block; ``readings_out`` (``Readings`` of the batch's shape), if
     given, the readings of the returned state (``sense`` of it). ``extra=False`` leaves the extra

@@ -10,7 +10,7 @@ and its ops are the ones the folded torch code runs:
     outputs  q      (batch, 4) float32 Q-values of the modes (``controllers.rl.MODES``)
              action (batch,) int64 = argmax q (the first of equal maxima, as torch and NumPy)
 
-The graph follows ``rl.policy._folded_q`` op for op (per-head products and accumulation in the
+The graph follows ``rl.greedy._folded_q`` op for op (per-head products and accumulation in the
 same order), so that its float32 rounding stays close to torch's.
 ``batch`` and ``k`` are symbolic (the policy is trained with k = 7; fewer neighbours are expressed
 by the mask, not by a shorter k). The model's metadata records the format, the opset, k, the UWB
@@ -59,7 +59,7 @@ def require_onnxruntime():
 
 
 def build_model(folded: dict, metadata: dict[str, str]):
-    """The ONNX ModelProto of a folded network (``rl.policy._fold`` in float32)."""
+    """The ONNX ModelProto of a folded network (``rl.greedy._fold`` in float32)."""
     onnx = require_onnx()
     from onnx import TensorProto, helper, numpy_helper
 
@@ -91,7 +91,7 @@ def build_model(folded: dict, metadata: dict[str, str]):
     n = helper.make_node
     nodes = [
         # per-token embedding (BatchNorm folded in) as one (B * K, 3) x (3, H) product, ReLU, padded
-        # tokens exactly zero; every step below follows rl.policy._folded_q, op for op
+        # tokens exactly zero; every step below follows rl.greedy._folded_q, op for op
         n("Shape", ["tokens"], ["shape_tok"]), n("Slice", ["shape_tok", "at0", "at2"], ["shape_bk"]),
         n("Concat", ["shape_bk", "minus1"], ["shape_bkh"], axis=0),
         n("Reshape", ["tokens", "rows3"], ["x2"]), n("Gemm", ["x2", w_e, b_e], ["e0"]), n("Relu", ["e0"], ["e1"]),
@@ -151,7 +151,8 @@ def export(policy: str | Path | None, out: Path) -> dict[str, str]:
     """Write the greedy network of ``policy`` (a policy file, checkpoint or run dir; None: the
     shipped one) to ``out`` as ONNX; returns the metadata written into the model."""
     from swarmwall.config import load_config
-    from swarmwall.rl.policy import _fold, load_network, resolve_path
+    from swarmwall.rl.greedy import _fold
+    from swarmwall.rl.policy import load_network, resolve_path
 
     torch = _torch()
     src = resolve_path(policy)

@@ -33,7 +33,7 @@ from swarmwall.rl.network import QNetwork  # noqa: E402
 
 LOAD_PRECISIONS = ("auto", "fp32", "bf16", "table")  # of load_policy / controller.precision
 
-from swarmwall.rl.greedy import GreedyPolicy  # noqa: E402
+from swarmwall.rl.greedy import GreedyPolicy  # noqa: E402  (re-exported: the fp32 policy)
 
 
 def network_from_payload(data: dict, source: str) -> QNetwork:

@@ -49,8 +49,9 @@ from swarmwall.rl.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, POLICY_F
 from swarmwall.rl.checkpoint import save as save_file
 from swarmwall.rl.fused import FusedPolicy
 from swarmwall.rl.fused_update import ClipAdam, FusedUpdate
+from swarmwall.rl.greedy import GreedyPolicy, _fold, _folded_q
 from swarmwall.rl.network import QNetwork, build_network
-from swarmwall.rl.policy import GreedyPolicy, _fold, _folded_q, make_policy
+from swarmwall.rl.policy import make_policy
 from swarmwall.rl.replay import ReplayBuffer
 from swarmwall.simulation import Metrics, Session, free_actions, run
 from swarmwall.world.layouts import initial_state
@@ -128,7 +129,7 @@ def explore(seed: int, state: WorldState, greedy: np.ndarray, eps: float) -> np.
 def td_loss(net: QNetwork, target: QNetwork, batch: dict[str, torch.Tensor], target_folded: dict | None = None
             ) -> torch.Tensor:
     """Huber loss between Q(obs, action) and reward + discount * max_a Q_target(next_obs, a)
-    (``discount`` = gamma^k of the semi-Markov transition). ``target_folded`` (``policy._fold`` of
+    (``discount`` = gamma^k of the semi-Markov transition). ``target_folded`` (``greedy._fold`` of
     the eval-mode target) computes the target's Q-values in the folded form: the same function in
     fewer operations, since the target only changes at a copy."""
     with torch.no_grad():

@@ -1,6 +1,6 @@
 """Unicycle motion, arena walls, obstacles and body-overlap resolution, for one replication row.
 
-Order within a step (``step._physics_row``): move every robot along its heading; reflect at the
+Order within a step (``kernel.step._physics_row``): move every robot along its heading; reflect at the
 walls; push robots that moved into an obstacle out of it, reflecting their heading about the
 contact normal (``obstacles_row``); then push overlapping bodies apart (Gauss-Seidel sweeps over
 pairs, in index order so the result is deterministic), clamping to the arena after each sweep and,
