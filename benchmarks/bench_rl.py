@@ -159,7 +159,7 @@ def update_variants(repeats: int = 300, compile_: bool = True) -> dict:
 
     from swarmwall.config import load_config
     from swarmwall.rl import train as T
-    from swarmwall.rl.policy import _fold, _folded_q
+    from swarmwall.rl.greedy import _fold, _folded_q
 
     cfg = load_config(None, [])
     ts = T.TrainState.fresh(cfg)

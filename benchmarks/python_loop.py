@@ -7,7 +7,7 @@ the counter-based draws (``swarmwall.rng``), the polynomial angle (``fast_atan2`
 metrics (``metrics.hull``) so that its trajectories are the kernels' bit for bit
 (tests/test_python_loop.py); everything else is Python floats and lists.
 
-``python benchmarks/python_loop.py`` times it against ``world.rollout.run_block`` on the same
+``python benchmarks/python_loop.py`` times it against ``kernel.rollout.run_block`` on the same
 replications (``benchmarks/bench_core.py`` reports the same ratio after the other figures).
 """
 

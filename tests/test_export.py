@@ -16,7 +16,8 @@ from typer.testing import CliRunner  # noqa: E402
 
 from swarmwall.cli import build_app  # noqa: E402
 from swarmwall.rl import export as ex  # noqa: E402
-from swarmwall.rl.policy import _fold, load_network, load_policy  # noqa: E402
+from swarmwall.rl.greedy import _fold  # noqa: E402
+from swarmwall.rl.policy import load_network, load_policy  # noqa: E402
 
 FIXTURE = Path(__file__).resolve().parent / "fixtures" / "policy_observations.npz"
 
