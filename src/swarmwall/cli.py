@@ -32,6 +32,7 @@ COMMAND_MODULES = [
     "swarmwall.commands.sweep",
     "swarmwall.commands.export",
     "swarmwall.commands.verify",
+    "swarmwall.commands.controllers",
 ]
 
 APP_HELP = "Ant-inspired walling between two robot swarms: simulate, train, reproduce."

@@ -7,7 +7,7 @@ speed, one of swarm B straight right into the right half; a robot already there 
 world's own physics then applies unchanged: the unicycle move, the arena walls and the body-overlap
 resolution (``world.physics``), so robots meeting head-on push past each other as they would under
 any controller. Mixing and the neighbour measure come from the world's metrics
-(``world.step.state_metrics``) on the true positions.
+(``kernel.measure.state_metrics``) on the true positions.
 
 It is a constructive reference, not a proof: no controller moves a robot faster than the speed, and
 the hull mixing of two swarms is 0 only once a line separates them, which from a uniform start
@@ -32,11 +32,12 @@ from numba import njit
 from swarmwall.config import Config, load_config
 from swarmwall.errors import SwarmwallError
 from swarmwall.io import write_csv, write_json
+from swarmwall.kernel.columns import metric_columns
+from swarmwall.kernel.measure import state_metrics
 from swarmwall.simulation import Session, make_state
 from swarmwall.world.params import kernel_params
 from swarmwall.world.physics import move_row, resolve_overlaps, walls_row
 from swarmwall.world.state import WorldState
-from swarmwall.world.step import metric_columns, state_metrics
 
 SPEEDS = (0.1, 0.2, 0.35, 0.6, 1.0, 1.6)  # m/s at dt 0.1 s in the 10 m arena: 0.3-4.8 widths / 300 steps
 CONTROLLERS = ("sm", "potential")

@@ -1,6 +1,6 @@
 """Unicycle motion, arena walls, obstacles and body-overlap resolution, for one replication row.
 
-Order within a step (``step._physics_row``): move every robot along its heading; reflect at the
+Order within a step (``kernel.step._physics_row``): move every robot along its heading; reflect at the
 walls; push robots that moved into an obstacle out of it, reflecting their heading about the
 contact normal (``obstacles_row``); then push overlapping bodies apart (Gauss-Seidel sweeps over
 pairs, in index order so the result is deterministic), clamping to the arena after each sweep and,
@@ -140,7 +140,7 @@ def push_apart(b, pos, i, j, dx, dy, d2, dmin):
     return dmin - d
 
 
-# without reference counting (see world.step.decide_row): ``pos`` passes through ``push_apart``
+# without reference counting (see kernel.decide.decide_row): ``pos`` passes through ``push_apart``
 # for every overlapping pair
 @njit(cache=True, error_model="numpy", _nrt=False)
 def resolve_overlaps_row(b, pos, radius, arena, iters):
