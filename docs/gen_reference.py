@@ -201,7 +201,8 @@ def config_page() -> str:
             section(sub, key)
 
     for name, info in Config.model_fields.items():
-        section(info.annotation, name)
+        if isinstance(info.annotation, type) and issubclass(info.annotation, BaseModel):
+            section(info.annotation, name)  # (``plugins`` holds the sections of plug-in controllers)
     return "".join(out).rstrip() + "\n"
 
 

@@ -265,13 +265,18 @@ def config_diff(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     A dump leaves some fields out at their default (``config._Section._omit_at_default``), and a
     dump stored before a field existed lacks it; either way the field held its default, so a key
     missing from one side reads as the default, and a key set to something else on the other side
-    is a difference (a run with ``controller.nestmate_reset=false`` differs from one without). A
-    key of the stored dump that the schema no longer has cannot affect the current code. (Code
+    is a difference (a run with ``controller.nestmate_reset=false`` differs from one without). Keys
+    outside the built-in schema (plug-in controllers' sections) are compared as given. (Code
     changes themselves are not visible here: ``MODEL_REVISION`` and the commit in the manifest are.)
     """
     defaults = flatten(Config().complete_dict())
     fo, fn = flatten(old), flatten(new)
-    return [k for k in defaults if fo.get(k, defaults[k]) != fn.get(k, defaults[k])]
+    diff = [k for k in defaults if fo.get(k, defaults[k]) != fn.get(k, defaults[k])]
+    # keys outside the built-in schema (a plug-in controller's section, or a key an older schema
+    # had): their defaults are not known here, so one present on one side only is a difference
+    missing = object()
+    others = sorted((fo.keys() | fn.keys()) - defaults.keys())
+    return diff + [k for k in others if fo.get(k, missing) != fn.get(k, missing)]
 
 
 def identity_difference(old: Any, new: dict[str, Any]) -> str | None:
