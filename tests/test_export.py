@@ -138,6 +138,7 @@ def test_observations_the_model_cannot_take_are_one_line(model, tmp_path):
         res = CliRunner().invoke(build_app(), ["export", "--out", str(tmp_path / "m.onnx"), "--check-obs", str(obs)])
         assert res.exit_code == 2 and res.output.splitlines()[-1].startswith("error: "), res.output
         assert "Traceback" not in res.output and f"K = {k}" in res.output
+        assert not (tmp_path / "m.onnx").exists()  # refused before the model is written
     tokens = np.zeros((2, 7, 3), np.float32)
     tokens[1, 0, 0] = np.inf
     with pytest.raises(ex.UserError, match="non-finite"):

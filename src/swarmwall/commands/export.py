@@ -35,6 +35,8 @@ def register(app: typer.Typer) -> None:
         ex.require_onnx()
         ex.require_onnxruntime()
         recorded = _load_observations(check_obs) if check_obs is not None else None
+        if recorded is not None:
+            ex.check_observations(*recorded)  # refused before anything is written
         meta = ex.export(policy, out)
         typer.echo(f"wrote {out} ({out.stat().st_size / 1e3:.0f} kB): ONNX opset {meta['opset']}, "
                    f"policy {meta['source']} (sha256 {meta['source_sha256'][:12]}), k = {meta['k']}, "
