@@ -349,3 +349,23 @@ def test_render_refuses_a_video_that_cannot_fit_with_the_estimate(tmp_path):
     line = one_error_line(cli(["render", "--out", str(tmp_path / "v.gif"), "--steps", "100000000", "--every", "1"]))
     assert "100,000,001 frames of 720x480" in line and "in memory" in line
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_log_is_never_appended_through_a_link_or_to_a_fifo(tmp_path):
+    """``train --seeds`` appends each seed's train.log: a link or FIFO at its name is refused, its
+    target untouched (a regular file is appended to)."""
+    from swarmwall.errors import UserError
+    from swarmwall.io import open_append
+
+    target = tmp_path / "victim.txt"
+    target.write_text("mine")
+    (tmp_path / "link.log").symlink_to(target)
+    os.mkfifo(tmp_path / "fifo.log")
+    for name in ("link.log", "fifo.log"):
+        with pytest.raises(UserError, match="not a regular file"):
+            open_append(tmp_path / name)
+    assert target.read_text() == "mine"
+    for line in ("a", "b"):
+        with open_append(tmp_path / "train.log") as f:
+            f.write(line + "\n")
+    assert (tmp_path / "train.log").read_text() == "a\nb\n"

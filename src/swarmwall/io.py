@@ -66,6 +66,20 @@ def check_target(path: Path) -> None:
     _check_target(path, Path(path))
 
 
+def open_append(path: Path) -> IO[str]:
+    """``path`` opened to append text (a log), created if missing; never through a symbolic link, and
+    never a FIFO, device or directory (UserError, as :func:`check_target`)."""
+    check_target(path)
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NONBLOCK | _NOFOLLOW | _CLOEXEC, 0o644)
+    except OSError as err:  # a link or FIFO put there since the check
+        raise UserError(f"cannot open {path} to append to it: {err.strerror or err}") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        check_target(path)
+    return os.fdopen(fd, "a")
+
+
 @contextmanager
 def _dir_fd(root: Path, parts: tuple[str, ...], create: bool, target: Path) -> Iterator[int]:
     """A descriptor of directory ``root/parts...``: every part is opened without following a

@@ -40,7 +40,7 @@ from pathlib import Path
 from swarmwall import runtime
 from swarmwall.config import Config, validate
 from swarmwall.errors import SwarmwallError, UserError
-from swarmwall.io import dir_lock
+from swarmwall.io import dir_lock, open_append
 
 SEED_DIR = "seed-{}"
 SEED_DIR_RE = re.compile(r"^seed-(\d+)$")
@@ -150,7 +150,7 @@ def _train_locked(cfg: Config, path: Path, stop_after: int | None) -> dict:
         ckpt_cfg, resume = load_resume(path, cfg.rl.total_steps)
         if not _same_run(ckpt_cfg, cfg):
             raise UserError(f"{path} holds a run of another config; use another --out or delete it")
-    with open(path / LOG_NAME, "a") as logf:
+    with open_append(path / LOG_NAME) as logf:
         def log(line: str) -> None:
             logf.write(line + "\n")
             logf.flush()
