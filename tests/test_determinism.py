@@ -48,8 +48,10 @@ def test_another_process_gives_the_same_bits(reference):
         f"cfg = load_config(None, ['run.case=3', 'run.steps={STEPS}', 'run.seed=11', 'sensing.p_loss=0.1']);"
         "sys.stdout.buffer.write(run(cfg, reps=np.array([5, 77])).final.pos.tobytes())"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, check=True,
-                         env={"NUMBA_NUM_THREADS": "1", "PATH": ""}).stdout
+    # a clean environment but for one thread and this process's kernel cache (a cold compile of
+    # every kernel would take a minute and test nothing more)
+    env = {"NUMBA_NUM_THREADS": "1", "PATH": "", "NUMBA_CACHE_DIR": numba.config.CACHE_DIR}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, check=True, env=env).stdout
     got = np.frombuffer(out, dtype=np.float64).reshape(2, 60, 2)
     np.testing.assert_array_equal(got, reference.final.pos[[5, 77]])
 
