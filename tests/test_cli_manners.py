@@ -75,6 +75,19 @@ def test_case_by_name_reaches_the_config(tmp_path):
     assert json.loads((tmp_path / "o" / "manifest.json").read_text())["config"]["run"]["case"] == 11
 
 
+def test_layouts_by_name_in_config_files_and_overrides(tmp_path):
+    from swarmwall.commands.common import build_config
+
+    toml = tmp_path / "c.toml"
+    toml.write_text('[run]\ncase = "head-on"\n[rl]\ncases = [1, "crossing-trails", "uniform"]\n')
+    cfg = build_config(toml, None)
+    assert (cfg.run.case, cfg.rl.cases) == (13, [1, 11, 3])
+    assert build_config(None, ["run.case=crossing-trails"]).run.case == 11
+    assert build_config(None, ['rl.cases=["uniform", 5]']).rl.cases == [3, 5]
+    with pytest.raises(LayoutError, match="unknown layout 'nowhere'"):
+        build_config(None, ["run.case=nowhere"])
+
+
 def test_help_has_no_markup_and_fits_the_terminal():
     for argv in (["--help"], *[[c.name or c.callback.__name__, "--help"] for c in build_app().registered_commands]):
         res = invoke(*argv, env={"COLUMNS": "70"}, terminal_width=70)

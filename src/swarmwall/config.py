@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import tomllib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal
 
@@ -182,7 +183,7 @@ class ControllerConfig(_Section):
 
 
 class RunConfig(_Section):
-    case: int = Field(1, ge=1, le=10**6, description="initial layout (1..5 or a registered layout)")
+    case: int = Field(1, ge=1, le=10**6, description="initial layout: its number, or its name in a file or --set (reference: layouts)")
     reps: int = Field(100, ge=1, le=MAX_REPS, description="replications")
     steps: int = Field(5000, ge=1, le=MAX_STEPS, description="steps per replication")
     seed: int = Field(0, ge=0, lt=2**63, description="master seed")
@@ -543,8 +544,13 @@ def validate(data: dict[str, Any]) -> Config:
         raise ConfigError(_first_error(err)) from None
 
 
-def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> Config:
-    """Load a TOML config (defaults when ``path`` is None), apply overrides, validate."""
+def load_config(path: str | Path | None = None, overrides: list[str] | None = None,
+                layout_number: Callable[[str], int] | None = None) -> Config:
+    """Load a TOML config (defaults when ``path`` is None), apply overrides, validate.
+
+    ``layout_number`` maps a layout's name to its number (the layouts are a higher layer, so the
+    caller passes it in): with it, ``run.case`` and the items of ``rl.cases`` may name layouts, in the
+    file or in an override (``--set run.case=crossing-trails``); the config holds their numbers."""
     data: dict[str, Any] = {}
     if path is not None:
         p = Path(path)
@@ -558,5 +564,17 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
             raise ConfigError(f"config file {p} is not valid TOML: {' '.join(str(err).split())}") from None
         except OSError as err:
             raise ConfigError(f"cannot read config file {p}: {err.strerror}") from None
-    return validate(apply_overrides(data, overrides or []))
+    data = apply_overrides(data, overrides or [])
+    if layout_number is not None:
+        _number_layouts(data, layout_number)
+    return validate(data)
+
+
+def _number_layouts(data: dict[str, Any], layout_number: Callable[[str], int]) -> None:
+    """Layouts given by name in ``run.case`` / ``rl.cases`` of ``data`` as their numbers (in place)."""
+    run, rl = data.get("run"), data.get("rl")
+    if isinstance(run, dict) and isinstance(run.get("case"), str):
+        run["case"] = layout_number(run["case"])
+    if isinstance(rl, dict) and isinstance(rl.get("cases"), list):
+        rl["cases"] = [layout_number(c) if isinstance(c, str) else c for c in rl["cases"]]
 

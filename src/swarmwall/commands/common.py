@@ -68,11 +68,11 @@ def guarded(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 def build_config(config: Path | None, overrides: list[str] | None, **fields: Any) -> Config:
     """Load ``config`` with ``--set`` overrides, then the command's own options
-    (``section__key=value``; None means "not given"; ``run__case`` is a layout's number or name);
-    its layouts (``run.case``, ``rl.cases``) must exist."""
+    (``section__key=value``; None means "not given"); a layout (``run__case``, and ``run.case`` /
+    ``rl.cases`` in the file or an override) is a number or a name; its layouts must exist."""
     from swarmwall.world.layouts import get_layout
 
-    cfg = load_config(config, list(overrides or []))
+    cfg = load_config(config, list(overrides or []), layout_number=case_number)
     if fields.get("run__case") is not None:
         fields["run__case"] = case_number(fields["run__case"])
     given = {k.replace("__", "."): v for k, v in fields.items() if v is not None}
