@@ -183,7 +183,8 @@ class ControllerConfig(_Section):
 
 
 class RunConfig(_Section):
-    case: int = Field(1, ge=1, le=10**6, description="initial layout: its number, or its name in a file or --set (reference: layouts)")
+    case: int = Field(1, ge=1, le=10**6,
+                      description="initial layout: its number, or its name in a file or --set (reference: layouts)")
     reps: int = Field(100, ge=1, le=MAX_REPS, description="replications")
     steps: int = Field(5000, ge=1, le=MAX_STEPS, description="steps per replication")
     seed: int = Field(0, ge=0, lt=2**63, description="master seed")
