@@ -177,11 +177,6 @@ class Manifest(Record):
     runs: list[dict[str, Any]] = Field(default_factory=list, max_length=100_000)
 
 
-def read_chunk_meta(path: Path, where: str) -> ChunkMeta | None:
-    """The typed meta at ``path`` (None when missing); RecordError naming ``where`` otherwise."""
-    return records.read(ChunkMeta, path, where)
-
-
 def chunk_problem(d: OutputDir, ch: Chunk, meta: ChunkMeta | str | None, digest: str,
                   identity: dict[str, Any]) -> str | None:
     """Why the stored chunk ``ch`` (its Parquet file, and the cell's snapshot when the chunk writes
@@ -217,7 +212,7 @@ def stored_meta(d: OutputDir, ch: Chunk) -> ChunkMeta | str | None:
     """The chunk's typed meta, None when missing, or why it cannot be read."""
     _, meta_path = d.chunk_paths(ch)
     try:
-        return read_chunk_meta(meta_path, f"{CELLS}/{ch.cell.id}/{meta_path.name}")
+        return records.read(ChunkMeta, meta_path, f"{CELLS}/{ch.cell.id}/{meta_path.name}")
     except RecordError as err:
         return str(err)
 
