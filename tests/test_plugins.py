@@ -211,3 +211,22 @@ def test_a_plain_python_controller_steps_like_its_kernel_twin():
             np.testing.assert_array_equal(getattr(python.final, f), getattr(kernel.final, f))
     finally:
         registry.CONTROLLERS.pop("minimal_py", None)
+
+
+def test_a_plug_in_chunk_is_bound_to_its_code_and_resolved_section(plugin):
+    """A plug-in's defaults are not in a dump that leaves its section out, and its code is not the
+    package's: a stored chunk of it records both, so neither can change under stored results."""
+    from swarmwall.experiments.plan import build_plan, chunk_identity, identity_difference
+
+    plan = build_plan(tiny_config(), controllers=("sm", "retreat"), cases=(1,), timers=(3.0,), n_reps=2, steps=5)
+    by_ctrl = {c.controller: c for c in plan.cells}
+    sm = chunk_identity(plan, plan.chunks(by_ctrl["sm"])[0], None)
+    ident = chunk_identity(plan, plan.chunks(by_ctrl["retreat"])[0], None)
+    assert "controller" not in sm  # built-in digests unchanged
+    rec = ident["controller"]
+    assert rec["source"].startswith("swarmwall-retreat") and len(rec["code"]) == 16
+    assert rec["params"] == registry.get_controller("retreat").config().model_dump(mode="json")
+    assert identity_difference(ident, ident) is None
+    for change in ({"code": "0" * 16}, {"params": {**rec["params"], "flee_dist": 99.0}}):
+        other = {**ident, "controller": {**rec, **change}}
+        assert "plug-in controller" in identity_difference(other, ident)

@@ -104,6 +104,7 @@ class ChunkIdentity(Record):
     policy: str | None = None
     snapshot: list[Annotated[int, Field(ge=0, le=MAX_STEPS)]] | None = None
     model: int | None = None
+    controller: dict[str, Any] | None = None
 
 
 class ChunkMeta(Record):

@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -235,11 +236,39 @@ def chunk_identity(plan: Plan, chunk: Chunk, policy_fingerprint: str | None) -> 
 
     fp = policy_fingerprint if get_controller(chunk.cell.controller).needs_policy else None
     snap = list(plan.snapshot_frames(chunk.cell.steps)) if chunk.has_snapshot else None
-    identity = {"config": chunk.cell.config(plan.base).to_dict(), "reps": [chunk.start, chunk.stop],
-                "policy": fp, "snapshot": snap}
+    cfg = chunk.cell.config(plan.base)
+    identity = {"config": cfg.to_dict(), "reps": [chunk.start, chunk.stop], "policy": fp, "snapshot": snap}
     if MODEL_REVISION != 1:  # left out at 1, so the digests of chunks stored before it stay
         identity["model"] = MODEL_REVISION
+    plugin = plugin_identity(cfg, chunk.cell.controller)
+    if plugin is not None:
+        identity["controller"] = plugin
     return identity
+
+
+def plugin_identity(cfg: Config, name: str) -> dict[str, Any] | None:
+    """What makes a plug-in controller's rows beyond the config's dump: the distribution it came
+    from, a hash of the file that defines its decision, and its config section as resolved (its
+    defaults included, which a dump of a config that leaves the section out does not hold). None
+    for the built-in controllers, whose code the model revision covers."""
+    import inspect
+
+    from swarmwall.controllers import get_controller
+
+    spec = get_controller(name)
+    if spec.source == "swarmwall":
+        return None
+    fn = spec.decide if spec.decide is not None else spec.python
+    fn = getattr(fn, "py_func", fn)
+    try:
+        code = hashlib.sha256(Path(inspect.getsourcefile(fn)).read_bytes()).hexdigest()[:16]
+    except (OSError, TypeError):
+        code = hashlib.sha256(fn.__code__.co_code).hexdigest()[:16]
+    section = cfg.section(spec.section) if spec.section else None
+    if section is None and spec.config is not None:
+        section = spec.config()
+    params = section.model_dump(mode="json") if hasattr(section, "model_dump") else section
+    return {"source": spec.source, "code": code, "params": params}
 
 
 def chunk_digest(plan: Plan, chunk: Chunk, policy_fingerprint: str | None) -> str:
@@ -287,8 +316,9 @@ def identity_difference(old: Any, new: dict[str, Any]) -> str | None:
     old = old.model_dump() if hasattr(old, "model_dump") else old
     if not isinstance(old, dict) or not isinstance(old.get("config"), dict):
         return "its meta records no valid identity"
-    for key, what in (("reps", "replications"), ("policy", "RL policy"), ("snapshot", "snapshot steps")):
-        if _norm(old.get(key)) != _norm(new[key]):
+    for key, what in (("reps", "replications"), ("policy", "RL policy"), ("snapshot", "snapshot steps"),
+                      ("controller", "plug-in controller code or section")):
+        if _norm(old.get(key)) != _norm(new.get(key)):
             return f"other {what}"
     if (old.get("model") or 1) != new.get("model", 1):
         return f"model revision {old.get('model') or 1}, not {new.get('model', 1)}"
