@@ -109,18 +109,12 @@ def _unit(description: str, comment: str) -> str:
 
 
 def _range(info: Any) -> str:
-    import annotated_types as at
+    from swarmwall.config import field_bounds
 
-    lo = hi = None
-    for meta in info.metadata:
-        if isinstance(meta, at.Ge):
-            lo = f"{_num(meta.ge)} ≤"
-        elif isinstance(meta, at.Gt):
-            lo = f"{_num(meta.gt)} <"
-        elif isinstance(meta, at.Le):
-            hi = f"≤ {_num(meta.le)}"
-        elif isinstance(meta, at.Lt):
-            hi = f"< {_num(meta.lt)}"
+    sign = {"<": "<", "<=": "≤"}
+    low, high = field_bounds(info)
+    lo = f"{_num(low[1])} {sign[low[0]]}" if low else None
+    hi = f"{sign[high[0]]} {_num(high[1])}" if high else None
     choices = _choices(info.annotation)
     if choices:
         return " \\| ".join(_code(c) for c in choices)

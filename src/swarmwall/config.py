@@ -496,17 +496,26 @@ def field_range(loc: tuple[Any, ...]) -> str:
         model = info.annotation
     if info is None:
         return ""
-    lo = hi = ""
+    lo, hi = field_bounds(info)
+    left = f"{lo[1]:g} {lo[0]} " if lo else ""
+    right = f" {hi[0]} {hi[1]:g}" if hi else ""
+    return f"{left}{loc[-1]}{right}" if lo or hi else ""
+
+
+def field_bounds(info: Any) -> tuple[tuple[str, float] | None, tuple[str, float] | None]:
+    """(lower, upper) bound of a pydantic field as (operator, value), each None when absent:
+    ``Field(gt=0, le=1)`` -> ``(("<", 0), ("<=", 1))``, read as ``0 < x <= 1``."""
+    lo = hi = None
     for m in info.metadata:
         if isinstance(m, annotated_types.Gt):
-            lo = f"{m.gt:g} < "
+            lo = ("<", m.gt)
         elif isinstance(m, annotated_types.Ge):
-            lo = f"{m.ge:g} <= "
+            lo = ("<=", m.ge)
         elif isinstance(m, annotated_types.Lt):
-            hi = f" < {m.lt:g}"
+            hi = ("<", m.lt)
         elif isinstance(m, annotated_types.Le):
-            hi = f" <= {m.le:g}"
-    return f"{lo}{loc[-1]}{hi}" if lo or hi else ""
+            hi = ("<=", m.le)
+    return lo, hi
 
 
 def validate_section(model: type[BaseModel], name: str, value: Any) -> BaseModel:
