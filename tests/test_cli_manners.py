@@ -94,6 +94,8 @@ def test_help_has_no_markup_and_fits_the_terminal():
         assert res.exit_code == 0, (argv, res.output)
         assert "``" not in res.output, argv
         assert max(len(ln) for ln in res.output.splitlines()) <= 70, argv
+        assert "<bool>" not in res.output, argv  # a flag takes no value: no type shown
+    assert "<int>" in invoke("simulate", "--help").output  # options with a value still show its type
 
 
 def test_docstrings_become_one_line_paragraphs():

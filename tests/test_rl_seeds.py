@@ -69,9 +69,12 @@ def test_train_seeds_command(tmp_path):
     r = runner.invoke(build_app(), args)
     assert r.exit_code == 0, r.output
     assert "seed 3: stopped at step 60" in r.output and "seed 4: stopped at step 60" in r.output
+    # the seeds' progress together, as a plain line when stdout is not a terminal
+    assert "train --seeds (2 seeds): 120/240 (50%)" in r.output, r.output
     r = runner.invoke(build_app(), [a for a in args if a not in ("--stop-after", "60")])
     assert r.exit_code == 0, r.output
     assert "seed 4: finished at step 120" in r.output
+    assert "train --seeds (2 seeds): 240/240 (100%)" in r.output, r.output
     for bad, msg in ((["--seed", "1"], "drop --resume/--seed"), (["--executor", "slurm"], "local or ray")):
         r = runner.invoke(build_app(), args + bad)
         assert r.exit_code == 2 and msg in r.output, r.output
@@ -123,3 +126,15 @@ def test_a_directory_in_training_is_refused(tmp_path):
         (["--set", s] for s in TINY_RL), [])])
     assert r.exit_code == 0, r.output
     assert [r["status"] for r in train_seeds(cfg, (1,), tmp_path / "r", jobs=1, stop_after=20)] == ["new"]
+
+
+def test_logged_step_reads_the_last_complete_step_line(tmp_path):
+    from swarmwall.experiments.seed_runs import LOG_NAME, logged_step
+
+    assert logged_step(tmp_path) == 0  # no log yet
+    log = tmp_path / LOG_NAME
+    log.write_text("x" * 10_000 + "\nstep 5000/20000 eps 0.5 loss 1.0\neval at step 5000: ...\n"
+                   "step 10000/20000 eps 0.1 loss 0.9\nstep 150")  # the last line still being written
+    assert logged_step(tmp_path) == 10000
+    log.write_text("step 60/120 stopped\n")
+    assert logged_step(tmp_path) == 60

@@ -59,6 +59,23 @@ class OneLineErrors(TyperGroup):
             sys.exit(1)
         sys.exit(rv if isinstance(rv, int) else 0)
 
+    # A flag takes no value: its help row shows no type (typer would show ``<bool>``).
+    def get_params(self, ctx: Any) -> list:
+        return _untyped_flags(super().get_params(ctx))
+
+    def get_command(self, ctx: Any, cmd_name: str) -> Any:
+        cmd = super().get_command(ctx, cmd_name)
+        if cmd is not None:
+            _untyped_flags(cmd.get_params(ctx))
+        return cmd
+
+
+def _untyped_flags(params: list) -> list:
+    for p in params:
+        if getattr(p, "is_flag", False) and p.metavar is None:
+            p.metavar = ""
+    return params
+
 
 def usage_error_line(err: click_errors.ClickException) -> str:
     """A click error as one line, naming the command whose ``--help`` explains the options."""

@@ -89,9 +89,53 @@ def _train_seeds(cfg, seeds: str, out: Path, executor: str, jobs, stop_after, ad
         typer.echo(f"seed {s['seed']}: {what} at step {s['steps']} ({s['wall_time_s']:.0f} s of training{rate})",
                    err=True)
 
-    results = train_seeds(cfg, chosen, out, executor, jobs, stop_after, address, on_done=done)
+    with _SeedsProgress([seed_dir(out, s) for s in chosen], cfg.rl.total_steps):
+        results = train_seeds(cfg, chosen, out, executor, jobs, stop_after, address, on_done=done)
     if any(r.get("interrupted") for r in results):
         raise typer.Exit(130)
+
+
+class _SeedsProgress:
+    """The progress of ``train --seeds`` as a whole: a thread reads each seed's ``train.log`` every
+    ``POLL_S`` seconds (``seed_runs.logged_step``) and shows the steps of all seeds together, as a
+    live bar on a terminal or a plain line every 5% or minute in a log."""
+
+    POLL_S = 2.0
+
+    def __init__(self, dirs: list[Path], steps_per_seed: int):
+        import threading
+
+        from rich.progress import BarColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+        self.dirs = dirs
+        self.total = steps_per_seed * len(dirs)
+        self.bar = progress_bar(TextColumn("[bold]{task.description}"), BarColumn(),
+                                TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
+                                TimeRemainingColumn(), console=status_console())
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._poll, name="train-seeds-progress", daemon=True)
+
+    def _done(self) -> int:
+        from swarmwall.experiments.seed_runs import logged_step
+
+        return sum(logged_step(d) for d in self.dirs)
+
+    def _poll(self) -> None:
+        while not self.stop.wait(self.POLL_S):
+            self.bar.update(self.task, completed=self._done())
+
+    def __enter__(self) -> _SeedsProgress:
+        self.bar.__enter__()
+        self.task = self.bar.add_task(f"train --seeds ({len(self.dirs)} seeds)", total=self.total,
+                                      completed=self._done())
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop.set()
+        self.thread.join()
+        self.bar.update(self.task, completed=self._done())
+        self.bar.__exit__(*exc)
 
 
 def _train_one(out, resume, steps, stop_after, seed, timer, quiet, force, config, set_) -> None:

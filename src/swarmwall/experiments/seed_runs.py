@@ -97,6 +97,25 @@ def seed_dirs(root: Path) -> dict[int, Path]:
     return dict(sorted(out.items()))
 
 
+_STEP_LINE = re.compile(rb"^step (\d+)/(\d+) ", re.MULTILINE)
+_TAIL_BYTES = 4096
+
+
+def logged_step(out: Path) -> int:
+    """The last training step that the seed directory ``out``'s ``train.log`` reports (0 without
+    one): what a parent process, a Ray driver on a shared disk or a user's ``tail`` sees of a seed's
+    progress. Only the log's last few kilobytes are read."""
+    try:
+        with open(out / LOG_NAME, "rb") as f:
+            size = f.seek(0, os.SEEK_END)
+            f.seek(max(0, size - _TAIL_BYTES))
+            tail = f.read()
+    except OSError:
+        return 0
+    steps = _STEP_LINE.findall(tail)
+    return int(steps[-1][0]) if steps else 0
+
+
 def seed_config(cfg: Config, seed: int) -> Config:
     return cfg.replace(**{"run.seed": seed})
 
@@ -161,6 +180,8 @@ def _train_locked(cfg: Config, path: Path, stop_after: int | None) -> dict:
                     f"coverage {pr.coverage:.3f} mixing {pr.mixing:.3f} {pr.steps_per_s:.0f} steps/s")
 
         m = train_run(cfg, path, resume=resume, stop_after=stop_after, on_progress=progress, log=log)
+        state = "finished" if m["finished"] else ("interrupted" if m["interrupted"] else "stopped")
+        log(f"step {m['steps']}/{cfg.rl.total_steps} {state}")
     return {**summary, "steps": m["steps"], "finished": m["finished"], "interrupted": m["interrupted"],
             "wall_time_s": m["wall_time_s"], "steps_per_s": m["session_steps_per_s"]}
 
