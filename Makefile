@@ -11,10 +11,12 @@ PUBLISH ?= docs/results/paper
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q --upgrade pip uv -c constraints.txt
 	# torch is pinned explicitly: an unpinned torch pulls a multi-GB CUDA build.
 	$(BIN)/python -m pip install -q torch==2.13.0 -c constraints.txt
-	$(BIN)/python -m pip install -q -e '.[all,dev]' -c constraints.txt
+	# uv installs the rest, the same pinned versions, ~5x faster than pip (docs/benchmarks.md); pip if uv cannot
+	$(BIN)/uv pip install -q --python $(BIN)/python -e '.[all,dev]' -c constraints.txt \
+	  || $(BIN)/python -m pip install -q -e '.[all,dev]' -c constraints.txt
 	touch $(STAMP)
 
 # The paper's whole evaluation into $(OUT) (resumable: rerun to continue), then published into $(PUBLISH).
