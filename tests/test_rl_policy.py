@@ -72,8 +72,9 @@ def test_folded_inference_is_the_network():
     tok = torch.rand(500, 7, 3, generator=g) * torch.tensor([1.0, 2.0, 1.0]) - torch.tensor([0.0, 1.0, 0.0])
     mask = torch.rand(500, 7, generator=g) < 0.7
     mask[:10] = False
-    ref = GreedyPolicy(net, fold=False).q_values(tok.numpy(), mask.numpy())
-    fast = GreedyPolicy(net, fold=True).q_values(tok.numpy(), mask.numpy())
+    with torch.inference_mode():
+        ref = net.eval()(tok, mask).numpy()  # the module's own forward
+    fast = GreedyPolicy(net).q_values(tok.numpy(), mask.numpy())
     assert np.allclose(ref, fast, atol=1e-4)
     b16 = GreedyPolicy(net, "bf16").q_values(tok.numpy(), mask.numpy())
     assert (b16.argmax(1) == ref.argmax(1)).mean() >= 0.95

@@ -7,7 +7,8 @@ and its ops are the ones the folded torch code runs:
 
     inputs   tokens (batch, k, 3) float32 = (d / UWB range, AoA / pi, same-swarm bit)
              mask   (batch, k) bool, True where a neighbour is present (any count 0..k)
-    outputs  q      (batch, 4) float32 Q-values of the modes (``controllers.rl.MODES``)
+    outputs  q      (batch, A) float32 Q-values of the modes (``controllers.rl.MODES``; A is the
+                    network's number of actions, ``head.out_features``)
              action (batch,) int64 = argmax q (the first of equal maxima, as torch and NumPy)
 
 The graph follows ``rl.greedy._folded_q`` op for op (per-head products and accumulation in the
@@ -65,6 +66,7 @@ def build_model(folded: dict, metadata: dict[str, str]):
     from onnx import TensorProto, helper, numpy_helper
 
     hid, nh = folded["hidden"], folded["heads"]
+    width, n_act = folded["w_e"].shape[0], folded["b_head"].shape[0]  # the module's, through _fold
     consts: list = []
 
     def const(name: str, value) -> str:
@@ -77,7 +79,7 @@ def build_model(folded: dict, metadata: dict[str, str]):
     def heads(key: str, axis: int):
         return np.concatenate([arr(t) for t in folded[key]], axis=axis)
 
-    w_e = const("w_embed", arr(folded["w_e"]))  # (3, H)
+    w_e = const("w_embed", arr(folded["w_e"]))  # (T, H)
     b_e = const("b_embed", arr(folded["b_e"]))
     c = const("c_any", arr(folded["c"]))
     b_head = const("b_head", arr(folded["b_head"]))
@@ -86,12 +88,12 @@ def build_model(folded: dict, metadata: dict[str, str]):
     const("minus_inf", np.array(-np.inf, np.float32))
     const("axis1", np.array([1], np.int64))
     const("axis_last", np.array([-1], np.int64))
-    const("rows3", np.array([-1, 3], np.int64))
+    const("rows3", np.array([-1, width], np.int64))  # (B * K, T): T = 3 token features
     const("rows_h", np.array([-1, hid], np.int64))
 
     n = helper.make_node
     nodes = [
-        # per-token embedding (BatchNorm folded in) as one (B * K, 3) x (3, H) product, ReLU, padded
+        # per-token embedding (BatchNorm folded in) as one (B * K, T) x (T, H) product, ReLU, padded
         # tokens exactly zero; every step below follows rl.greedy._folded_q, op for op
         n("Shape", ["tokens"], ["shape_tok"]), n("Slice", ["shape_tok", "at0", "at2"], ["shape_bk"]),
         n("Concat", ["shape_bk", "minus1"], ["shape_bkh"], axis=0),
@@ -135,9 +137,9 @@ def build_model(folded: dict, metadata: dict[str, str]):
     nodes.append(n("ArgMax", ["q_values"], ["action"], axis=1, keepdims=0))
     graph = helper.make_graph(
         nodes, "swarmwall_greedy_policy",
-        [helper.make_tensor_value_info("tokens", TensorProto.FLOAT, ["batch", "k", 3]),
+        [helper.make_tensor_value_info("tokens", TensorProto.FLOAT, ["batch", "k", width]),
          helper.make_tensor_value_info("mask", TensorProto.BOOL, ["batch", "k"])],
-        [helper.make_tensor_value_info("q_values", TensorProto.FLOAT, ["batch", len(rl_modes.MODES)]),
+        [helper.make_tensor_value_info("q_values", TensorProto.FLOAT, ["batch", n_act]),
          helper.make_tensor_value_info("action", TensorProto.INT64, ["batch"])],
         initializer=consts)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)], producer_name="swarmwall",
@@ -167,7 +169,7 @@ def export(policy: str | Path | None, out: Path) -> dict[str, str]:
         "k": str(trained.sensing.k), "uwb_range": repr(trained.sensing.uwb_range),
         "hidden": str(net.hidden), "heads": str(net.heads), "modes": ",".join(rl_modes.MODES),
         "inputs": "tokens (batch, k, 3) float32 = (d / uwb_range, AoA / pi, same-swarm bit); mask (batch, k) bool",
-        "outputs": "q_values (batch, 4) float32; action (batch,) int64 = argmax",
+        "outputs": f"q_values (batch, {net.head.out_features}) float32; action (batch,) int64 = argmax",
     }
     model = build_model(_fold(net, torch.float32), metadata)
     atomic_write_bytes(Path(out), model.SerializeToString())

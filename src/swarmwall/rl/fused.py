@@ -37,7 +37,7 @@ from swarmwall.kernel.rollout import PolicyStage, run_block
 from swarmwall.kernel.sense import wide_rows
 from swarmwall.rl import fused_table, require_torch
 from swarmwall.rl.gemm import gemm
-from swarmwall.rl.greedy import GreedyPolicy
+from swarmwall.rl.greedy import GreedyPolicy, _fold
 from swarmwall.rl.lanes import LANES, head_scores, softmax_pool
 from swarmwall.rl.table_rollout import choose, table_scratch
 
@@ -67,29 +67,21 @@ def default_precision() -> str:
 
 
 def fold_arrays(net) -> dict[str, np.ndarray]:
-    """The eval-mode network (``QNetwork``) as the arrays of the fused kernels.
+    """The eval-mode network (``QNetwork``) as the arrays of the fused kernels: its folded form
+    (``greedy._fold``, the one derivation of the folded weights from the module's parameters) laid
+    out for them, bit for bit the same numbers.
 
     Returns w_e (3, H) and b_e (H,) the token embedding with BatchNorm folded in; w_qk (H, 2H) the
     query (scaled by 1/sqrt(d)) and key projections, head n's query in columns n*d..(n+1)*d and its
-    key in H + n*d..; b_q (H,) the scaled query bias; a (heads, H, A) the value, output and head
-    projections of each head's pooled token sum; c (A,) their bias (paid when anyone is sensed);
-    b_head (A,) the head's bias (all a robot that senses nobody gets). All float32.
+    key in H + n*d..; b_q (H,) the scaled query bias (the key bias is dropped: see the module
+    docstring); a (heads, H, A) the value, output and head projections of each head's pooled token
+    sum; c (A,) their bias (paid when anyone is sensed); b_head (A,) the head's bias (all a robot
+    that senses nobody gets). All float32.
     """
+    f = _fold(net, torch.float32)
     with torch.no_grad():
-        hid, nh = net.hidden, net.heads
-        d = hid // nh
-        bn = net.norm
-        s = bn.weight / torch.sqrt(bn.running_var + bn.eps)
-        w_e = (net.embed.weight * s[:, None]).T
-        b_e = (net.embed.bias - bn.running_mean) * s + bn.bias
-        w_in, b_in = net.attn.in_proj_weight, net.attn.in_proj_bias
-        w_qk = torch.cat([w_in[:hid] * d ** -0.5, w_in[hid:2 * hid]]).T
-        b_q = b_in[:hid] * d ** -0.5
-        w_v, b_v = w_in[2 * hid:].view(nh, d, hid), b_in[2 * hid:]
-        w_ho = net.head.weight @ net.attn.out_proj.weight  # (A, H)
-        a = torch.einsum("and,ndh->nha", w_ho.view(-1, nh, d), w_v)
-        c = w_ho @ b_v + net.head.weight @ net.attn.out_proj.bias
-        out = {"w_e": w_e, "b_e": b_e, "w_qk": w_qk, "b_q": b_q, "a": a, "c": c, "b_head": net.head.bias}
+        out = {"w_e": f["w_e"], "b_e": f["b_e"], "w_qk": torch.cat([*f["w_q"], *f["w_k"]], dim=1),
+               "b_q": torch.cat(f["b_q"]), "a": torch.stack(f["a"]), "c": f["c"], "b_head": f["b_head"]}
         return {k: np.ascontiguousarray(v.detach().numpy(), np.float32) for k, v in out.items()}
 
 
@@ -283,12 +275,9 @@ class FusedPolicy:
         if self.own_gemm:
             if self._views is None:  # first fold: the arrays fold_into writes, shaped as fold_arrays'
                 self._views = fold_views(self.net)
-                hid, heads, n_act = self._hid, self._heads, self.net.head.out_features
-                self._f = {"w_e": np.empty((self._views[0].shape[1], hid), np.float32),
-                           "b_e": np.empty(hid, np.float32), "w_qk": np.empty((hid, 2 * hid), np.float32),
-                           "b_q": np.empty(hid, np.float32), "a": np.empty((heads, hid, n_act), np.float32),
-                           "c": np.empty(n_act, np.float32), "b_head": np.empty(n_act, np.float32)}
-                self._a_t = np.empty((n_act, heads * hid), np.float32)
+                self._f = {k: np.empty_like(v) for k, v in fold_arrays(self.net).items()}
+                a = self._f["a"]
+                self._a_t = np.empty((a.shape[2], a.shape[0] * a.shape[1]), np.float32)
             f = self._f
             fold_into(*self._views, f["w_e"], f["b_e"], f["w_qk"], f["b_q"], f["a"], self._a_t, f["c"], f["b_head"])
             return

@@ -1,6 +1,11 @@
 """The greedy policy of a trained Q-network in torch (``GreedyPolicy``), folded for inference
-(``_fold``, ``_folded_q``): the fp32 reference every faster implementation (``rl.fused``,
-``rl.fused_table``, ``rl.export``) is derived from and checked against."""
+(``_fold``, ``_folded_q``).
+
+``_fold`` is the one derivation of the folded weights from the torch module's parameters (every
+shape read from the module: token width, hidden width, heads, actions): ``GreedyPolicy`` runs them
+in torch, ``fused.fold_arrays`` lays them out for the fused kernels and the table
+(``rl.fused_table``), and ``rl.export`` writes them into the ONNX graph. Each form is checked
+against the module's own forward (docs/rl.md, "One network, its fast forms")."""
 
 from __future__ import annotations
 
@@ -22,51 +27,43 @@ POLICY_THREADS = runtime.POLICY_THREADS
 
 
 class GreedyPolicy:
-    """argmax_a Q(obs, a) of a network in eval mode (BatchNorm running statistics, no dropout).
+    """argmax_a Q(obs, a) of a network in eval mode (BatchNorm running statistics, no dropout),
+    through its folded form (``_fold``).
 
     Call with tokens (B, N, K, 3) float32 and mask (B, N, K) bool (any leading shape); returns int8
-    actions of the leading shape. ``fold=False`` runs the network's own forward (what training acts
-    with); ``fold=True`` (inference) first folds the eval-mode network into fewer operations: the
+    actions of the leading shape. The eval-mode network is first folded into fewer operations: the
     BatchNorm into the token embedding, 1/sqrt(d) into the query projection, and the value, output
-    and head projections (all affine after the pool) into one (heads x 128 -> 4) map, so the only
-    per-token work left is the embedding, the Q/K projection and the 7 x 7 attention weights. The
-    folded form is the same function up to float rounding (a test compares Q-values). Calls run
-    with ``threads`` torch threads (default POLICY_THREADS = 1; None leaves torch's setting).
-    ``precision="bf16"`` also runs the Q/K projection in bfloat16; docs/benchmarks.md reports how
-    often its actions agree with fp32.
+    and head projections (all affine after the pool) into one (heads x H -> A) map, so the only
+    per-token work left is the embedding, the Q/K projection and the K x K attention weights. The
+    folded form is the same function up to float rounding (tests compare its Q-values with the
+    network's forward). Calls run with ``threads`` torch threads (default POLICY_THREADS = 1; None
+    leaves torch's setting). ``precision="bf16"`` also runs the Q/K projection in bfloat16 (what
+    ``FusedPolicy`` in bf16 falls back to for more than ``lanes.LANES`` neighbour slots);
+    docs/benchmarks.md reports how often its actions agree with fp32.
     """
 
     backend = "torch"
 
-    def __init__(self, net: QNetwork, precision: str = "fp32", fold: bool = True,
-                 threads: int | None = POLICY_THREADS):
+    def __init__(self, net: QNetwork, precision: str = "fp32", threads: int | None = POLICY_THREADS):
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
         self.net = net.eval()
         self.threads = threads  # None: leave torch's setting alone
         self.precision = precision
-        self.fold = fold
-        self._qk_dtype = torch.bfloat16 if precision == "bf16" else None
-        if fold:
-            self._folded = _fold(self.net, self._qk_dtype or torch.float32)
+        self._folded = _fold(self.net, torch.bfloat16 if precision == "bf16" else torch.float32)
 
     @torch.inference_mode()
     def q_values(self, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        """Q-values (..., 4) float32."""
+        """Q-values (..., A) float32."""
         tok = torch.from_numpy(np.ascontiguousarray(tokens, np.float32))
         msk = torch.from_numpy(np.ascontiguousarray(mask, bool))
         lead = tok.shape[:-2]
         k = tok.shape[-2]
-        tok = tok.reshape(-1, k, 3)
+        tok = tok.reshape(-1, k, tok.shape[-1])
         msk = msk.reshape(-1, k)
-        out = torch.empty(tok.shape[0], self.net.head.out_features)
+        out = torch.empty(tok.shape[0], self._folded["b_head"].shape[0])
         for s in range(0, tok.shape[0], CHUNK):
-            x, m = tok[s:s + CHUNK], msk[s:s + CHUNK]
-            if self.fold:
-                out[s:s + CHUNK] = _folded_q(self._folded, x, m)
-            else:
-                h = self.net._embed(x, m)
-                out[s:s + CHUNK] = self.net._attend_pool_head(h, m, self._qk_dtype)
+            out[s:s + CHUNK] = _folded_q(self._folded, tok[s:s + CHUNK], msk[s:s + CHUNK])
         return out.reshape(*lead, -1).numpy()
 
     def __call__(self, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -75,7 +72,11 @@ class GreedyPolicy:
 
 
 def _fold(net: QNetwork, qk_dtype: torch.dtype) -> dict:
-    """The eval-mode network as a few matrices (see GreedyPolicy)."""
+    """The eval-mode network as a few matrices (see GreedyPolicy), the Q/K projections in
+    ``qk_dtype``: w_e (T, H) and b_e (H,) the token embedding with BatchNorm folded in; per head n,
+    w_q[n], w_k[n] (H, d) and b_q[n], b_k[n] (d,) its query (1/sqrt(d) folded in) and key
+    projections; a[n] (H, A) its value, output and head projections; c (A,) their bias (paid when
+    anyone is sensed); b_head (A,)."""
     with torch.no_grad():
         hid, nh = net.hidden, net.heads
         d = hid // nh
@@ -105,7 +106,7 @@ def _folded_q(f: dict, x: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
     """Q-values (M, A) of tokens x (M, K, 3), mask m (M, K), from the folded matrices."""
     mm, k, _ = x.shape
     hid = f["hidden"]
-    h = torch.addmm(f["b_e"], x.reshape(-1, 3), f["w_e"]).relu_().view(mm, k, hid)
+    h = torch.addmm(f["b_e"], x.reshape(-1, f["w_e"].shape[0]), f["w_e"]).relu_().view(mm, k, hid)
     h.mul_(m[..., None])  # padded tokens: exactly zero
     hq = h.view(-1, hid).to(f["dtype"])
     count = m.sum(dim=1, keepdim=True).to(h.dtype)

@@ -82,7 +82,7 @@ class QNetwork(nn.Module):
         h = self._embed(x, m)
         return self._attend_pool_head(h, m).reshape(*lead, -1)
 
-    def _attend_pool_head(self, h: torch.Tensor, m: torch.Tensor, qk_dtype: torch.dtype | None = None):
+    def _attend_pool_head(self, h: torch.Tensor, m: torch.Tensor):
         """Attention, masked mean pool and head on embedded tokens h (M, K, H): Q-values (M, A).
 
         The pool is a weighted sum over queries of the attention output, and the value and output
@@ -90,8 +90,7 @@ class QNetwork(nn.Module):
         + b_o with beta_k = mean over present queries of the attention weight on key k. This is the
         same function as nn.MultiheadAttention followed by the pool (the textbook form in
         tests/test_rl_network.py; a test compares them) with the V and output projections done once
-        per robot instead of once per token, which halves the cost of an update. ``qk_dtype``
-        (inference only) runs the per-token Q/K projection in that dtype, e.g. bfloat16.
+        per robot instead of once per token, which halves the cost of an update.
         """
         mm, k, hid = h.shape
         nh = self.heads
@@ -101,10 +100,7 @@ class QNetwork(nn.Module):
         present = m.to(h.dtype)
         count = present.sum(dim=1, keepdim=True)
         any_ = (count > 0).to(h.dtype)  # (M, 1): 0 for a robot that senses nobody
-        if qk_dtype is None:
-            qk = F.linear(h, w_in[: 2 * hid], b_in[: 2 * hid])
-        else:
-            qk = F.linear(h.to(qk_dtype), w_in[: 2 * hid].to(qk_dtype), b_in[: 2 * hid].to(qk_dtype)).float()
+        qk = F.linear(h, w_in[: 2 * hid], b_in[: 2 * hid])
         q, kk = qk.view(mm, k, 2, nh, d).permute(2, 0, 3, 1, 4)  # (M, nh, K, d) each
         scores = (q @ kk.transpose(-1, -2)) * (d ** -0.5)  # (M, nh, Kq, Kk)
         key_pad = ~m & (count > 0)  # alone rows attend over their zero padding (weights unused)
