@@ -109,7 +109,8 @@ def test_hand_written_update_is_autograd_for_five_actions(net, own_gemm):
     q = ref(batch["obs"], batch["mask"]).gather(1, batch["action"][:, None]).squeeze(1)
     loss = torch.nn.functional.smooth_l1_loss(q, batch["reward"] + batch["discount"] * torch.from_numpy(next_q))
     loss.backward()
-    assert FusedUpdate(mine, own_gemm=own_gemm).loss_and_grads(batch, next_q) == pytest.approx(float(loss.detach()), rel=1e-5)
+    got = FusedUpdate(mine, own_gemm=own_gemm).loss_and_grads(batch, next_q)
+    assert got == pytest.approx(float(loss.detach()), rel=1e-5)
     want = dict(ref.named_parameters())
     for name, p in mine.named_parameters():
         scale = float(want["embed.weight" if name == "embed.bias" else name].grad.abs().max())

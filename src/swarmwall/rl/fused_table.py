@@ -58,16 +58,17 @@ def table_weights(f: dict[str, np.ndarray]) -> np.ndarray:
     return np.ascontiguousarray(np.concatenate([*cols, np.zeros((a.shape[1], pad), np.float32)], axis=1))
 
 
-def build_table(f: dict[str, np.ndarray], cells_u: int = CELLS_U, cells_v: int = CELLS_V) -> dict[str, np.ndarray]:
+def build_table(f: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """The table of the folded arrays ``f`` (``fused.fold_arrays``: w_e (3, H), b_e (H,), w_qk
     (H, 2H), a (heads, H, A)).
 
-    Returns ``w`` = ``table_weights(f)`` (H, W); ``table`` (2, cells_u, cells_v, 3, W) float32, the
+    Returns ``w`` = ``table_weights(f)`` (H, W); ``table`` (2, CELLS_U, CELLS_V, 3, W) float32, the
     rows u, v, 1 of the affine part of each cell for bit 0 and 1; ``cross_ptr``
-    (2 * cells_u * cells_v + 1,) int64 and ``cross_idx`` int32, the units crossing cell (s, i, j) at
-    cross_idx[cross_ptr[c]:cross_ptr[c + 1]] with c = (s * cells_u + i) * cells_v + j; ``grid`` (4,)
+    (2 * CELLS_U * CELLS_V + 1,) int64 and ``cross_idx`` int32, the units crossing cell (s, i, j) at
+    cross_idx[cross_ptr[c]:cross_ptr[c + 1]] with c = (s * CELLS_U + i) * CELLS_V + j; ``grid`` (4,)
     float32: u_lo, v_lo, 1/du, 1/dv.
     """
+    cells_u, cells_v = CELLS_U, CELLS_V
     w_e = f["w_e"].astype(np.float64)
     b_e = f["b_e"].astype(np.float64)
     w = table_weights(f)
