@@ -252,6 +252,8 @@ class RLConfig(_Section):
 
 
 class MetricsConfig(_Section):
+    _omit_at_default = ("plugins",)
+
     settle_tol: float = Field(0.02, gt=0, le=1, description="settling band, fraction (0.02 = 2 points)")
     settle_tail: float = Field(0.1, gt=0, le=1, description="tail fraction defining the final level")
     cluster_dist: float = Field(0.5, gt=0, le=MAX_LENGTH,
@@ -261,6 +263,10 @@ class MetricsConfig(_Section):
                                description="cross-swarm contact: centres closer than 2 radius + this, m")
     stationary_frac: float = Field(0.1, ge=0, le=1, description="stationary: moved less than this fraction "
                                    "of speed * dt in the step")
+    plugins: list[Annotated[str, Field(min_length=1, max_length=64)]] = Field(
+        default_factory=list, max_length=16,
+        description="plug-in metrics to compute besides the built-in ones, by name (`swarmwall metrics`); "
+        "each is a column of metrics.parquet")
 
 
 class PotentialConfig(_Section):
@@ -337,21 +343,26 @@ class TaskConfig(_Section):
 _PLUGIN_SECTIONS: dict[str, type[BaseModel]] = {}
 PLUGIN_GROUP = "swarmwall.controllers"
 """The entry-point group of controllers from other packages."""
+METRIC_GROUP = "swarmwall.metrics"
+"""The entry-point group of metrics from other packages."""
+LAYOUT_GROUP = "swarmwall.layouts"
+"""The entry-point group of layouts from other packages."""
 
 
 def register_section(name: str, model: type[BaseModel]) -> None:
-    """Accept a top-level config section ``name``, validated by ``model`` (a controller's own)."""
+    """Accept a top-level config section ``name``, validated by ``model`` (a plug-in controller's or
+    metric's own)."""
     _PLUGIN_SECTIONS[name] = model
 
 
 def _plugin_section(name: str) -> bool:
     """Whether ``name`` is a registered plug-in section, or the name of an installed plug-in
-    controller not loaded yet (its section is then validated when the controller is)."""
+    controller or metric not loaded yet (its section is then validated when it is loaded)."""
     if name in _PLUGIN_SECTIONS:
         return True
     from importlib.metadata import entry_points
 
-    return any(ep.name == name for ep in entry_points(group=PLUGIN_GROUP))
+    return any(ep.name == name for group in (PLUGIN_GROUP, METRIC_GROUP) for ep in entry_points(group=group))
 
 
 class Config(_Section):

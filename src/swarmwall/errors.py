@@ -33,6 +33,14 @@ class UnknownControllerError(SwarmwallError, ValueError):
     """A controller name that is not registered."""
 
 
+class MetricError(SwarmwallError, ValueError):
+    """A metric that cannot be used: unknown, a broken plug-in, or two metrics of one name."""
+
+
+class StateCodeError(ControllerError):
+    """A controller's decision returned a state code outside 0 .. len(states) - 1."""
+
+
 class CheckpointError(UserError):
     """A checkpoint or policy file that cannot be used (missing, damaged, foreign, unsafe)."""
 

@@ -15,19 +15,19 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from swarmwall import runtime
 from swarmwall.config import Config
-from swarmwall.controllers import ControllerSpec, get_controller
+from swarmwall.controllers import MAX_STATES, ControllerSpec, get_controller
 from swarmwall.controllers.api import given, python_decisions
 from swarmwall.controllers.rl import N_ACTIONS
 from swarmwall.errors import SwarmwallError
 from swarmwall.kernel.columns import metric_columns
 from swarmwall.kernel.measure import state_metrics
-from swarmwall.kernel.rollout import Controller, advance, bind, run_block
+from swarmwall.kernel.rollout import advance, bind, run_block
 from swarmwall.kernel.sense import sense
 from swarmwall.metrics.task import throughput
 from swarmwall.world.layouts import initial_state
@@ -40,9 +40,10 @@ Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
 Metrics = Mapping[str, np.ndarray]
 
 
-# What the kernels run for a plain-Python controller: the decisions it made before the step.
-_GIVEN = ControllerSpec("given", ("state",), (None,), needs_policy=False, decide=given,
-                        description="the decisions of a plain-Python controller")
+# What the kernels run for a plain-Python controller: the decisions it made before the step (whose
+# state codes ``python_decisions`` has checked against the controller's own states).
+_GIVEN = ControllerSpec("given", tuple(f"s{c}" for c in range(MAX_STATES)), (None,) * MAX_STATES,
+                        needs_policy=False, decide=given, description="the decisions of a plain-Python controller")
 
 
 class PolicyRequired(SwarmwallError, ValueError):
@@ -165,7 +166,8 @@ class Session:
         self.policy = policy if self.spec.needs_policy else None
         self.extra = bool(extra)
         self.task = cfg.task.kind != "crw"
-        columns = metric_columns(self.spec.name, extra=self.extra, n_swarms=cfg.n_swarms, task=self.task)
+        columns = metric_columns(self.spec.name, extra=self.extra, n_swarms=cfg.n_swarms, task=self.task,
+                                 plugins=[m.name for m in self.controller.metrics])
         self.names = [n for n, _ in columns]
         self._cols = np.array([j for _, j in columns])
         self._rep_ids = cfg.run.reps if rep_ids is None else rep_ids
@@ -177,7 +179,8 @@ class Session:
         """Back to the initial layout of the session's replications (or to ``state``)."""
         self.state = make_state(self.cfg, self._rep_ids) if state is None else state
         self.readings = sense(self.state, self.params)
-        self._row = state_metrics(self.state, self.params)[:, self._cols]
+        ctl = self.controller
+        self._row = state_metrics(self.state, self.params, ctl.metrics, ctl.metric_params)[:, self._cols]
         return self.result
 
     def step(self, actions: np.ndarray | None = None) -> StepResult:
@@ -222,7 +225,8 @@ class Session:
             actions = self._policy_actions()
         ctl = self.controller
         if self.spec.python is not None:  # the slow path: the Python decisions, then the kernels' step
-            ctl = Controller(_GIVEN, python_decisions(self.spec, self.readings, self.state, self.params, ctl.params))
+            ctl = replace(ctl, spec=_GIVEN,
+                          params=python_decisions(self.spec, self.readings, self.state, self.params, ctl.params))
         self.state, m = advance(self.state, self.readings, self.params, ctl, actions, self.extra)
         t1 = time.perf_counter()
         self.readings = sense(self.state, self.params)

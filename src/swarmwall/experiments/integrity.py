@@ -105,6 +105,8 @@ class ChunkIdentity(Record):
     snapshot: list[Annotated[int, Field(ge=0, le=MAX_STEPS)]] | None = None
     model: int | None = None
     controller: dict[str, Any] | None = None
+    metrics: list[dict[str, Any]] | None = None
+    layout: dict[str, Any] | None = None
 
 
 class ChunkMeta(Record):

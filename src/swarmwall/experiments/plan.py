@@ -243,7 +243,50 @@ def chunk_identity(plan: Plan, chunk: Chunk, policy_fingerprint: str | None) -> 
     plugin = plugin_identity(cfg, chunk.cell.controller)
     if plugin is not None:
         identity["controller"] = plugin
+    metrics = metric_identity(cfg)
+    if metrics:
+        identity["metrics"] = metrics
+    layout = layout_identity(chunk.cell.case)
+    if layout is not None:
+        identity["layout"] = layout
     return identity
+
+
+def code_hash(fn: Any) -> str:
+    """A hash of the source file that defines ``fn`` (a numba or plain function), or of its bytecode."""
+    import inspect
+
+    fn = getattr(fn, "py_func", fn)
+    try:
+        return hashlib.sha256(Path(inspect.getsourcefile(fn)).read_bytes()).hexdigest()[:16]
+    except (OSError, TypeError):
+        return hashlib.sha256(fn.__code__.co_code).hexdigest()[:16]
+
+
+def metric_identity(cfg: Config) -> list[dict[str, Any]]:
+    """What makes the plug-in metrics' columns (``metrics.plugins``) beyond the config's dump: per
+    metric, its name, the distribution it came from, a hash of the file that defines its
+    ``measure`` and its record of numbers as resolved (defaults included). Empty without any."""
+    from swarmwall.metrics import metric_params, plugin_metrics, section_of
+
+    out = []
+    for spec in plugin_metrics(cfg):
+        section = section_of(spec, cfg)
+        params = section.model_dump(mode="json") if section is not None else None
+        out.append({"name": spec.name, "source": spec.source, "code": code_hash(spec.measure), "params": params,
+                    "record": [repr(v) for v in metric_params(spec, cfg)]})
+    return out
+
+
+def layout_identity(case: int) -> dict[str, Any] | None:
+    """What makes a plug-in layout's start positions beyond its number: the distribution it came
+    from and a hash of the file that defines it. None for the built-in layouts, whose code the
+    model revision covers."""
+    lay = get_layout(case)
+    if lay.source == "swarmwall":
+        return None
+    return {"name": lay.name, "source": lay.source,
+            "code": code_hash(lay.generate if lay.generate is not None else lay.regions)}
 
 
 def plugin_identity(cfg: Config, name: str) -> dict[str, Any] | None:
@@ -251,19 +294,12 @@ def plugin_identity(cfg: Config, name: str) -> dict[str, Any] | None:
     from, a hash of the file that defines its decision, and its config section as resolved (its
     defaults included, which a dump of a config that leaves the section out does not hold). None
     for the built-in controllers, whose code the model revision covers."""
-    import inspect
-
     from swarmwall.controllers import get_controller
 
     spec = get_controller(name)
     if spec.source == "swarmwall":
         return None
-    fn = spec.decide if spec.decide is not None else spec.python
-    fn = getattr(fn, "py_func", fn)
-    try:
-        code = hashlib.sha256(Path(inspect.getsourcefile(fn)).read_bytes()).hexdigest()[:16]
-    except (OSError, TypeError):
-        code = hashlib.sha256(fn.__code__.co_code).hexdigest()[:16]
+    code = code_hash(spec.decide if spec.decide is not None else spec.python)
     section = cfg.section(spec.section) if spec.section else None
     if section is None and spec.config is not None:
         section = spec.config()
@@ -317,7 +353,8 @@ def identity_difference(old: Any, new: dict[str, Any]) -> str | None:
     if not isinstance(old, dict) or not isinstance(old.get("config"), dict):
         return "its meta records no valid identity"
     for key, what in (("reps", "replications"), ("policy", "RL policy"), ("snapshot", "snapshot steps"),
-                      ("controller", "plug-in controller code or section")):
+                      ("controller", "plug-in controller code or section"),
+                      ("metrics", "plug-in metric code or parameters"), ("layout", "plug-in layout code")):
         if _norm(old.get(key)) != _norm(new.get(key)):
             return f"other {what}"
     if (old.get("model") or 1) != new.get("model", 1):

@@ -4,13 +4,17 @@ Columns (fractions, not percent): the hull metrics, then ``MAX_STATES`` columns 
 in each controller state code (named per controller by :func:`metric_columns`), then from
 ``SWARM_COL`` the hull metrics of worlds of more than two swarms (coverage_c, coverage_d,
 mixing_max; reported only there, so two-swarm runs keep exactly their columns), then the task
-metrics from ``TASK_COL``, then the extra metrics of ``metrics.extra`` from ``EXTRA_COL`` to the
-end. With more than two swarms ``mixing`` is the mean, and ``mixing_max`` the maximum, of the mixing
-ratio over the pairs of present swarms (docs/model.md). Everything above the kernels reads metrics
-by name (:func:`metric_columns`), never by column.
+metrics from ``TASK_COL``, then the extra metrics of ``metrics.extra`` from ``EXTRA_COL`` to
+``N_METRICS``; a run's plug-in metrics (``metrics.plugins``) follow from ``PLUGIN_COL`` =
+``N_METRICS``, in the order the config names them. With more than two swarms ``mixing`` is the
+mean, and ``mixing_max`` the maximum, of the mixing ratio over the pairs of present swarms
+(docs/model.md). Everything above the kernels reads metrics by name (:func:`metric_columns`),
+never by column.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 from swarmwall.controllers import MAX_STATES, get_controller
 from swarmwall.metrics.extra import EXTRA_METRICS
@@ -25,15 +29,17 @@ MIXING_MAX_COL = SWARM_COL + MAX_SWARMS - 2
 TASK_COL = SWARM_COL + len(SWARM_METRICS)  # then the task metrics (world.task)
 EXTRA_COL = TASK_COL + N_TASK  # then the extra metrics, to the end
 N_METRICS = EXTRA_COL + len(EXTRA_METRICS)
+PLUGIN_COL = N_METRICS  # then the plug-in metrics of the run (metrics.plugins), in its order
 
 
 def metric_columns(controller: str, extra: bool = True, n_swarms: int = 2,
-                   task: bool = False) -> list[tuple[str, int]]:
+                   task: bool = False, plugins: Sequence[str] = ()) -> list[tuple[str, int]]:
     """(name, column of the kernel's metrics array) of every metric reported for ``controller`` in
     a world of ``n_swarms`` swarms: the hull metrics, ``n_<state>`` for each of its states, then
     (with ``extra``) the extra metrics (``metrics.extra``), then (more than two swarms only)
     coverage_c, coverage_d of the swarms there are and mixing_max, then (with ``task``) the task
-    metrics of ``world.task`` (trips of the swarms there are). The one map from names to the
+    metrics of ``world.task`` (trips of the swarms there are), then the plug-in metrics
+    ``plugins`` (their names, as ``metrics.plugins`` gives them). The one map from names to the
     kernel's columns."""
     states = get_controller(controller).states
     cols = [(name, j) for j, name in enumerate(HULL_METRICS)]
@@ -46,6 +52,7 @@ def metric_columns(controller: str, extra: bool = True, n_swarms: int = 2,
     if task:
         cols += [(name, TASK_COL + j) for j, name in enumerate(TASK_METRICS)
                  if not name.startswith("trips_") or j < n_swarms]
+    cols += [(name, PLUGIN_COL + j) for j, name in enumerate(plugins)]
     return cols
 
 

@@ -1,6 +1,9 @@
 """The measure stage: the metrics of a row after its step, into the flat metrics array
 (``kernel.columns``): the hull metrics, the robots in each state, the task metrics and the extra
-metrics of ``metrics.extra``.
+metrics of ``metrics.extra``; then the plug-in metrics of the run (``metrics.plugins``), through
+``MEASURE``, which ``kernel.specialise`` binds per selection to a chain of :func:`measure_link`
+copies, one per metric, each calling that metric's ``measure`` (``metrics.spec``) and writing its
+column from ``PLUGIN_COL``; :func:`no_measure` without plug-in metrics.
 
 The extra metrics' neighbour searches take one of three routes, chosen once per block by
 :func:`extras_later`, all with the same values: inline by one thread (``_extras_serial``: all pairs
@@ -17,7 +20,16 @@ import numpy as np
 from numba import njit, prange
 
 from swarmwall.controllers import MAX_STATES
-from swarmwall.kernel.columns import EXTRA_COL, MIXING_MAX_COL, N_METRICS, STATE_COL, SWARM_COL, TASK_COL
+from swarmwall.errors import StateCodeError
+from swarmwall.kernel.columns import (
+    EXTRA_COL,
+    MIXING_MAX_COL,
+    N_METRICS,
+    PLUGIN_COL,
+    STATE_COL,
+    SWARM_COL,
+    TASK_COL,
+)
 from swarmwall.metrics.extra import (
     GAP,
     KNN_SAME,
@@ -45,6 +57,26 @@ from swarmwall.metrics.hull import (
 from swarmwall.world.params import TASK_NONE, KernelParams
 from swarmwall.world.state import WorldState
 from swarmwall.world.task import arrivals_row, task_metrics_row
+
+# Bound by kernel.specialise: MEASURE in the step kernels; HEAD, J, REST in each measure_link copy.
+MEASURE = None
+HEAD = None
+REST = None
+J = 0
+
+
+@njit(inline="always", cache=True)
+def no_measure(b, pos, prev, heading, vel, ctrl, swarm, p, mp, metrics):
+    """The plug-in metric stage of a run without plug-in metrics: nothing."""
+    return
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def measure_link(b, pos, prev, heading, vel, ctrl, swarm, p, mp, metrics):
+    """Plug-in metric ``J`` of the run (``HEAD``, its ``measure``, with its record ``mp[J]``) into
+    ``metrics[b, PLUGIN_COL + J]``, then the next ones (``REST``)."""
+    metrics[b, PLUGIN_COL + J] = HEAD(b, pos, prev, heading, vel, ctrl, swarm, p, mp[J])
+    REST(b, pos, prev, heading, vel, ctrl, swarm, p, mp, metrics)
 
 
 @njit(cache=True, error_model="numpy")
@@ -79,7 +111,9 @@ def _metrics_row(b, pos, prev, has_prev, ctrl, swarm, p, extra, knn_frac, cluste
     for c in range(MAX_STATES):
         metrics[b, STATE_COL + c] = 0.0
     for i in range(n):
-        metrics[b, STATE_COL + ctrl[b, i]] += 1.0
+        c = ctrl[b, i]
+        if c >= 0 and c < MAX_STATES:  # a code out of range is not counted (check_state_codes reports it)
+            metrics[b, STATE_COL + c] += 1.0
     if extra:
         still = count_stationary(pos, prev, b, p.stationary_frac * p.speed * p.dt) if has_prev else 0
         extra_row(b, pos, swarm, knn_frac, clusters, contacts, gap, p, overlap, still, metrics, EXTRA_COL)
@@ -176,8 +210,35 @@ def metrics_kernel(pos, ctrl, swarm, moving, trips, p, metrics):
             task_metrics_row(b, swarm, trips, moving, moving[b], False, metrics, TASK_COL)
 
 
-def state_metrics(state: WorldState, p: KernelParams) -> np.ndarray:
-    """Metrics (B, N_METRICS) of ``state`` as it is (``n_stationary`` is 0: there is no previous step)."""
-    out = np.zeros((state.batch, N_METRICS))
+def state_metrics(state: WorldState, p: KernelParams, plugins: tuple = (), plugin_params: tuple = ()
+                  ) -> np.ndarray:
+    """Metrics (B, N_METRICS + len(plugins)) of ``state`` as it is (``n_stationary`` is 0: there is
+    no previous step); ``plugins``: the run's plug-in metrics (``metrics.spec.MetricSpec``), their
+    records ``plugin_params``, measured with the positions before the step equal to those now."""
+    out = np.zeros((state.batch, N_METRICS + len(plugins)))
     metrics_kernel(state.pos, state.ctrl, state.swarm, state.moving, state.trips, p, out)
+    for j, (spec, mp) in enumerate(zip(plugins, plugin_params, strict=True)):
+        for b in range(state.batch):
+            out[b, PLUGIN_COL + j] = spec.measure(np.int64(b), state.pos, state.pos[b], state.heading, state.vel,
+                                                  state.ctrl, state.swarm, p, mp)
     return out
+
+
+def check_state_codes(controller: str, n_states: int, counts: np.ndarray, n_robots: int,
+                      ctrl: np.ndarray, reps: np.ndarray, step0: int) -> None:
+    """StateCodeError unless every robot had a state code in 0 .. ``n_states`` - 1: ``counts``
+    (B, T, n_states) the per-state robot counts of T steps from ``step0`` + 1 (the counting stage
+    skips a code out of range, so a step with one counts fewer than ``n_robots``), ``ctrl`` (B, N)
+    the codes after the last step. Once per call of the kernels, on their output."""
+    short = counts.sum(axis=-1) != n_robots
+    bad = (ctrl < 0) | (ctrl >= n_states)
+    if not short.any() and not bad.any():
+        return
+    codes = sorted({int(c) for c in np.unique(ctrl[bad])}) if bad.any() else []
+    where = ""
+    if short.any():
+        b, t = (int(x) for x in np.argwhere(short)[0])
+        where = f" at step {step0 + t + 1} of replication {int(reps[b])}"
+    got = f" (codes {', '.join(map(str, codes))} remain)" if codes else ""
+    raise StateCodeError(f"controller {controller!r}: its decide returned a state code outside 0..{n_states - 1}"
+                         f"{where}{got}; a state code indexes ControllerSpec.states")

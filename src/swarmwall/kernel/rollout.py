@@ -22,6 +22,7 @@ The kernels are specialised for each controller and policy stage (:func:`kernels
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -30,14 +31,15 @@ from numba import njit, prange
 
 from swarmwall.config import Config
 from swarmwall.controllers import ControllerSpec, controller_params, get_controller
-from swarmwall.kernel import decide, sense
+from swarmwall.kernel import decide, measure, sense
 from swarmwall.kernel import step as step_rows
-from swarmwall.kernel.columns import N_METRICS
+from swarmwall.kernel.columns import N_METRICS, STATE_COL
 from swarmwall.kernel.decide import CHOOSE, POLICY_SCRATCH, no_choice, no_policy_scratch
-from swarmwall.kernel.measure import extras_later, finish_extras, later_buffers
+from swarmwall.kernel.measure import check_state_codes, extras_later, finish_extras, later_buffers
 from swarmwall.kernel.sense import _launch, _sense_row_wide, sense_row_listed, start_row, wide_rows
 from swarmwall.kernel.specialise import source_tag, specialise
 from swarmwall.kernel.step import advance_row, advance_row_wide
+from swarmwall.metrics import MetricSpec, metric_params, plugin_metrics
 from swarmwall.spatial import neighbours
 from swarmwall.world.params import KernelParams
 from swarmwall.world.sensing import sense_row
@@ -54,9 +56,9 @@ def close_step(b, s, pos, swarm, p, later, lists, knn_out, d2, parent, m, cols, 
 
 
 @njit(cache=True)
-def step_buffers(nb, n):
-    """Zero modes (B, N) and the step's metrics (B, N_METRICS)."""
-    return np.zeros((nb, n), np.int8), np.zeros((nb, N_METRICS))
+def step_buffers(nb, n, n_plugins):
+    """Zero modes (B, N) and the step's metrics (B, N_METRICS + n_plugins)."""
+    return np.zeros((nb, n), np.int8), np.zeros((nb, N_METRICS + n_plugins))
 
 
 @njit(cache=True)
@@ -74,8 +76,8 @@ def record_step(b, s, pos, m, cols, metrics_out, save_every, pos_out):
 
 @njit(parallel=True, cache=True, error_model="numpy")
 def rollout_kernel(reps, seed, step0, steps, pos, heading, vel, ctrl, timer, moving, still, swarm, target,
-                   trips, p, cp, extra, lists, cols, metrics_out, save_every, pos_out, nbr, dist, aoa, same, mov, valid,
-                   policy):
+                   trips, p, cp, mp, extra, lists, cols, metrics_out, save_every, pos_out, nbr, dist, aoa, same, mov,
+                   valid, policy):
     """Advance every row ``steps`` steps in place (steps ``step0`` .. ``step0 + steps - 1``), one
     thread per row to the end of the block.
 
@@ -86,9 +88,10 @@ def rollout_kernel(reps, seed, step0, steps, pos, heading, vel, ctrl, timer, mov
     (B, N, K) arrays (as ``Readings``) are scratch, and hold the readings of the final state on
     return (what ``kernel.sense.sense`` gives for it). ``lists`` False senses with the per-step
     search instead of candidate lists (same results; for benchmarks). ``cp`` is the controller's
-    parameter record, ``policy`` the arrays of its in-kernel policy (``()`` without one)."""
+    parameter record, ``mp`` the tuple of the plug-in metrics' records (``kernel.measure``),
+    ``policy`` the arrays of its in-kernel policy (``()`` without one)."""
     nb, n = heading.shape
-    actions, m = step_buffers(nb, n)
+    actions, m = step_buffers(nb, n, len(mp))
     later = extras_later(p, n, extra, lists)
     for b_ in prange(nb):
         b = np.int64(b_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
@@ -110,18 +113,18 @@ def rollout_kernel(reps, seed, step0, steps, pos, heading, vel, ctrl, timer, mov
                 break  # the final state's readings stay in the buffers
             CHOOSE(b, timer, dist, aoa, same, valid, p, actions, scratch, policy)
             advance_row(b, rep, seed, t, pos, heading, vel, ctrl, timer, moving, still, swarm, target, trips,
-                        nbr, dist, aoa, same, mov, valid, actions, p, cp, extra, m, later)
+                        nbr, dist, aoa, same, mov, valid, actions, p, cp, mp, extra, m, later)
 
 
 @njit(cache=True, error_model="numpy")
 def rollout_kernel_wide(reps, seed, step0, steps, pos, heading, vel, ctrl, timer, moving, still, swarm,
-                        target, trips, p, cp, extra, lists, cols, metrics_out, save_every, pos_out,
+                        target, trips, p, cp, mp, extra, lists, cols, metrics_out, save_every, pos_out,
                         nbr, dist, aoa, same, mov, valid, policy):
     """``rollout_kernel`` for few rows of many robots: rows in turn, each step's per-robot parts in
     parallel (``kernel.step.advance_row_wide``), with the same results; no
     in-kernel policy (``policy`` is ``()``)."""
     nb, n = heading.shape
-    actions, m = step_buffers(nb, n)
+    actions, m = step_buffers(nb, n, len(mp))
     ref = np.empty((n, 2))
     for b in range(nb):
         rep = reps[b]
@@ -135,14 +138,15 @@ def rollout_kernel_wide(reps, seed, step0, steps, pos, heading, vel, ctrl, timer
             if s == steps:
                 break
             advance_row_wide(b, rep, seed, t, pos, heading, vel, ctrl, timer, moving, still, swarm,
-                             target, trips, nbr, dist, aoa, same, mov, valid, actions, p, cp, extra, m)
+                             target, trips, nbr, dist, aoa, same, mov, valid, actions, p, cp, mp, extra, m)
             record_step(b, s, pos, m, cols, metrics_out, save_every, pos_out)
 
 
 # The kernels on the path from the entry points to the controller's calls: specialised per controller.
 _TEMPLATES = (decide._decide_robot, decide.decide_row, step_rows.advance_row, step_rows.advance_row_wide,
               step_rows.advance_kernel, step_rows.advance_kernel_wide, rollout_kernel, rollout_kernel_wide)
-_KERNELS: dict[tuple[Any, Any, Any], dict[str, Any]] = {}
+_KERNELS: dict[tuple[Any, ...], dict[str, Any]] = {}
+_MEASURES: dict[tuple[Any, ...], tuple[Any, str]] = {}
 
 
 @dataclass(frozen=True)
@@ -158,34 +162,68 @@ class PolicyStage:
 
 @dataclass(frozen=True)
 class Controller:
-    """A controller bound to its parameter record, as the kernels take it."""
+    """A controller bound to its parameter record, as the kernels take it, with the run's plug-in
+    metrics (``metrics.plugins``: their specs and records), which every step measures."""
 
     spec: ControllerSpec
     params: tuple
+    metrics: tuple[MetricSpec, ...] = ()
+    metric_params: tuple = ()
 
 
 def bind(controller: str | ControllerSpec | Controller, cfg: Config | None = None) -> Controller:
-    """``controller`` (a name or spec) with its parameter record from ``cfg`` (default: its
-    section's defaults); a :class:`Controller` is returned as it is."""
+    """``controller`` (a name or spec) with its parameter record and the plug-in metrics of ``cfg``
+    (default: its section's defaults, no plug-in metrics); a :class:`Controller` is returned as it is."""
     if isinstance(controller, Controller):
         return controller
     spec = get_controller(controller) if isinstance(controller, str) else controller
-    return Controller(spec, controller_params(spec, cfg if cfg is not None else Config()))
+    cfg = cfg if cfg is not None else Config()
+    plugins = plugin_metrics(cfg)
+    return Controller(spec, controller_params(spec, cfg), plugins, tuple(metric_params(m, cfg) for m in plugins))
 
 
-def kernels(spec: ControllerSpec, stage: PolicyStage | None = None) -> dict[str, Any]:
-    """The kernels (name -> numba function) of the controller ``spec``, its ``decide`` bound, and of
-    the policy stage ``stage`` (None: the modes stay 0); made once per process, cached on disk."""
+def measure_chain(plugins: tuple[MetricSpec, ...]) -> tuple[Any, str]:
+    """The plug-in metric stage of ``plugins`` (``kernel.measure.MEASURE``) and a name-safe tag of
+    it: :func:`kernel.measure.no_measure` for none, else copies of ``measure_link``, one per metric
+    (``HEAD`` its ``measure``, ``J`` its index), each calling the next."""
+    key = tuple(m.measure for m in plugins)
+    made = _MEASURES.get(key)
+    if made is None:
+        stage, tag = measure.no_measure, ""
+        for j in reversed(range(len(plugins))):
+            fn = plugins[j].measure
+            tag = hashlib.sha256(f"{plugins[j].name}.{source_tag(fn)}.{j}.{tag}".encode()).hexdigest()[:12]
+            stage = specialise([measure.measure_link], {"HEAD": fn, "J": j, "REST": stage}, tag)["measure_link"]
+        made = _MEASURES[key] = (stage, tag)
+    return made
+
+
+def kernels(spec: ControllerSpec, stage: PolicyStage | None = None,
+            plugins: tuple[MetricSpec, ...] = ()) -> dict[str, Any]:
+    """The kernels (name -> numba function) of the controller ``spec``, its ``decide`` bound, of
+    the policy stage ``stage`` (None: the modes stay 0) and of the plug-in metrics ``plugins``
+    (:func:`measure_chain`); made once per process, cached on disk."""
     if spec.decide is None:
         raise ValueError(f"controller {spec.name!r} decides in Python: it runs through simulation.Session")
     choose = no_choice if stage is None else stage.choose
     scratch = no_policy_scratch if stage is None else stage.scratch
-    made = _KERNELS.get((spec.decide, choose, scratch))
+    chain, chain_tag = measure_chain(plugins)
+    key = (spec.decide, choose, scratch, chain)
+    made = _KERNELS.get(key)
     if made is None:
-        tag = f"{spec.name}_{source_tag(spec.decide, choose, scratch)}"
-        binds = {"DECIDE": spec.decide, "CHOOSE": choose, "POLICY_SCRATCH": scratch}
-        made = _KERNELS[(spec.decide, choose, scratch)] = specialise(list(_TEMPLATES), binds, tag)
+        tag = f"{spec.name}_{source_tag(spec.decide, choose, scratch)}" + (f"_m{chain_tag}" if chain_tag else "")
+        binds = {"DECIDE": spec.decide, "CHOOSE": choose, "POLICY_SCRATCH": scratch, "MEASURE": chain}
+        made = _KERNELS[key] = specialise(list(_TEMPLATES), binds, tag)
     return made
+
+
+def _check_codes(ctl: Controller, counts: np.ndarray, state: WorldState, step0: int) -> None:
+    """``kernel.measure.check_state_codes`` for a call's output: ``counts`` (B, T, M) holding the
+    controller's n_<state> columns at ``STATE_COL`` .. of the kernel's metrics (or None: only the
+    final codes are checked)."""
+    s = len(ctl.spec.states)
+    counts = np.zeros((state.batch, 0, s)) if counts is None else counts
+    check_state_codes(ctl.spec.name, s, counts, state.n_robots, state.ctrl, state.reps, step0)
 
 
 def advance(state: WorldState, readings: Readings, p: KernelParams, controller: str | ControllerSpec | Controller,
@@ -200,14 +238,15 @@ def advance(state: WorldState, readings: Readings, p: KernelParams, controller: 
         actions = np.zeros((state.batch, state.n_robots), np.int8)
     elif actions.shape != (state.batch, state.n_robots):
         raise ValueError(f"actions must have shape {(state.batch, state.n_robots)}, got {actions.shape}")
-    metrics = np.zeros((state.batch, N_METRICS))
+    metrics = np.zeros((state.batch, N_METRICS + len(ctl.metrics)))
     wide = wide_rows(state, p)
-    k = kernels(ctl.spec)
+    k = kernels(ctl.spec, plugins=ctl.metrics)
     _launch(k["advance_kernel_wide"] if wide else k["advance_kernel"], wide, state.batch,
             nxt.reps, np.int64(state.seed), np.int64(state.step),
             nxt.pos, nxt.heading, nxt.vel, nxt.ctrl, nxt.timer, nxt.moving, nxt.still, nxt.swarm, nxt.target,
             nxt.trips, readings.nbr, readings.dist, readings.aoa, readings.same, readings.moving, readings.valid,
-            np.ascontiguousarray(actions, np.int8), p, ctl.params, bool(extra), metrics)
+            np.ascontiguousarray(actions, np.int8), p, ctl.params, ctl.metric_params, bool(extra), metrics)
+    _check_codes(ctl, metrics[:, None, STATE_COL:STATE_COL + len(ctl.spec.states)], nxt, state.step)
     return replace(nxt, step=state.step + 1), metrics
 
 
@@ -243,7 +282,10 @@ def run_block(state: WorldState, p: KernelParams, controller: str | ControllerSp
     if steps < 0:
         raise ValueError(f"steps must be >= 0, got {steps}")
     nb, n = state.batch, state.n_robots
-    cols = np.arange(N_METRICS, dtype=np.int64) if cols is None else np.ascontiguousarray(cols, np.int64)
+    width = N_METRICS + len(ctl.metrics)
+    cols = np.arange(width, dtype=np.int64) if cols is None else np.ascontiguousarray(cols, np.int64)
+    if cols.size and not (0 <= cols.min() and cols.max() < width):
+        raise ValueError(f"cols must be kernel metric columns 0..{width - 1}")
     want = (nb, steps, cols.shape[0])
     out = metrics_out if metrics_out is not None and metrics_out.flags.c_contiguous else np.empty(want)
     if out.shape != want or out.dtype != np.float64:
@@ -260,12 +302,16 @@ def run_block(state: WorldState, p: KernelParams, controller: str | ControllerSp
     wide = wide_rows(state, p)
     if wide and policy is not None:
         raise ValueError("an in-kernel policy runs rows of few robots only (wide_rows is True)")
-    k = kernels(ctl.spec, policy)
+    k = kernels(ctl.spec, policy, ctl.metrics)
     _launch(k["rollout_kernel_wide"] if wide else k["rollout_kernel"], wide, nb,
             nxt.reps, np.int64(state.seed), np.int64(state.step), np.int64(steps),
             nxt.pos, nxt.heading, nxt.vel, nxt.ctrl, nxt.timer, nxt.moving, nxt.still, nxt.swarm, nxt.target,
-            nxt.trips, p, ctl.params, bool(extra), bool(lists or policy is not None), cols, out, np.int64(save_every),
-            pos_out, r.nbr, r.dist, r.aoa, r.same, r.moving, r.valid, () if policy is None else policy.arrays)
+            nxt.trips, p, ctl.params, ctl.metric_params, bool(extra), bool(lists or policy is not None), cols, out,
+            np.int64(save_every), pos_out, r.nbr, r.dist, r.aoa, r.same, r.moving, r.valid,
+            () if policy is None else policy.arrays)
+    where = [np.flatnonzero(cols == STATE_COL + c) for c in range(len(ctl.spec.states))]
+    counts = out[..., [w[0] for w in where]] if all(w.size for w in where) else None
+    _check_codes(ctl, counts, nxt, state.step)
     if metrics_out is not None and out is not metrics_out:
         metrics_out[...] = out
     return replace(nxt, step=state.step + steps)

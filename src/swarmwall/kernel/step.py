@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit, prange
 
 from swarmwall.kernel.decide import decide_row
-from swarmwall.kernel.measure import _extras_serial, _metrics_row, _other_gaps, _task_row
+from swarmwall.kernel.measure import MEASURE, _extras_serial, _metrics_row, _other_gaps, _task_row
 from swarmwall.metrics.extra import (
     GAP_CHUNKS,
     gap_chunk,
@@ -47,11 +47,12 @@ def _physics_row(b, pos, heading, vel, p, start):
 
 @njit(cache=True, error_model="numpy")
 def advance_row(b, rep, seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm, target, trips,
-                nbr, dist, aoa, same, mov, valid, actions, p, cp, extra, metrics, later=False):
+                nbr, dist, aoa, same, mov, valid, actions, p, cp, mp, extra, metrics, later=False):
     """Advance row ``b`` (replication ``rep``) one step in place from its readings; writes
     ``metrics[b]`` (the extra metrics only when ``extra``; with ``later`` those of
-    ``kernel.measure.finish_extras`` as 0). ``target`` and ``trips`` (B, N) are the task state (``WorldState``),
-    changed only with a task."""
+    ``kernel.measure.finish_extras`` as 0; the plug-in metrics, records ``mp``, from
+    ``kernel.columns.PLUGIN_COL``). ``target`` and ``trips`` (B, N) are the task state
+    (``WorldState``), changed only with a task."""
     vel0 = vel[b].copy()
     prev = pos[b].copy()
     moving0 = moving[b].copy()
@@ -60,34 +61,36 @@ def advance_row(b, rep, seed, step, pos, heading, vel, ctrl, timer, moving, stil
     _physics_row(b, pos, heading, vel, p, prev)
     knn_frac, clusters, contacts, gap = _extras_serial(b, pos, swarm, p, extra, later)
     _metrics_row(b, pos, prev, True, ctrl, swarm, p, extra, knn_frac, clusters, contacts, gap, metrics)
+    MEASURE(b, pos, prev, heading, vel, ctrl, swarm, p, mp, metrics)
     _task_row(b, pos, swarm, moving, moving0, target, trips, p, metrics)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
 def advance_kernel(reps, seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm, target, trips,
-                   nbr, dist, aoa, same, mov, valid, actions, p, cp, extra, metrics):
+                   nbr, dist, aoa, same, mov, valid, actions, p, cp, mp, extra, metrics):
     """Advance every row one step in place, one thread per row. ``actions`` (B, N) int8 is read by
-    controllers with a policy only; ``cp`` is the controller's parameter record; ``metrics``
-    (B, N_METRICS) receives the step's metrics (the extra ones only when ``extra``)."""
+    controllers with a policy only; ``cp`` is the controller's parameter record, ``mp`` the tuple
+    of the plug-in metrics' records; ``metrics`` (B, N_METRICS + len(mp)) receives the step's
+    metrics (the extra ones only when ``extra``)."""
     for b_ in prange(heading.shape[0]):
         b = np.int64(b_)  # prange's index is uint64: as int64, one compiled signature serves both loop kinds
         advance_row(b, reps[b], seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm, target,
-                    trips, nbr, dist, aoa, same, mov, valid, actions, p, cp, extra, metrics)
+                    trips, nbr, dist, aoa, same, mov, valid, actions, p, cp, mp, extra, metrics)
 
 
 @njit(cache=True, error_model="numpy")
 def advance_kernel_wide(reps, seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm, target,
-                        trips, nbr, dist, aoa, same, mov, valid, actions, p, cp, extra, metrics):
+                        trips, nbr, dist, aoa, same, mov, valid, actions, p, cp, mp, extra, metrics):
     """``advance_kernel`` for few replications of many robots: rows in turn, each by
     ``advance_row_wide``."""
     for b in range(heading.shape[0]):
         advance_row_wide(b, reps[b], seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm,
-                         target, trips, nbr, dist, aoa, same, mov, valid, actions, p, cp, extra, metrics)
+                         target, trips, nbr, dist, aoa, same, mov, valid, actions, p, cp, mp, extra, metrics)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
 def advance_row_wide(b, rep, seed, step, pos, heading, vel, ctrl, timer, moving, still, swarm, target, trips,
-                     nbr, dist, aoa, same, mov, valid, actions, p, cp, extra, metrics):
+                     nbr, dist, aoa, same, mov, valid, actions, p, cp, mp, extra, metrics):
     """``advance_row`` with the per-robot parts (decisions, neighbour scans of the metrics) in
     parallel, the rest serial. Every robot's decision reads only the step's snapshot, every
     per-robot result has its own slot, and reductions are taken in index order, so the result is
@@ -125,4 +128,5 @@ def advance_row_wide(b, rep, seed, step, pos, heading, vel, ctrl, timer, moving,
         clusters, contacts = pair_finish(pos, b, swarm, g, c2, links, nlinks, over, cont)
         gap = _other_gaps(pos, b, swarm, g, p, np.sqrt(bests.min()))
     _metrics_row(b, pos, prev, True, ctrl, swarm, p, extra, knn_frac, clusters, contacts, gap, metrics)
+    MEASURE(b, pos, prev, heading, vel, ctrl, swarm, p, mp, metrics)
     _task_row(b, pos, swarm, moving, moving0, target, trips, p, metrics)

@@ -7,7 +7,15 @@ Robots are placed one by one with bounded rejection sampling so that bodies neve
 never touch an obstacle (the layout's own, in paper coordinates scaled like the regions, plus
 ``world.obstacles`` in metres); a layout that cannot fit its robots raises :class:`LayoutError`.
 
-Add a layout with :func:`register_layout`; it is then usable everywhere by name or number.
+Every layout is a :class:`Layout` added by :func:`register` (the ones here through
+:func:`register_layout`), and is then usable everywhere by name or number (``--case``,
+``run.case``). Layouts of other packages are found through the entry-point group
+``swarmwall.layouts`` (an entry point names a module with a ``SPEC``, or a ``Layout``;
+docs/plugins.md) and registered by the same function. A layout either names regions (placed here)
+or gives its own ``generate`` function of the seed and replications, which draws from
+``swarmwall.rng`` (counter-keyed, so a replication depends only on (seed, replication)) and may
+place robots with :func:`place_in_boxes`; swarmwall checks what it returns
+(:func:`check_placement`).
 
 More than two swarms (``world.swarm_sizes``): a layout's ``regions()`` may name any number of
 regions, one per swarm in order A, B, C, D. A world of S swarms uses the first S; a layout with
@@ -20,13 +28,16 @@ fewer regions than swarms is usable only when all its regions are the same (``un
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from importlib import metadata
+from types import ModuleType
+from typing import Any
 
 import numpy as np
 from numba import njit, prange
 
 from swarmwall import rng
-from swarmwall.config import MAX_OBSTACLES
+from swarmwall.config import LAYOUT_GROUP, MAX_OBSTACLES
 from swarmwall.errors import ConfigError, LayoutError
 from swarmwall.world import obstacles as obst
 from swarmwall.world.state import SWARM_LETTERS, WorldState, swarm_ids
@@ -61,32 +72,97 @@ Point = tuple[float, float]
 
 @dataclass(frozen=True)
 class Layout:
-    """A registered layout. ``obstacles``: its convex polygons; ``task_sites``: for each swarm, its
-    (nest, food) centres in paper coordinates, used by ``task.kind = "forage"`` unless the config
-    gives its own; None = no sites."""
+    """A registered layout: its ``number`` and ``name`` (either selects it), and either
+    ``regions`` (``regions()`` returns one :class:`Region` per swarm, placed by this module) or
+    ``generate``::
+
+        generate(seed, reps, swarm, arena, radius, obstacles) -> (pos (B, N, 2), heading (B, N))
+
+    for the replications ``reps`` (B,) int64 of master seed ``seed``, robots labelled ``swarm``
+    (N,) int8 (A first; the labels follow from the swarm sizes), in an arena of side ``arena`` m,
+    bodies of ``radius`` m, clear of ``obstacles`` (polygons in metres: the layout's own, scaled,
+    then ``world.obstacles``). It draws its randomness from ``swarmwall.rng`` keyed by (seed, rep,
+    ...) alone. ``obstacles``: its convex polygons; ``task_sites``: for each swarm, its (nest,
+    food) centres in paper coordinates, used by ``task.kind = "forage"`` unless the config gives
+    its own; None = no sites. ``source``: "swarmwall" or the distribution and entry point that
+    installed it."""
 
     number: int
     name: str
     description: str
-    regions: Callable[[], tuple[Region, ...]]
+    regions: Callable[[], tuple[Region, ...]] | None = None
     obstacles: tuple[tuple[tuple[float, float], ...], ...] = ()
     """Convex polygons, counter-clockwise [x, y] vertices in 10 m paper coordinates."""
     task_sites: tuple[tuple[Point, Point], ...] | None = None
+    generate: Callable[..., tuple[np.ndarray, np.ndarray]] | None = None
+    source: str = "swarmwall"
+
+    def __post_init__(self) -> None:
+        if (self.regions is None) == (self.generate is None):
+            raise ValueError(f"layout {self.name}: give regions or generate (one of them)")
+        if not isinstance(self.number, int) or not 1 <= self.number <= 10**6:
+            raise ValueError(f"layout {self.name}: number must be an int in 1..1000000, got {self.number!r}")
+        if not self.name or self.name.isdigit():
+            raise ValueError(f"layout name {self.name!r} must be a non-numeric name")
 
 
 LAYOUTS: dict[str, Layout] = {}
+_loaded_plugins = False
+
+
+def register(spec: Layout, source: str | None = None) -> Layout:
+    """Add a layout (``source``: where it comes from, for ``swarmwall layouts``); a name or number
+    already taken is refused."""
+    if source is not None:
+        spec = replace(spec, source=source)
+    for lay in LAYOUTS.values():
+        if lay != spec and (lay.name == spec.name or lay.number == spec.number):
+            raise LayoutError(f"layout {spec.number} / {spec.name!r} from {spec.source} clashes with "
+                              f"layout {lay.number} / {lay.name!r} from {lay.source}")
+    LAYOUTS[spec.name] = spec
+    return spec
 
 
 def register_layout(number: int, name: str, description: str, regions: Callable[[], tuple[Region, ...]],
                     obstacles: tuple[tuple[tuple[float, float], ...], ...] = (),
-                    task_sites: tuple[tuple[Point, Point], ...] | None = None):
-    """Add a layout; ``regions()`` returns the (A, B, ...) regions in 10 m paper coordinates, one per
-    swarm (see the module docstring for worlds with more swarms than regions); ``obstacles`` its
-    convex polygons (counter-clockwise vertices, paper coordinates); ``task_sites`` each swarm's
-    (nest, food) centres (paper coordinates) for the forage task."""
+                    task_sites: tuple[tuple[Point, Point], ...] | None = None) -> Layout:
+    """Add a layout of regions (:func:`register`); ``regions()`` returns the (A, B, ...) regions in
+    10 m paper coordinates, one per swarm (see the module docstring for worlds with more swarms
+    than regions); ``obstacles`` its convex polygons (counter-clockwise vertices, paper
+    coordinates); ``task_sites`` each swarm's (nest, food) centres (paper coordinates) for the
+    forage task."""
     if name in LAYOUTS or any(lay.number == number for lay in LAYOUTS.values()):
         raise LayoutError(f"layout {number} / {name!r} is already registered")
-    LAYOUTS[name] = Layout(number, name, description, regions, tuple(obstacles), task_sites)
+    return register(Layout(number, name, description, regions, tuple(obstacles), task_sites))
+
+
+def _spec_of(obj: Any, where: str) -> Layout:
+    spec = getattr(obj, "SPEC", None) if isinstance(obj, ModuleType) else obj
+    if not isinstance(spec, Layout):
+        raise LayoutError(f"{where} is not a layout (a module with a SPEC, or a Layout)")
+    return spec
+
+
+def load_plugins() -> None:
+    """Register the layouts of the entry-point group ``swarmwall.layouts`` (once)."""
+    global _loaded_plugins
+    if _loaded_plugins:
+        return
+    _loaded_plugins = True
+    for ep in metadata.entry_points(group=LAYOUT_GROUP):
+        dist = f"{ep.dist.name} {ep.dist.version}" if ep.dist is not None else "?"
+        where = f"{dist} (entry point {ep.name} = {ep.value})"
+        try:
+            obj = ep.load()
+        except Exception as err:  # a broken plug-in is reported as one line, naming it
+            raise LayoutError(f"cannot load layout plug-in {where}: {type(err).__name__}: {err}") from None
+        register(_spec_of(obj, where), source=where)
+
+
+def all_layouts() -> dict[str, Layout]:
+    """Every layout: the built-in ones, then the installed plug-ins."""
+    load_plugins()
+    return LAYOUTS
 
 
 def _box(x0: float, x1: float, y0: float, y1: float) -> tuple[tuple[float, float], ...]:
@@ -157,9 +233,12 @@ register_layout(13, "head-on", "forage: one corridor, A x 1.5 -> 8.5 at y 4.5, B
 
 def get_layout(case: int | str) -> Layout:
     """A layout by number (1..5, 31, ...) or name."""
-    for lay in LAYOUTS.values():
-        if str(case) in (str(lay.number), lay.name):
-            return lay
+    for attempt in range(2):
+        for lay in LAYOUTS.values():
+            if str(case) in (str(lay.number), lay.name):
+                return lay
+        if attempt == 0:
+            load_plugins()
     known = ", ".join(f"{lay.number}={lay.name}" for lay in LAYOUTS.values())
     raise LayoutError(f"unknown layout {case!r} (known: {known})")
 
@@ -227,7 +306,8 @@ def swarm_regions(lay: Layout, sizes: Sequence[int]) -> tuple[Region, ...]:
     regions = tuple(lay.regions())
     need = max((s + 1 for s, n in enumerate(sizes) if n > 0), default=0)
     if len(regions) < need and any(r != regions[0] for r in regions):
-        multi = ", ".join(f"{x.number}={x.name}" for x in LAYOUTS.values() if len(x.regions()) >= need)
+        multi = ", ".join(f"{x.number}={x.name}" for x in LAYOUTS.values()
+                          if x.regions is not None and len(x.regions()) >= need)
         raise LayoutError(f"layout {lay.number} ({lay.name}) places {len(regions)} swarms, not {need} "
                           f"(layouts for {need} swarms: {multi}, or uniform / centre-square)")
     regions = regions + (regions[0],) * (len(sizes) - len(regions))
@@ -241,8 +321,12 @@ def generate(case: int | str, n_a: int, n_b: int, arena: float, radius: float, s
     ``more`` holds the sizes of swarms C, D after A and B. Robots keep clear of the layout's
     obstacles and of ``obstacles`` (polygons in metres, as ``world.obstacles``)."""
     lay = get_layout(case)
-    verts, sides = obst.pack(obstacle_polygons(case, arena, obstacles))
+    polygons = obstacle_polygons(case, arena, obstacles)
+    verts, sides = obst.pack(polygons)
     sizes = (n_a, n_b, *more)
+    if lay.generate is not None:
+        return _generated(lay, seed, np.asarray(reps, np.int64), swarm_ids(*sizes), float(arena), float(radius),
+                          polygons)
     regions = swarm_regions(lay, sizes)
     scale = arena / PAPER_ARENA
     kinds = np.array([r.kind for r in regions], np.int64)
@@ -291,3 +375,65 @@ def initial_state(case: int | str, n_a: int, n_b: int, arena: float, radius: flo
         step=0,
         seed=int(seed),
     )
+
+
+def place_in_boxes(seed: int, reps: np.ndarray, boxes: np.ndarray, arena: float, radius: float,
+                   obstacles: list | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+    """Robots placed one by one, robot ``i`` uniformly in its own box ``boxes[i]`` = (x0, x1, y0,
+    y1) in metres (clipped to the walls), with the built-in layouts' bounded rejection sampling and
+    counter-keyed draws: positions (B, N, 2) and headings (B, N) of the replications ``reps``
+    (B,), bodies never overlapping nor touching ``obstacles`` (polygons in metres); None when a
+    robot found no free place (the caller says which layout could not fit)."""
+    boxes = np.ascontiguousarray(boxes, np.float64)
+    n = boxes.shape[0]
+    if boxes.shape != (n, 4):
+        raise LayoutError(f"place_in_boxes: boxes must be (N, 4) = x0, x1, y0, y1 per robot, got {boxes.shape}")
+    reps = np.asarray(reps, np.int64)
+    verts, sides = obst.pack(list(obstacles or []))
+    own = np.arange(n, dtype=np.int64)  # every robot its own "swarm": its box is its region
+    pos = np.zeros((len(reps), n, 2))
+    heading = np.zeros((len(reps), n))
+    failed = np.full(len(reps), -1, np.int64)
+    _place_all(reps, np.int64(seed), np.zeros(n, np.int64), boxes, np.ones(n, np.int64), own, own, pos, heading,
+               float(arena), float(radius), verts, sides, failed)
+    return None if (failed >= 0).any() else (pos, heading)
+
+
+def check_placement(pos: np.ndarray, heading: np.ndarray, n_reps: int, n: int, arena: float, radius: float,
+                    polygons: list, what: str) -> None:
+    """LayoutError unless ``pos`` (B, N, 2) and ``heading`` (B, N) are finite, of those shapes, and
+    every body lies inside the walls, apart from every other body and clear of the ``polygons``."""
+    if pos.shape != (n_reps, n, 2) or heading.shape != (n_reps, n):
+        raise LayoutError(f"{what} returned positions {pos.shape} and headings {heading.shape}, "
+                          f"not {(n_reps, n, 2)} and {(n_reps, n)}")
+    if not (np.isfinite(pos).all() and np.isfinite(heading).all()):
+        raise LayoutError(f"{what} returned a position or heading that is not finite")
+    tol = 1e-9
+    if (pos < radius - tol).any() or (pos > arena - radius + tol).any():
+        raise LayoutError(f"{what} placed a robot outside the walls ({radius} m from each side of {arena} m)")
+    for b in range(n_reps):
+        d2 = ((pos[b, :, None, :] - pos[b, None, :, :]) ** 2).sum(-1)
+        np.fill_diagonal(d2, np.inf)
+        if d2.min(initial=np.inf) < (2.0 * radius) ** 2 - tol:
+            i, j = np.unravel_index(np.argmin(d2), d2.shape)
+            raise LayoutError(f"{what} placed robots {i} and {j} of replication row {b} overlapping "
+                              f"(closer than 2 radius = {2 * radius} m)")
+    if polygons:
+        verts, sides = obst.pack(polygons)
+        for b in range(n_reps):
+            for i in range(n):
+                if obst.clearance(pos[b, i, 0], pos[b, i, 1], verts, sides) < radius - tol:
+                    raise LayoutError(f"{what} placed robot {i} of replication row {b} on an obstacle")
+
+
+def _generated(lay: Layout, seed: int, reps: np.ndarray, swarm: np.ndarray, arena: float, radius: float,
+               polygons: list) -> tuple[np.ndarray, np.ndarray]:
+    """The positions and headings of a layout with its own ``generate``, checked."""
+    what = f"layout {lay.number} ({lay.name})"
+    out = lay.generate(int(seed), reps.copy(), swarm.copy(), arena, radius, [list(p) for p in polygons])
+    if out is None:
+        raise LayoutError(f"{what} cannot fit its {swarm.shape[0]} robots (radius {radius} m, arena {arena} m"
+                          f"{', obstacles' if polygons else ''}) without overlap")
+    pos, heading = (np.ascontiguousarray(a, np.float64) for a in out)
+    check_placement(pos, heading, len(reps), swarm.shape[0], arena, radius, polygons, what)
+    return pos, heading
