@@ -10,18 +10,18 @@ from swarmwall.commands.common import guarded
 from swarmwall.controllers import all_controllers
 
 
+def _block(head: str, **rows: str) -> str:
+    """``head``, then one indented ``key: value`` line per row, values aligned."""
+    return "\n".join([head] + [f"  {k + ':':<8} {v}" for k, v in rows.items()])
+
+
 def describe() -> str:
     """One block of text per controller (built-in ones first, then plug-ins)."""
-    blocks = []
-    for spec in all_controllers().values():
-        keys = ", ".join(spec.config_keys()) or "none of its own"
-        lines = [f"{spec.name}: {spec.description}",
-                 f"  states:  {', '.join(spec.states)}",
-                 f"  config:  {keys}",
-                 f"  policy:  {'needs one (--policy)' if spec.needs_policy else 'none'}",
-                 f"  from:    {spec.source}"]
-        blocks.append("\n".join(lines))
-    return "\n\n".join(blocks)
+    return "\n\n".join(
+        _block(f"{spec.name}: {spec.description}", states=", ".join(spec.states),
+               config=", ".join(spec.config_keys()) or "none of its own",
+               policy="needs one (--policy)" if spec.needs_policy else "none", **{"from": spec.source})
+        for spec in all_controllers().values())
 
 
 def describe_metrics() -> str:
@@ -33,11 +33,8 @@ def describe_metrics() -> str:
         how = ("computed when metrics.plugins names it" if spec.measure is not None
                else f"built in ({spec.group}), always computed" + (" unless the extra metrics are off"
                                                                     if spec.group == "extra" else ""))
-        lines = [f"{spec.name}: {spec.description}",
-                 f"  column:  {how}",
-                 f"  config:  {', '.join(spec.config_keys()) or 'none of its own'}",
-                 f"  from:    {spec.source}"]
-        blocks.append("\n".join(lines))
+        blocks.append(_block(f"{spec.name}: {spec.description}", column=how,
+                             config=", ".join(spec.config_keys()) or "none of its own", **{"from": spec.source}))
     return "\n\n".join(blocks)
 
 
@@ -50,10 +47,8 @@ def describe_layouts() -> str:
         how = f"{len(lay.regions())} region(s)" if lay.regions is not None else "its own generator"
         extras = [f"{len(lay.obstacles)} obstacle(s)"] if lay.obstacles else []
         extras += ["forage sites"] if lay.task_sites else []
-        lines = [f"{lay.number} {lay.name}: {lay.description}",
-                 f"  places:  {', '.join([how] + extras)}",
-                 f"  from:    {lay.source}"]
-        blocks.append("\n".join(lines))
+        blocks.append(_block(f"{lay.number} {lay.name}: {lay.description}", places=", ".join([how] + extras),
+                             **{"from": lay.source}))
     return "\n\n".join(blocks)
 
 

@@ -11,15 +11,13 @@ controller id. State codes index the per-state robot counts stored with the metr
 
 from __future__ import annotations
 
-from dataclasses import replace
-from importlib import metadata
-from types import ModuleType
 from typing import Any
 
-from swarmwall.config import PLUGIN_GROUP, Config, register_section, validate_section
+from swarmwall.config import PLUGIN_GROUP, Config, validate_section
 from swarmwall.controllers import crw, minimal, potential, rl, sm
 from swarmwall.controllers.spec import MAX_STATES, ControllerSpec
 from swarmwall.errors import ControllerError, UnknownControllerError
+from swarmwall.plugins import add, load_group
 
 _BUILT_IN = (sm, rl, crw, potential, minimal)
 
@@ -27,25 +25,10 @@ CONTROLLERS: dict[str, ControllerSpec] = {m.SPEC.name: m.SPEC for m in _BUILT_IN
 _loaded_plugins = False
 
 
-def _spec_of(obj: Any, where: str) -> ControllerSpec:
-    spec = getattr(obj, "SPEC", None) if isinstance(obj, ModuleType) else obj
-    if not isinstance(spec, ControllerSpec):
-        raise ControllerError(f"{where} is not a controller (a module with a SPEC, or a ControllerSpec)")
-    return spec
-
-
 def register(spec: ControllerSpec, source: str | None = None) -> ControllerSpec:
     """Add a controller (``source``: where it comes from, for ``swarmwall controllers``); its config
     section, if any, becomes a top-level config section. A name already taken is refused."""
-    if source is not None:
-        spec = replace(spec, source=source)
-    known = CONTROLLERS.get(spec.name)
-    if known is not None and known != spec:
-        raise ControllerError(f"controller {spec.name!r} from {spec.source} clashes with the one from {known.source}")
-    if spec.section is not None and spec.section not in Config.model_fields:
-        register_section(spec.section, spec.config)
-    CONTROLLERS[spec.name] = spec
-    return spec
+    return add(CONTROLLERS, spec, source, "controller", ControllerError)
 
 
 def load_plugins() -> None:
@@ -54,14 +37,7 @@ def load_plugins() -> None:
     if _loaded_plugins:
         return
     _loaded_plugins = True
-    for ep in metadata.entry_points(group=PLUGIN_GROUP):
-        dist = f"{ep.dist.name} {ep.dist.version}" if ep.dist is not None else "?"
-        where = f"{dist} (entry point {ep.name} = {ep.value})"
-        try:
-            obj = ep.load()
-        except Exception as err:  # a broken plug-in is reported as one line, naming it
-            raise ControllerError(f"cannot load controller plug-in {where}: {type(err).__name__}: {err}") from None
-        register(_spec_of(obj, where), source=where)
+    load_group(PLUGIN_GROUP, ControllerSpec, "controller", register, ControllerError)
 
 
 def all_controllers() -> dict[str, ControllerSpec]:

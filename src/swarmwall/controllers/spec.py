@@ -8,6 +8,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from swarmwall.plugins import section_keys
+
 Mark = tuple[int, int, int] | None  # RGB of the centre dot drawn on a robot in a state; None: no dot
 
 # The palette of state marks, shared so that the same behaviour looks the same in every controller.
@@ -69,6 +71,4 @@ class ControllerSpec:
 
     def config_keys(self) -> list[str]:
         """``section.key`` of each of its own config values."""
-        if self.config is None:
-            return []
-        return [f"{self.section}.{k}" for k in self.config.model_fields]
+        return section_keys(self.section, self.config)

@@ -13,15 +13,13 @@ their neighbour searches (their ``measure`` is None).
 
 from __future__ import annotations
 
-from dataclasses import replace
-from importlib import metadata
-from types import ModuleType
 from typing import Any
 
-from swarmwall.config import METRIC_GROUP, Config, register_section, validate_section
+from swarmwall.config import METRIC_GROUP, Config, validate_section
 from swarmwall.errors import MetricError
 from swarmwall.metrics.extra import EXTRA_METRICS
 from swarmwall.metrics.spec import MetricSpec
+from swarmwall.plugins import add, load_group
 
 _DESCRIPTIONS = {
     "coverage_a": "area of swarm A's convex hull, fraction of the arena (the paper's; coverage_b, ... alike)",
@@ -45,28 +43,13 @@ _loaded_plugins = False
 def register(spec: MetricSpec, source: str | None = None) -> MetricSpec:
     """Add a metric (``source``: where it comes from, for ``swarmwall metrics``); its config
     section, if any, becomes a top-level config section. A name already taken is refused."""
-    if source is not None:
-        spec = replace(spec, source=source)
-    known = METRICS.get(spec.name)
-    if known is not None and known != spec:
-        raise MetricError(f"metric {spec.name!r} from {spec.source} clashes with the one from {known.source}")
-    if spec.section is not None and spec.section not in Config.model_fields:
-        register_section(spec.section, spec.config)
-    METRICS[spec.name] = spec
-    return spec
+    if source is not None and spec.measure is None:
+        raise MetricError(f"{source}: a plug-in metric needs a numba measure function")
+    return add(METRICS, spec, source, "metric", MetricError)
 
 
 for _spec in _BUILT_IN:
     register(_spec)
-
-
-def _spec_of(obj: Any, where: str) -> MetricSpec:
-    spec = getattr(obj, "SPEC", None) if isinstance(obj, ModuleType) else obj
-    if not isinstance(spec, MetricSpec):
-        raise MetricError(f"{where} is not a metric (a module with a SPEC, or a MetricSpec)")
-    if spec.measure is None:
-        raise MetricError(f"{where}: a plug-in metric needs a numba measure function")
-    return spec
 
 
 def load_plugins() -> None:
@@ -75,14 +58,7 @@ def load_plugins() -> None:
     if _loaded_plugins:
         return
     _loaded_plugins = True
-    for ep in metadata.entry_points(group=METRIC_GROUP):
-        dist = f"{ep.dist.name} {ep.dist.version}" if ep.dist is not None else "?"
-        where = f"{dist} (entry point {ep.name} = {ep.value})"
-        try:
-            obj = ep.load()
-        except Exception as err:  # a broken plug-in is reported as one line, naming it
-            raise MetricError(f"cannot load metric plug-in {where}: {type(err).__name__}: {err}") from None
-        register(_spec_of(obj, where), source=where)
+    load_group(METRIC_GROUP, MetricSpec, "metric", register, MetricError)
 
 
 def all_metrics() -> dict[str, MetricSpec]:

@@ -20,6 +20,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from swarmwall.plugins import section_keys
+
 BUILT_IN_KERNEL = "kernel"
 """``MetricSpec.kind`` of the metrics the kernels compute themselves (hull, state counts, extra, task)."""
 PLUGIN = "measure"
@@ -66,6 +68,4 @@ class MetricSpec:
 
     def config_keys(self) -> list[str]:
         """``section.key`` of each of its own config values."""
-        if self.config is None:
-            return []
-        return [f"{self.section}.{k}" for k in self.config.model_fields]
+        return section_keys(self.section, self.config)

@@ -28,10 +28,7 @@ fewer regions than swarms is usable only when all its regions are the same (``un
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
-from importlib import metadata
-from types import ModuleType
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit, prange
@@ -39,6 +36,7 @@ from numba import njit, prange
 from swarmwall import rng
 from swarmwall.config import LAYOUT_GROUP, MAX_OBSTACLES
 from swarmwall.errors import ConfigError, LayoutError
+from swarmwall.plugins import add, load_group
 from swarmwall.world import obstacles as obst
 from swarmwall.world.state import SWARM_LETTERS, WorldState, swarm_ids
 
@@ -113,14 +111,11 @@ _loaded_plugins = False
 def register(spec: Layout, source: str | None = None) -> Layout:
     """Add a layout (``source``: where it comes from, for ``swarmwall layouts``); a name or number
     already taken is refused."""
-    if source is not None:
-        spec = replace(spec, source=source)
     for lay in LAYOUTS.values():
-        if lay != spec and (lay.name == spec.name or lay.number == spec.number):
-            raise LayoutError(f"layout {spec.number} / {spec.name!r} from {spec.source} clashes with "
-                              f"layout {lay.number} / {lay.name!r} from {lay.source}")
-    LAYOUTS[spec.name] = spec
-    return spec
+        if lay.name != spec.name and lay.number == spec.number:
+            raise LayoutError(f"layout {spec.number} ({spec.name}) from {source or spec.source} clashes with "
+                              f"layout {lay.number} ({lay.name}) from {lay.source}")
+    return add(LAYOUTS, spec, source, "layout", LayoutError)
 
 
 def register_layout(number: int, name: str, description: str, regions: Callable[[], tuple[Region, ...]],
@@ -136,27 +131,13 @@ def register_layout(number: int, name: str, description: str, regions: Callable[
     return register(Layout(number, name, description, regions, tuple(obstacles), task_sites))
 
 
-def _spec_of(obj: Any, where: str) -> Layout:
-    spec = getattr(obj, "SPEC", None) if isinstance(obj, ModuleType) else obj
-    if not isinstance(spec, Layout):
-        raise LayoutError(f"{where} is not a layout (a module with a SPEC, or a Layout)")
-    return spec
-
-
 def load_plugins() -> None:
     """Register the layouts of the entry-point group ``swarmwall.layouts`` (once)."""
     global _loaded_plugins
     if _loaded_plugins:
         return
     _loaded_plugins = True
-    for ep in metadata.entry_points(group=LAYOUT_GROUP):
-        dist = f"{ep.dist.name} {ep.dist.version}" if ep.dist is not None else "?"
-        where = f"{dist} (entry point {ep.name} = {ep.value})"
-        try:
-            obj = ep.load()
-        except Exception as err:  # a broken plug-in is reported as one line, naming it
-            raise LayoutError(f"cannot load layout plug-in {where}: {type(err).__name__}: {err}") from None
-        register(_spec_of(obj, where), source=where)
+    load_group(LAYOUT_GROUP, Layout, "layout", register, LayoutError)
 
 
 def all_layouts() -> dict[str, Layout]:
