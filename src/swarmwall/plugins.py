@@ -46,6 +46,15 @@ def load_group(group: str, cls: type, kind: str, register: Callable[[Any, str], 
         register(spec, where)
 
 
+def load_once(scope: dict[str, Any], group: str, cls: type, kind: str, register: Callable[[Any, str], Any],
+              error: type[Exception]) -> None:
+    """:func:`load_group` the first time a registry asks (its module's ``_loaded_plugins``, in
+    ``scope``, is then True; a test sets it back to False to load again)."""
+    if not scope["_loaded_plugins"]:
+        scope["_loaded_plugins"] = True
+        load_group(group, cls, kind, register, error)
+
+
 def section_keys(section: str | None, config: type | None) -> list[str]:
     """``section.key`` of each value of a plug-in's own config section (none without one)."""
     return [] if config is None else [f"{section}.{k}" for k in config.model_fields]

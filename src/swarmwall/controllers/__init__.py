@@ -17,7 +17,7 @@ from swarmwall.config import PLUGIN_GROUP, Config, validate_section
 from swarmwall.controllers import crw, minimal, potential, rl, sm
 from swarmwall.controllers.spec import MAX_STATES, ControllerSpec
 from swarmwall.errors import ControllerError, UnknownControllerError
-from swarmwall.plugins import add, load_group
+from swarmwall.plugins import add, load_once
 
 _BUILT_IN = (sm, rl, crw, potential, minimal)
 
@@ -33,11 +33,7 @@ def register(spec: ControllerSpec, source: str | None = None) -> ControllerSpec:
 
 def load_plugins() -> None:
     """Register the controllers of the entry-point group ``swarmwall.controllers`` (once)."""
-    global _loaded_plugins
-    if _loaded_plugins:
-        return
-    _loaded_plugins = True
-    load_group(PLUGIN_GROUP, ControllerSpec, "controller", register, ControllerError)
+    load_once(globals(), PLUGIN_GROUP, ControllerSpec, "controller", register, ControllerError)
 
 
 def all_controllers() -> dict[str, ControllerSpec]:

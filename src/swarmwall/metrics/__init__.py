@@ -19,7 +19,7 @@ from swarmwall.config import METRIC_GROUP, Config, validate_section
 from swarmwall.errors import MetricError
 from swarmwall.metrics.extra import EXTRA_METRICS
 from swarmwall.metrics.spec import MetricSpec
-from swarmwall.plugins import add, load_group
+from swarmwall.plugins import add, load_once
 
 _DESCRIPTIONS = {
     "coverage_a": "area of swarm A's convex hull, fraction of the arena (the paper's; coverage_b, ... alike)",
@@ -52,24 +52,16 @@ for _spec in _BUILT_IN:
     register(_spec)
 
 
-def load_plugins() -> None:
-    """Register the metrics of the entry-point group ``swarmwall.metrics`` (once)."""
-    global _loaded_plugins
-    if _loaded_plugins:
-        return
-    _loaded_plugins = True
-    load_group(METRIC_GROUP, MetricSpec, "metric", register, MetricError)
-
-
 def all_metrics() -> dict[str, MetricSpec]:
-    """Every metric: the built-in ones, then the installed plug-ins."""
-    load_plugins()
+    """Every metric: the built-in ones, then those of the entry-point group ``swarmwall.metrics``
+    (loaded the first time)."""
+    load_once(globals(), METRIC_GROUP, MetricSpec, "metric", register, MetricError)
     return METRICS
 
 
 def get_metric(name: str) -> MetricSpec:
     if name not in METRICS:
-        load_plugins()
+        all_metrics()
     try:
         return METRICS[name]
     except KeyError:
@@ -105,5 +97,5 @@ def metric_params(spec: MetricSpec, cfg: Config) -> tuple:
     return spec.params(cfg, section_of(spec, cfg))
 
 
-__all__ = ["METRICS", "MetricSpec", "all_metrics", "get_metric", "load_plugins", "metric_params",
+__all__ = ["METRICS", "MetricSpec", "all_metrics", "get_metric", "metric_params",
            "plugin_metrics", "register", "section_of"]

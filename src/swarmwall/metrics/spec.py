@@ -42,17 +42,18 @@ class MetricSpec:
     stages (``kind`` "kernel": the built-in ones, whose neighbour searches are shared); ``params(cfg,
     section)``: its own record of numbers for ``measure`` (a NamedTuple, or ``()``);
     ``section``/``config``: the name of its config section and its pydantic model (None: no numbers
-    of its own); ``source``: "swarmwall" or the distribution and entry point that installed it.
+    of its own); ``source``: "swarmwall" or the distribution and entry point that installed it;
+    ``group``: what kind of metric it is, for ``swarmwall metrics`` ("paper", "extra", "plug-in").
     """
 
     name: str
     description: str
     measure: Any = None
+    source: str = "swarmwall"
+    group: str = "plug-in"
     params: Callable[[Any, Any], tuple] = no_params
     section: str | None = None
     config: type | None = None
-    source: str = "swarmwall"
-    group: str = "plug-in"
 
     def __post_init__(self) -> None:
         if not self.name.isidentifier():

@@ -36,7 +36,7 @@ from numba import njit, prange
 from swarmwall import rng
 from swarmwall.config import LAYOUT_GROUP, MAX_OBSTACLES
 from swarmwall.errors import ConfigError, LayoutError
-from swarmwall.plugins import add, load_group
+from swarmwall.plugins import add, load_once
 from swarmwall.world import obstacles as obst
 from swarmwall.world.state import SWARM_LETTERS, WorldState, swarm_ids
 
@@ -131,18 +131,10 @@ def register_layout(number: int, name: str, description: str, regions: Callable[
     return register(Layout(number, name, description, regions, tuple(obstacles), task_sites))
 
 
-def load_plugins() -> None:
-    """Register the layouts of the entry-point group ``swarmwall.layouts`` (once)."""
-    global _loaded_plugins
-    if _loaded_plugins:
-        return
-    _loaded_plugins = True
-    load_group(LAYOUT_GROUP, Layout, "layout", register, LayoutError)
-
-
 def all_layouts() -> dict[str, Layout]:
-    """Every layout: the built-in ones, then the installed plug-ins."""
-    load_plugins()
+    """Every layout: the built-in ones, then those of the entry-point group ``swarmwall.layouts``
+    (loaded the first time)."""
+    load_once(globals(), LAYOUT_GROUP, Layout, "layout", register, LayoutError)
     return LAYOUTS
 
 
@@ -219,7 +211,7 @@ def get_layout(case: int | str) -> Layout:
             if str(case) in (str(lay.number), lay.name):
                 return lay
         if attempt == 0:
-            load_plugins()
+            all_layouts()
     known = ", ".join(f"{lay.number}={lay.name}" for lay in LAYOUTS.values())
     raise LayoutError(f"unknown layout {case!r} (known: {known})")
 
