@@ -73,9 +73,9 @@ def no_measure(b, pos, prev, heading, vel, ctrl, swarm, p, mp, metrics):
 
 @njit(inline="always", cache=True, error_model="numpy")
 def measure_link(b, pos, prev, heading, vel, ctrl, swarm, p, mp, metrics):
-    """Plug-in metric ``J`` of the run (``HEAD``, its ``measure``, with its record ``mp[J]``) into
-    ``metrics[b, PLUGIN_COL + J]``, then the next ones (``REST``)."""
-    metrics[b, PLUGIN_COL + J] = HEAD(b, pos, prev, heading, vel, ctrl, swarm, p, mp[J])
+    """Plug-in metric ``J`` of the run (``HEAD``, its ``measure``, with its record ``mp[J][0]``,
+    ``metrics.spec.as_record``) into ``metrics[b, PLUGIN_COL + J]``, then the next ones (``REST``)."""
+    metrics[b, PLUGIN_COL + J] = HEAD(b, pos, prev, heading, vel, ctrl, swarm, p, mp[J][0])
     REST(b, pos, prev, heading, vel, ctrl, swarm, p, mp, metrics)
 
 
@@ -214,13 +214,14 @@ def state_metrics(state: WorldState, p: KernelParams, plugins: tuple = (), plugi
                   ) -> np.ndarray:
     """Metrics (B, N_METRICS + len(plugins)) of ``state`` as it is (``n_stationary`` is 0: there is
     no previous step); ``plugins``: the run's plug-in metrics (``metrics.spec.MetricSpec``), their
-    records ``plugin_params``, measured with the positions before the step equal to those now."""
+    records ``plugin_params`` (``metrics.spec.as_record``), measured with the positions before the
+    step equal to those now."""
     out = np.zeros((state.batch, N_METRICS + len(plugins)))
     metrics_kernel(state.pos, state.ctrl, state.swarm, state.moving, state.trips, p, out)
     for j, (spec, mp) in enumerate(zip(plugins, plugin_params, strict=True)):
         for b in range(state.batch):
             out[b, PLUGIN_COL + j] = spec.measure(np.int64(b), state.pos, state.pos[b], state.heading, state.vel,
-                                                  state.ctrl, state.swarm, p, mp)
+                                                  state.ctrl, state.swarm, p, mp[0])
     return out
 
 

@@ -40,6 +40,7 @@ from swarmwall.kernel.sense import _launch, _sense_row_wide, sense_row_listed, s
 from swarmwall.kernel.specialise import source_tag, specialise
 from swarmwall.kernel.step import advance_row, advance_row_wide
 from swarmwall.metrics import MetricSpec, metric_params, plugin_metrics
+from swarmwall.metrics.spec import as_record
 from swarmwall.spatial import neighbours
 from swarmwall.world.params import KernelParams
 from swarmwall.world.sensing import sense_row
@@ -163,7 +164,8 @@ class PolicyStage:
 @dataclass(frozen=True)
 class Controller:
     """A controller bound to its parameter record, as the kernels take it, with the run's plug-in
-    metrics (``metrics.plugins``: their specs and records), which every step measures."""
+    metrics (``metrics.plugins``: their specs and records, as ``metrics.spec.as_record``), which
+    every step measures."""
 
     spec: ControllerSpec
     params: tuple
@@ -179,7 +181,8 @@ def bind(controller: str | ControllerSpec | Controller, cfg: Config | None = Non
     spec = get_controller(controller) if isinstance(controller, str) else controller
     cfg = cfg if cfg is not None else Config()
     plugins = plugin_metrics(cfg)
-    return Controller(spec, controller_params(spec, cfg), plugins, tuple(metric_params(m, cfg) for m in plugins))
+    records = tuple(as_record(metric_params(m, cfg), m.name) for m in plugins)
+    return Controller(spec, controller_params(spec, cfg), plugins, records)
 
 
 def measure_chain(plugins: tuple[MetricSpec, ...]) -> tuple[Any, str]:

@@ -11,7 +11,10 @@ Arguments: ``pos`` (B, N, 2) the true positions after the step, ``prev`` (N, 2) 
 positions before it, ``heading`` (B, N) rad, ``vel`` (B, N, 2) m/s, ``ctrl`` (B, N) int8 the
 controller state codes, ``swarm`` (N,) int8 the swarm label of each robot (0 = A), ``wp`` the world
 parameters (``world.params.KernelParams``: arena, radius, speed, dt, ranges, ...), ``mp`` the
-metric's own record (``MetricSpec.params``). It must not write to any of them.
+metric's own record (``MetricSpec.params``: a NamedTuple of numbers or fixed-shape arrays, which
+``measure`` reads by field name, ``mp.radius``; the kernels hand it over as a NumPy record,
+:func:`as_record`, because numba's parallel loops cannot take a tuple of tuples). It must not write
+to any of them.
 """
 
 from __future__ import annotations
@@ -19,6 +22,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
 
 from swarmwall.plugins import section_keys
 
@@ -31,6 +36,24 @@ PLUGIN = "measure"
 def no_params(cfg: Any, section: Any) -> tuple:
     """The parameter record of a metric with no numbers of its own: an empty tuple."""
     return ()
+
+
+def as_record(values: Any, name: str) -> np.ndarray:
+    """A metric's parameter record (a NamedTuple of numbers or arrays, or ``()``) as a one-element
+    NumPy structured array with the same field names (``()``: one unused field)."""
+    fields = getattr(values, "_fields", ())
+    if not fields:
+        return np.zeros(1, [("unused", np.int64)])
+    dtype = []
+    for field in fields:
+        v = np.asarray(getattr(values, field))
+        if v.dtype.kind not in "biuf":
+            raise ValueError(f"metric {name}: parameter {field} must be a number or an array of numbers")
+        dtype.append((field, v.dtype, v.shape) if v.ndim else (field, v.dtype))
+    out = np.zeros(1, dtype)
+    for field in fields:
+        out[0][field] = getattr(values, field)
+    return out
 
 
 @dataclass(frozen=True)
