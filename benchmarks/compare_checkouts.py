@@ -10,7 +10,8 @@ evaluations and checkpoints off, one torch thread), steps/s over STEPS steps aft
 
 SM (or ``--controller``), case 3, 100 replications x 60 robots, the paper's metrics, 100 steps per
 timed run, median over ``--seconds`` of runs (``--plugin``: also the example plug-in controller in
-this checkout); each pair runs the old checkout then this one, so both see the same load. The
+this checkout; ``--plugin-metric``: also the SM with the example plug-in metric in this checkout);
+each pair runs the old checkout then this one, so both see the same load. The
 old checkout is stepped the way its own benchmark stepped it (``advance(sense(...))`` per step), this
 one with ``Session.run``.
 """
@@ -37,7 +38,14 @@ elif name == "retreat":  # the example plug-in (examples/controller-plugin), reg
     import swarmwall_retreat
     from swarmwall.controllers import register
     register(swarmwall_retreat.SPEC)
-cfg = load_config(None, [f'controller.name="{name}"', "run.case=3"])
+sets = []
+if name == "sm+radius_same":  # the example plug-in metric (examples/metric-layout-plugin) on the SM
+    sys.path.insert(0, sys.argv[5])
+    import swarmwall_radius_same
+    from swarmwall.metrics import register as register_metric
+    register_metric(swarmwall_radius_same.SPEC)
+    name, sets = "sm", ['metrics.plugins=["radius_same"]']
+cfg = load_config(None, [f'controller.name="{name}"', "run.case=3", *sets])
 try:
     from swarmwall.simulation import Session
 except ImportError:
@@ -88,12 +96,13 @@ print(steps / (w1 - w0), steps / (c1 - c0))
 
 
 PLUGIN = str(Path(__file__).resolve().parents[1] / "examples" / "controller-plugin")
+METRIC_PLUGIN = str(Path(__file__).resolve().parents[1] / "examples" / "metric-layout-plugin")
 
 
 def measure(src: str, threads: int, seconds: float, controller: str = "sm") -> float:
     env = dict(os.environ, PYTHONPATH=src, OMP_WAIT_POLICY="PASSIVE")
-    out = subprocess.run([sys.executable, "-c", CHILD, str(threads), str(seconds), controller, PLUGIN], env=env,
-                         check=True, capture_output=True, text=True).stdout
+    out = subprocess.run([sys.executable, "-c", CHILD, str(threads), str(seconds), controller, PLUGIN, METRIC_PLUGIN],
+                         env=env, check=True, capture_output=True, text=True).stdout
     return float(out.strip().splitlines()[-1])
 
 
@@ -117,6 +126,8 @@ if __name__ == "__main__":
                     "controller of both checkouts")
     ap.add_argument("--plugin", action="store_true", help="also time the example plug-in controller (retreat) "
                     "in this checkout, after each pair")
+    ap.add_argument("--plugin-metric", action="store_true", help="also time the SM with the example plug-in "
+                    "metric (radius_same, all pairs) in this checkout, after each pair")
     args = ap.parse_args()
     here = str(Path(__file__).resolve().parents[1] / "src")
     for _ in range(args.pairs if args.train else 0):
@@ -134,4 +145,7 @@ if __name__ == "__main__":
         if args.plugin:
             plug = measure(here, args.threads, args.seconds, "retreat")
             line += f"; retreat plug-in {plug / 1e6:.3f} M ({plug / new:.2f}x this {args.controller})"
+        if args.plugin_metric:
+            plug = measure(here, args.threads, args.seconds, "sm+radius_same")
+            line += f"; SM with the radius_same plug-in metric {plug / 1e6:.3f} M ({plug / new:.2f}x this)"
         print(f"{line}, load average {os.getloadavg()[0]:.1f}", flush=True)
