@@ -1,18 +1,21 @@
 """Baselines of standard MARL algorithms on the walling task (docs/marl-benchmark.md): BenchMARL's
-IQL and MAPPO on the four modes, cases 1 and 3, three seeds each, a fixed frame budget, every
-policy evaluated greedily on fixed replications beside the SM, the CRW, the potential field and the
-shipped DQN, and aggregated across seeds x cases (``experiments.aggregate``: IQM, stratified
-bootstrap 95% CIs, probability of improvement over the SM).
+MAPPO and IPPO on continuous control (turn rate, speed) and IQL, MAPPO and IPPO on the four modes,
+cases 1 and 3, three seeds each, a fixed frame budget, every policy evaluated greedily on fixed
+replications beside the SM, the CRW, the potential field and the shipped DQN, and aggregated across
+seeds x cases (``experiments.aggregate``: IQM, stratified bootstrap 95% CIs, probability of
+improvement over the SM).
 
-    nohup nice -n 15 python benchmarks/marl_benchmark.py --out marl-bench --doc docs/marl-benchmark.md \\
-        > marl-bench.log 2>&1 &
+    nohup nice -n 19 python benchmarks/marl_benchmark.py --out marl-bench --doc docs/marl-benchmark.md \\
+        --results docs/results/marl-benchmark/results.json > marl-bench.log 2>&1 &
     python benchmarks/marl_benchmark.py --out /tmp/marl-smoke --smoke      # the same pipeline, tiny
 
 Resumable: each training run (algorithm, case, seed) trains, is evaluated and writes
 ``runs/<name>/scores.json`` as its last act; a rerun of the same command skips the runs and
 baselines already there (an interrupted run restarts from its beginning) and then rewrites the
-report. The protocol is stored in ``protocol.json``; a rerun with another protocol in the same
-directory is refused. One thread for torch and numba throughout (the machine is shared).
+report (after every run, so a report of the algorithms finished so far is always there). The
+protocol is stored in ``protocol.json``; a rerun with another protocol in the same directory is
+refused. One thread for torch and numba throughout (the machine is shared). An algorithm named
+``<name>_continuous`` runs on ``action_type="continuous"``, the others on the four modes.
 """
 
 from __future__ import annotations
@@ -41,7 +44,8 @@ from swarmwall.io import write_json, write_text  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED_DQN = ROOT / "src" / "swarmwall" / "policies" / "policy.pt"
 FULL = {
-    "algorithms": ["iql", "mappo"], "cases": [1, 3], "seeds": [0, 1, 2],
+    # continuous control first: with the time left short, those are the runs not made before
+    "algorithms": ["mappo_continuous", "ippo_continuous", "iql", "mappo", "ippo"], "cases": [1, 3], "seeds": [0, 1, 2],
     "frames": 3000,  # swarm steps per training run (x 60 robots = 180,000 robot transitions)
     "batch_frames": 600, "max_cycles": 200, "timer_s": 3.0, "overrides": [],
     # BenchMARL's defaults but for these, which make a run fit the budget: an MLP of 64-64 (tanh)
@@ -91,13 +95,24 @@ class Recorded:
         return self._m[name]
 
 
-def greedy_rollout(p: dict, case: int, act) -> dict:
-    """Scores of ``act`` (flat observations (E, N, K, 4) -> modes (E, N)) on the evaluation
-    replications of ``case``, every robot asked every step (committed robots ignore theirs)."""
+def action_type(algorithm: str) -> str:
+    return "continuous" if algorithm.endswith("_continuous") else "modes"
+
+
+def label(algorithm: str) -> str:
+    name = algorithm.split("_")[0].upper()
+    return f"{name}, continuous" if action_type(algorithm) == "continuous" else f"{name}, modes"
+
+
+def greedy_rollout(p: dict, case: int, act, actions: str = "modes") -> dict:
+    """Scores of ``act`` (flat observations (E, N, K, 4) -> modes (E, N), or (E, N, 2) continuous
+    actions with ``actions="continuous"``) on the evaluation replications of ``case``, every robot
+    asked every step (committed robots ignore theirs)."""
     from swarmwall.env import make_vec
 
     cfg = eval_config(p, case)
-    vec = make_vec(len(rep_ids(p)), cfg, max_steps=cfg.run.steps, autoreset=False, obs_format="flat")
+    vec = make_vec(len(rep_ids(p)), cfg, max_steps=cfg.run.steps, autoreset=False, obs_format="flat",
+                   action_type=actions)
     obs, info = vec.reset(seed=cfg.run.seed)  # replications 0..E-1, as rep_ids(p)
     rows = [info["metrics"]]
     for _ in range(cfg.run.steps):
@@ -126,7 +141,7 @@ def baseline_scores(p: dict, name: str, case: int) -> dict:
 def train_and_evaluate(p: dict, algorithm: str, case: int, seed: int, folder: Path) -> dict:
     """One BenchMARL run to ``p["frames"]`` frames, its learning curve, then its greedy policy's scores."""
     import torch
-    from benchmarl.algorithms import IqlConfig, MappoConfig
+    from benchmarl.algorithms import IppoConfig, IqlConfig, MappoConfig
     from benchmarl.experiment import Experiment, ExperimentConfig
     from benchmarl.models.mlp import MlpConfig
     from tensordict import TensorDict
@@ -135,8 +150,10 @@ def train_and_evaluate(p: dict, algorithm: str, case: int, seed: int, folder: Pa
     from swarmwall.env.benchmarl import SwarmWallTask
 
     torch.set_num_threads(1)
+    kind = action_type(algorithm)
     task = SwarmWallTask.WALLING.get_task({"case": case, "timer_s": p["timer_s"], "max_cycles": p["max_cycles"],
-                                           "obs_format": "flat", "overrides": list(p["overrides"])})
+                                           "obs_format": "flat", "overrides": list(p["overrides"]),
+                                           "action_type": kind})
     c = ExperimentConfig.get_from_yaml()
     c.sampling_device = c.train_device = c.buffer_device = "cpu"
     c.max_n_frames = p["frames"]
@@ -147,7 +164,7 @@ def train_and_evaluate(p: dict, algorithm: str, case: int, seed: int, folder: Pa
     c.evaluation = c.render = c.create_json = c.checkpoint_at_end = False
     c.loggers = []
     c.save_folder = str(folder)
-    algo = {"iql": IqlConfig, "mappo": MappoConfig}[algorithm].get_from_yaml()
+    algo = {"iql": IqlConfig, "mappo": MappoConfig, "ippo": IppoConfig}[algorithm.split("_")[0]].get_from_yaml()
     mlp = MlpConfig(num_cells=list(p["hidden"]), activation_class=torch.nn.Tanh, layer_class=torch.nn.Linear)
     curve = Curve()
     t0 = time.perf_counter()
@@ -168,15 +185,16 @@ def train_and_evaluate(p: dict, algorithm: str, case: int, seed: int, folder: Pa
             return policy(td)[group, "action"].numpy()
 
     t1 = time.perf_counter()
-    scores = greedy_rollout(p, case, act)
+    scores = greedy_rollout(p, case, act, kind)
     return {"algorithm": algorithm, "case": case, "seed": seed, "frames": int(exp.total_frames),
             "train_s": took, "eval_s": time.perf_counter() - t1, "curve": curve.points, "scores": scores}
 
 
 def aggregates(p: dict, runs: dict, base: dict) -> dict:
-    """algorithm -> score -> ``summarize`` over seeds x cases, against the SM."""
+    """algorithm -> score -> ``summarize`` over seeds x cases, against the SM (the algorithms whose
+    runs are all there)."""
     out = {}
-    for algorithm in p["algorithms"]:
+    for algorithm in done(p, runs):
         out[algorithm] = {}
         for score, higher in SCORES.items():
             x = np.array([[runs[(algorithm, case, seed)]["scores"][score] for case in p["cases"]]
@@ -200,13 +218,14 @@ def report(p: dict, runs: dict, base: dict, agg: dict) -> str:
              "first step from which both replication-mean coverage curves stay within MODEL.md's band "
              f"around their final level; {p['evaluation']['steps'] + 1} if one never does.", "",
              head, "|---|---|---|---|---|"]
-    for algorithm in p["algorithms"]:
+    algorithms = done(p, runs)
+    for algorithm in algorithms:
         cells = []
         for score in SCORES:
             s, k = agg[algorithm][score], pct[score]
             lo, hi = s["iqm_ci"]
             cells.append(f"{k * s['iqm']:.1f} [{k * lo:.1f}, {k * hi:.1f}], P {s['probability_of_improvement']:.2f}")
-        lines.append(f"| {algorithm.upper()} (BenchMARL, MLP) | " + " | ".join(cells) + " |")
+        lines.append(f"| {label(algorithm)} (BenchMARL, MLP) | " + " | ".join(cells) + " |")
     names = {"sm": "SM", "crw": "CRW (no walling)", "potential": "potential field",
              "dqn": "shipped DQN (`policies/policy.pt`)"}
     for b in BASELINES:
@@ -216,24 +235,33 @@ def report(p: dict, runs: dict, base: dict, agg: dict) -> str:
               "| controller | case | coverage (%) | mixing (%) | mixing, first 300 steps (%) | settling (steps) |",
               "|---|---|---|---|---|---|"]
     for case in p["cases"]:
-        for algorithm in p["algorithms"]:
+        for algorithm in algorithms:
             vals = [np.mean([runs[(algorithm, case, s)]["scores"][k] for s in p["seeds"]]) for k in SCORES]
-            lines.append(f"| {algorithm.upper()} | {case} | " + " | ".join(
+            lines.append(f"| {label(algorithm)} | {case} | " + " | ".join(
                 f"{pct[k] * v:.1f}" for k, v in zip(SCORES, vals, strict=True)) + " |")
         for b in BASELINES:
             lines.append(f"| {names[b]} | {case} | " + " | ".join(
                 f"{pct[k] * base[(b, case)][k]:.1f}" for k in SCORES) + " |")
-    lines += ["", "Learning curves: mean reward per robot-step of each collected batch (mean over seeds), "
-              "by frames collected:", "", "| algorithm | case | " + " | ".join(
-                  str(pt["frames"]) for pt in runs[(p["algorithms"][0], p["cases"][0], p["seeds"][0])]["curve"])
-              + " |", "|---|---|" + "---|" * len(runs[(p["algorithms"][0], p["cases"][0], p["seeds"][0])]["curve"])]
-    for algorithm in p["algorithms"]:
+    if algorithms:
+        first = runs[(algorithms[0], p["cases"][0], p["seeds"][0])]["curve"]
+        lines += ["", "Learning curves: mean reward per robot-step of each collected batch (mean over seeds), "
+                  "by frames collected:", "", "| algorithm | case | " + " | ".join(str(pt["frames"]) for pt in first)
+                  + " |", "|---|---|" + "---|" * len(first)]
+    for algorithm in algorithms:
         for case in p["cases"]:
             curves = np.array([[pt["reward"] for pt in runs[(algorithm, case, s)]["curve"]] for s in p["seeds"]])
-            lines.append(f"| {algorithm.upper()} | {case} | " + " | ".join(f"{v:+.3f}" for v in curves.mean(0)) + " |")
+            lines.append(f"| {label(algorithm)} | {case} | " + " | ".join(f"{v:+.3f}" for v in curves.mean(0)) + " |")
+    missing = [a for a in p["algorithms"] if a not in algorithms]
+    if missing:
+        lines += ["", f"Not finished yet: {', '.join(label(a) for a in missing)}."]
     cost = sum(r["train_s"] + r["eval_s"] for r in runs.values())
     lines += ["", f"Wall time of the {len(runs)} runs (training and evaluation): {cost / 60:.0f} min."]
     return "\n".join(lines)
+
+
+def done(p: dict, runs: dict) -> list[str]:
+    """The algorithms of ``p`` whose runs (every case and seed) are all in ``runs``."""
+    return [a for a in p["algorithms"] if all((a, c, s) in runs for c in p["cases"] for s in p["seeds"])]
 
 
 def write_doc(doc: Path, text: str) -> None:
@@ -243,9 +271,27 @@ def write_doc(doc: Path, text: str) -> None:
     write_text(doc, old[:a] + "\n" + text + "\n" + old[b:])
 
 
-def run(out: Path, p: dict, doc: Path | None = None) -> str:
+def publish(out: Path, p: dict, runs: dict, base: dict, doc: Path | None, results: Path | None) -> str:
+    """The report of what is stored: ``out/results.json``, ``out/report.md`` and, with ``doc`` or
+    ``results``, the marked section of ``doc`` and a copy of the results file."""
+    agg = aggregates(p, runs, base)
+    data = {"protocol": p, "aggregates": agg, "runs": [runs[k] for k in sorted(runs)],
+            "baselines": {f"{n}-case{c}": v for (n, c), v in base.items()}}
+    write_json(out / "results.json", data)
+    if results is not None:
+        results.parent.mkdir(parents=True, exist_ok=True)
+        write_json(results, data)
+    text = report(p, runs, base, agg)
+    write_text(out / "report.md", text + "\n")
+    if doc is not None:
+        write_doc(doc, text)
+    return text
+
+
+def run(out: Path, p: dict, doc: Path | None = None, results: Path | None = None) -> str:
     """Everything of protocol ``p`` under ``out`` that is not there yet, then the report (returned,
-    written to ``out/report.md`` and, with ``doc``, into its marked section)."""
+    written to ``out/report.md`` and, with ``doc``, into its marked section; rewritten after every
+    run, so that it always holds the algorithms finished so far)."""
     out.mkdir(parents=True, exist_ok=True)
     stored = out / "protocol.json"
     if stored.exists() and json.loads(stored.read_text()) != p:
@@ -272,15 +318,10 @@ def run(out: Path, p: dict, doc: Path | None = None) -> str:
                     write_json(f, result)
                     print(f"{algorithm}, case {case}, seed {seed}: trained in {result['train_s']:.0f} s, "
                           f"evaluated in {result['eval_s']:.0f} s, scores {result['scores']}", flush=True)
+                    runs[(algorithm, case, seed)] = json.loads(f.read_text())
+                    publish(out, p, runs, base, doc, results)
                 runs[(algorithm, case, seed)] = json.loads(f.read_text())
-    agg = aggregates(p, runs, base)
-    write_json(out / "results.json", {"protocol": p, "aggregates": agg, "runs": [runs[k] for k in sorted(runs)],
-                                      "baselines": {f"{n}-case{c}": v for (n, c), v in base.items()}})
-    text = report(p, runs, base, agg)
-    write_text(out / "report.md", text + "\n")
-    if doc is not None:
-        write_doc(doc, text)
-    return text
+    return publish(out, p, runs, base, doc, results)
 
 
 def main(argv=None) -> int:
@@ -288,8 +329,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, required=True, help="results directory (resumed if it exists)")
     ap.add_argument("--smoke", action="store_true", help="the same pipeline on a tiny world, in minutes")
     ap.add_argument("--doc", type=Path, help="markdown file whose marked results section is rewritten")
+    ap.add_argument("--results", type=Path, help="where a copy of results.json is written (the published data)")
     args = ap.parse_args(argv)
-    print(run(args.out, SMOKE if args.smoke else FULL, args.doc))
+    print(run(args.out, SMOKE if args.smoke else FULL, args.doc, args.results))
     return 0
 
 

@@ -27,7 +27,8 @@ def bench():
 
 
 def tiny(bench) -> dict:
-    return {**bench.SMOKE, "algorithms": ["mappo"], "cases": [3], "seeds": [0, 1], "frames": 20, "batch_frames": 10,
+    return {**bench.SMOKE, "algorithms": ["mappo_continuous"], "cases": [3], "seeds": [0, 1], "frames": 20,
+            "batch_frames": 10,
             "max_cycles": 10, "evaluation": {"world_seed": 100, "reps": 2, "steps": 20}}
 
 
@@ -36,13 +37,13 @@ def test_runs_aggregates_and_resumes(bench, tmp_path, monkeypatch):
     text = bench.run(tmp_path, p)
     result = json.loads((tmp_path / "results.json").read_text())
     assert [(r["algorithm"], r["case"], r["seed"], r["frames"]) for r in result["runs"]] == \
-        [("mappo", 3, 0, 20), ("mappo", 3, 1, 20)]
+        [("mappo_continuous", 3, 0, 20), ("mappo_continuous", 3, 1, 20)]
     assert [len(r["curve"]) for r in result["runs"]] == [2, 2]
-    for score, summary in result["aggregates"]["mappo"].items():
+    for score, summary in result["aggregates"]["mappo_continuous"].items():
         lo, hi = summary["iqm_ci"]
         assert lo <= summary["iqm"] <= hi and 0 <= summary["probability_of_improvement"] <= 1, score
     assert set(result["baselines"]) == {"sm-case3", "crw-case3", "potential-case3", "dqn-case3"}
-    assert "| MAPPO (BenchMARL, MLP) |" in text and "| SM |" in text
+    assert "| MAPPO, continuous (BenchMARL, MLP) |" in text and "| SM |" in text
 
     # a rerun trains and simulates nothing and reports the same; a lost run is redone alone
     def refuse(*args):
@@ -53,10 +54,10 @@ def test_runs_aggregates_and_resumes(bench, tmp_path, monkeypatch):
     monkeypatch.setattr(bench, "baseline_scores", refuse)
     monkeypatch.setattr(bench, "train_and_evaluate", refuse)
     assert bench.run(tmp_path, p) == text
-    (tmp_path / "runs" / "mappo-case3-seed1" / "scores.json").unlink()
+    (tmp_path / "runs" / "mappo_continuous-case3-seed1" / "scores.json").unlink()
     monkeypatch.setattr(bench, "train_and_evaluate", lambda *a: trained.append(a[1:4]) or original(*a))
     bench.run(tmp_path, p)
-    assert trained == [("mappo", 3, 1)]
+    assert trained == [("mappo_continuous", 3, 1)]
     with pytest.raises(SystemExit, match="another protocol"):
         bench.run(tmp_path, {**p, "frames": 30})
 
@@ -70,3 +71,14 @@ def test_the_greedy_evaluation_sees_the_baselines_replications(bench):
     cfg = bench.eval_config(p, 3).replace(**{"controller.name": "rl"})
     roll = Session(cfg, bench.rep_ids(p), lambda t, m: np.full(t.shape[:-2], 2), extra=False).run()
     assert got == bench.rollout_scores(cfg, roll)
+
+
+def test_the_continuous_evaluation_runs_the_actions_it_is_given(bench):
+    """Standing still (speed 0) everywhere through the continuous evaluation loop scores as the
+    ``continuous`` controller outside an env, whose robots all stand."""
+    from swarmwall.simulation import Session
+
+    p = tiny(bench)
+    got = bench.greedy_rollout(p, 3, lambda obs: np.zeros((*obs.shape[:2], 2)), "continuous")
+    cfg = bench.eval_config(p, 3).replace(**{"controller.name": "continuous"})
+    assert got == bench.rollout_scores(cfg, Session(cfg, bench.rep_ids(p), extra=False).run())

@@ -168,7 +168,7 @@ class SensingConfig(_Section):
 class ControllerConfig(_Section):
     _omit_at_default = ("nestmate_reset",)
 
-    name: str = Field("sm", description="controller: sm, crw, rl, potential, minimal")
+    name: str = Field("sm", description="controller: sm, crw, rl, potential, minimal, continuous")
     # with dt >= 1e-4 s the timer is at most 3.6e7 steps, an int64 for the kernels
     timer_s: float = Field(3.0, ge=0, le=3600, description="walling timer, s")
     nestmate_reset: bool = Field(
@@ -301,6 +301,18 @@ class MinimalConfig(_Section):
         return self
 
 
+class ContinuousConfig(_Section):
+    """Continuous control in the environments (``action_type="continuous"``, docs/env.md): each
+    robot's action is a turn rate and a speed, clipped to these limits and ``world.speed``."""
+
+    turn_rate_max: float = Field(2.0, gt=0, le=1e3, description="continuous control: the robots' top turn rate, "
+                                 "rad/s, 0 < turn_rate_max <= 1000 (ours: a differential drive of wheel base "
+                                 "0.2 m spinning in place at world.speed, 2 x 0.2 / 0.2; 0.2 rad per 0.1 s step)")
+    hybrid: bool = Field(False, description="continuous control: a robot that stops (speed 0 after clipping) is "
+                         "committed for max(1, round(timer_s / dt)) steps with the moving-nestmate reset, as the "
+                         "RL controller's STANDSTILL; false: the policy decides every step")
+
+
 _Point = Annotated[list[Annotated[float, Field(ge=0, le=10.0)]], Field(min_length=2, max_length=2)]
 
 
@@ -363,6 +375,7 @@ class Config(_Section):
     metrics: MetricsConfig = MetricsConfig()
     potential: PotentialConfig = PotentialConfig()
     minimal: MinimalConfig = MinimalConfig()
+    continuous: ContinuousConfig = ContinuousConfig()
     task: TaskConfig = TaskConfig()
     # the sections of plug-in controllers, written as top-level sections in files and dumps
     plugins: dict[str, Any] = Field(default_factory=dict)
@@ -384,9 +397,13 @@ class Config(_Section):
         return data
 
     @model_serializer(mode="wrap")
-    def _dump(self, handler: Any) -> dict[str, Any]:
+    def _dump(self, handler: Any, info: SerializationInfo) -> dict[str, Any]:
         data = handler(self)
         data.update(data.pop("plugins", None) or {})
+        # sections added after configs were first stored: left out while at their defaults (as
+        # ``_Section._omit_at_default``), so dumps, digests and fingerprints stay as they were
+        if not (info.context and info.context.get("complete")) and self.continuous == ContinuousConfig():
+            data.pop("continuous", None)
         return data
 
     def section(self, name: str) -> Any:

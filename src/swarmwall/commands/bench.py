@@ -19,9 +19,12 @@ def register(app: typer.Typer) -> None:
         rl: Annotated[bool, typer.Option("--rl/--no-rl", help="also the RL policy, simulate --controller rl and "
                                          "training (needs torch)")] = True,
         train_steps: Annotated[int, typer.Option(help="RL training steps timed after the warm-up; 0 = skip")] = 1000,
+        env: Annotated[bool, typer.Option("--env/--no-env", help="also the environment with random continuous "
+                                          "actions")] = True,
     ) -> None:
         """Agent-steps per second of the SM controller (case 3, 100 x 60 robots) and per-step scaling;
-        with --rl (default, when torch is installed) the RL rates under ``rl``."""
+        with --env (default) the continuous-control environment's robot-steps per second under
+        ``env``; with --rl (default, when torch is installed) the RL rates under ``rl``."""
         from swarmwall.benchmark import run_benchmarks
 
         if not 1 <= repeats <= 1000:
@@ -31,6 +34,8 @@ def register(app: typer.Typer) -> None:
 
         echo = None if json_out else typer.echo
         res = run_benchmarks(repeats=repeats, echo=echo)
+        if env:
+            res["env"] = env_against_sm(res, repeats, echo or (lambda _m: None))
         if rl:
             try:
                 import torch  # noqa: F401
@@ -43,6 +48,43 @@ def register(app: typer.Typer) -> None:
                 res["rl"] |= rl_against_sm(res, repeats, echo or (lambda _m: None))
         if json_out:
             typer.echo(json.dumps(res))
+
+
+def env_against_sm(res: dict, repeats: int, say, envs: int = 100, steps: int = 100) -> dict:
+    """The vector env with ``action_type="continuous"`` (case 3, ``envs`` x 60 robots, every metric,
+    dict observations and rewards each step) stepped ``steps`` times with uniform random actions
+    drawn before the timing: robot-steps per second (median of ``repeats`` runs), and its share of
+    the SM's agent-steps per second with every metric, stepped one step at a time as the env is
+    (``agent_steps_per_s_all_metrics_step``) and in the multi-step kernel (``..._all_metrics``)."""
+    import statistics
+    import time
+
+    import numpy as np
+
+    from swarmwall.config import load_config
+    from swarmwall.env import make_vec
+
+    cfg = load_config(None, ["run.case=3"])
+    vec = make_vec(envs, cfg, action_type="continuous", max_steps=steps + 2, autoreset=False, seed=0)
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(vec.action_low, vec.action_high, (steps + 2, envs, vec.n_agents, 2))
+    vec.reset(seed=0)
+    vec.step(actions[0])  # compile / load the kernels
+    times = []
+    for _ in range(repeats):
+        vec.reset(seed=0)
+        t0 = time.perf_counter()
+        for t in range(steps):
+            vec.step(actions[t])
+        times.append(time.perf_counter() - t0)
+    rate = envs * vec.n_agents * steps / statistics.median(times)
+    out = {"robot_steps_per_s_continuous": rate, "envs": envs, "robots": vec.n_agents, "steps": steps,
+           "share_of_sm_agent_steps_step": rate / res["agent_steps_per_s_all_metrics_step"],
+           "share_of_sm_agent_steps_all_metrics": rate / res["agent_steps_per_s_all_metrics"]}
+    say(f"env, continuous control, random actions, case 3, {envs} x {vec.n_agents} robots: {rate / 1e3:.0f} k "
+        f"robot-steps/s, {out['share_of_sm_agent_steps_step']:.1%} of the SM stepped one step at a time, "
+        f"{out['share_of_sm_agent_steps_all_metrics']:.1%} of its multi-step kernel (every metric)")
+    return out
 
 
 def rl_against_sm(res: dict, repeats: int, say) -> dict:

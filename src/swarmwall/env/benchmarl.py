@@ -8,7 +8,9 @@ The task parameters are :class:`TaskConfig`'s fields: the env's keywords, and ``
 other config key ("section.key=value"). The env is :func:`swarmwall.env.torchrl.make_env` with
 BenchMARL's seed and device; both observation formats reach BenchMARL's models as flat features
 (tokens flattened to 3K, the mask cast to float, or the flat format's (K, 4) flattened to 4K), the
-actions are the four modes (discrete algorithms: MAPPO, IPPO, IQL, VDN, QMIX, ...). Importing this
+actions are the four modes (discrete algorithms: MAPPO, IPPO, IQL, VDN, QMIX, ...), or with
+``action_type="continuous"`` a bounded (turn rate, speed) per robot (continuous algorithms: MAPPO,
+IPPO, MADDPG, ISAC, ...). Importing this
 module needs BenchMARL (the ``marl`` extra); without it the ImportError says so in one line.
 """
 
@@ -27,7 +29,7 @@ from benchmarl.environments.pettingzoo.common import PettingZooClass  # noqa: E4
 from torchrl.envs import DTypeCastTransform, FlattenObservation  # noqa: E402
 
 from swarmwall.env.drivers import check_driven  # noqa: E402
-from swarmwall.env.spaces import check_obs_format  # noqa: E402
+from swarmwall.env.spaces import check_action_type, check_obs_format  # noqa: E402
 from swarmwall.env.vector import env_config  # noqa: E402
 from swarmwall.world.state import MAX_SWARMS  # noqa: E402
 
@@ -40,7 +42,9 @@ class TaskConfig:
         case: the layout (``run.case``). timer_s: the walling timer (``controller.timer_s``).
         max_cycles: episode length in steps (None: ``rl.episode_steps``).
         obs_format: "dict" or "flat". group_map: "agents" (one group) or "swarm" (one per swarm).
-        driven_swarm: a swarm driven by ``driver`` ("sm" or "crw") instead of learning, or None.
+        driven_swarm: a swarm driven by ``driver`` ("sm", "crw" or "potential") instead of learning, or None.
+        action_type: "modes" (the four RL modes) or "continuous" (turn rate, speed).
+        hybrid: continuous control with the walling timer (a robot that stops is committed).
         overrides: any other config keys, "section.key=value".
     """
 
@@ -51,10 +55,13 @@ class TaskConfig:
     group_map: str = "agents"
     driven_swarm: str | None = None
     driver: str = "sm"
+    action_type: str = "modes"
+    hybrid: bool = False
     overrides: list[str] = field(default_factory=list)
 
     def __post_init__(self):
         check_obs_format(self.obs_format)
+        check_action_type(self.action_type)
         if self.group_map not in GROUP_MAPS:
             raise ValueError(f"group_map must be one of {GROUP_MAPS}, got {self.group_map!r}")
         check_driven(self.driven_swarm, self.driver, MAX_SWARMS)  # the env checks it against its swarms
@@ -72,10 +79,10 @@ class SwarmWallClass(PettingZooClass):
         return lambda: make_env(None, seed=seed, device=device, **kwargs)
 
     def supports_continuous_actions(self) -> bool:
-        return False
+        return self.config["action_type"] == "continuous"
 
     def supports_discrete_actions(self) -> bool:
-        return True
+        return self.config["action_type"] == "modes"
 
     def has_state(self) -> bool:
         return False

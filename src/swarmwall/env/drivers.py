@@ -1,9 +1,13 @@
 """Built-in controllers that drive one swarm of an environment while the other learns.
 
-The step kernel runs one controller for every robot of a world, and in an environment that is the
-RL controller, whose actions are the four modes. A driven swarm's modes are chosen here, above the
-kernel, from the same readings the robots sense, by a built-in controller's decision rule written
-in those modes:
+Two routes. With continuous control (``action_type="continuous"``), and for ``driver="potential"``
+in either action type, the environment runs the ``continuous`` controller
+(``controllers.continuous``), in which every robot has a kind: the driven swarm's robots make the
+built-in controller's own decision inside the step kernel (the SM exactly as ``controller=sm``,
+the CRW, the potential field), the learners act. With the four modes and ``driver="sm"`` or
+``"crw"``, the step kernel runs the RL controller for every robot, and a driven swarm's modes are
+chosen here, above the kernel, from the same readings the robots sense, by a built-in controller's
+decision rule written in those modes:
 
 - ``"sm"``: the paper's state machine. A free robot that senses a non-nestmate closer than the
   encounter radius walls (STANDSTILL, held by the kernel's timer with the moving-nestmate reset,
@@ -16,7 +20,7 @@ in those modes:
 - ``"crw"``: the no-walling reference, RANDOM_WALK every step.
 
 The potential-field baseline sets a velocity rather than a mode, so the four modes cannot express
-it; it is not a driver.
+it: it always drives from inside the kernel.
 """
 
 from __future__ import annotations
@@ -27,15 +31,14 @@ from swarmwall.controllers.rl import AVOID_NON_NESTMATE, RANDOM_WALK, STANDSTILL
 from swarmwall.world.params import KernelParams
 from swarmwall.world.state import SWARM_LETTERS, Readings, WorldState
 
-DRIVERS = ("sm", "crw")
+DRIVERS = ("sm", "crw", "potential")
 
 
 def check_driven(driven_swarm: str | None, driver: str, n_swarms: int) -> int | None:
     """The swarm index of ``driven_swarm`` ("a", "b", ...; None: every swarm learns), after checking
     it and ``driver``; ValueError otherwise."""
     if driver not in DRIVERS:
-        why = " (it sets velocities, which the four modes cannot express)" if driver == "potential" else ""
-        raise ValueError(f"driver must be one of {DRIVERS}, got {driver!r}{why}")
+        raise ValueError(f"driver must be one of {DRIVERS}, got {driver!r}")
     if driven_swarm is None:
         return None
     letters = SWARM_LETTERS[:n_swarms]
@@ -60,3 +63,8 @@ def driver_modes(driver: str, state: WorldState, readings: Readings, p: KernelPa
     away = avoiding & _near_other(readings, p.safe_dist)
     wall = _near_other(readings, p.r_enc)
     return np.where(away, AVOID_NON_NESTMATE, np.where(wall, STANDSTILL, RANDOM_WALK)).astype(np.int8)
+
+
+def in_kernel(driven: int | None, driver: str, action_type: str) -> bool:
+    """Whether the environment runs the ``continuous`` controller (drivers inside the kernel)."""
+    return action_type == "continuous" or (driven is not None and driver == "potential")

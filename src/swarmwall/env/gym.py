@@ -9,7 +9,9 @@ fixed policy, which turns the problem into a different, non-stationary one.
 
 Observation: ``Dict({"tokens": Box((N, K, 3), float32), "mask": MultiBinary((N, K))})``, or with
 ``obs_format="flat"`` one ``Box((N, K, 4), float32)`` (the mask as a fourth channel); action:
-``MultiDiscrete([4] * N)``, integer modes (``env.spaces.check_actions``); episodes are truncated
+``MultiDiscrete([4] * N)``, integer modes (``env.spaces.check_actions``), or with
+``action_type="continuous"`` ``Box((N, 2), float32)`` of (turn rate rad/s, speed m/s), clipped to
+its bounds (``hybrid=True``: a robot that stops is committed for the walling timer); episodes are truncated
 after ``max_steps`` (default ``rl.episode_steps``), never terminated. ``reset(seed=s)`` shows
 replication 0 of seed s; later resets without a seed move on to replications 1, 2, ...
 
@@ -27,7 +29,7 @@ import numpy as np
 from gymnasium import spaces
 
 from swarmwall.config import Config
-from swarmwall.env.spaces import N_ACTIONS, check_actions, observation_space
+from swarmwall.env.spaces import N_ACTIONS, check_actions, continuous_space, observation_space
 from swarmwall.env.vector import VecEnv, WorldRenderer
 
 ENV_ID = "swarmwall/MultiRobotWalling-v0"
@@ -38,17 +40,22 @@ class MultiRobotWallingEnv(gymnasium.Env):
 
     def __init__(self, cfg: Config | None = None, *, case: int | str | None = None, timer_s: float | None = None,
                  max_steps: int | None = None, render_mode: str | None = None, overrides: list[str] | None = None,
-                 obs_format: str = "dict"):
+                 obs_format: str = "dict", action_type: str = "modes", hybrid: bool = False):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self._vec = VecEnv(1, cfg, case=case, controller="rl", timer_s=timer_s, max_steps=max_steps,
-                           autoreset=False, overrides=overrides, obs_format=obs_format)
+                           autoreset=False, overrides=overrides, obs_format=obs_format, action_type=action_type,
+                           hybrid=hybrid)
         n = self._vec.n_agents
         self.obs_format = self._vec.obs_format
         self.metadata = {**type(self).metadata, "mode_names": self._vec.mode_names,
                          "metric_names": tuple(self._vec.metric_names)}
         self.observation_space = observation_space(self.obs_format, self._vec.k, (n,))
-        self.action_space = spaces.MultiDiscrete(np.full(n, N_ACTIONS, np.int64))
+        self.action_type = self._vec.action_type
+        if self.action_type == "continuous":
+            self.action_space = continuous_space(self._vec.cfg, (n,))
+        else:
+            self.action_space = spaces.MultiDiscrete(np.full(n, N_ACTIONS, np.int64))
         self.render_mode = render_mode
         self._renderer = None
 
@@ -77,7 +84,12 @@ class MultiRobotWallingEnv(gymnasium.Env):
         return self._obs(obs), self._info(info)
 
     def step(self, action):
-        a = check_actions(action, (self._vec.n_agents,), "action")
+        if self.action_type == "continuous":
+            a = np.asarray(action)  # checked and clipped by the vector env
+            if a.shape != (self._vec.n_agents, 2):
+                raise ValueError(f"action must have shape {(self._vec.n_agents, 2)} (turn rate, speed), got {a.shape}")
+        else:
+            a = check_actions(action, (self._vec.n_agents,), "action")
         obs, rew, term, trunc, info = self._vec.step(a[None])
         out = self._info(info)
         out["rewards"] = rew[0]

@@ -3,8 +3,9 @@
 
 Agents: ``a_0 .. a_{n-1}`` (swarm A, orange) then ``b_0 .. b_{m-1}`` (swarm B) (then ``c_``, ``d_``
 with more swarms), all live for the whole episode and all truncated together after ``max_cycles``
-steps (no terminations). With ``driven_swarm="b"`` (and ``driver="sm"`` or ``"crw"``) swarm B is
-driven by that built-in controller (``env.drivers``) and only the other swarms' robots are agents.
+steps (no terminations). With ``driven_swarm="b"`` (and ``driver="sm"``, ``"crw"`` or ``"potential"``)
+swarm B is driven by that built-in controller (``env.drivers``) and only the other swarms' robots are
+agents.
 
 Observation of an agent (``obs_format="dict"``, the default): ``Dict({"tokens": Box((K, 3),
 float32), "mask": MultiBinary(K)})``: tokens are (d / UWB range, AoA / pi, same-swarm bit) of the
@@ -15,7 +16,10 @@ the mask as the fourth channel.
 
 Action: ``Discrete(4)``, the RL modes (0 avoid nestmate, 1 avoid non-nestmate, 2 standstill,
 3 random walk), each an integer (``env.spaces.check_action``; 2.7, -0.5, "1" or True are errors).
-A robot committed to a STANDSTILL ignores its action. Reward: MODEL.md's per-robot reward.
+A robot committed to a STANDSTILL ignores its action. ``action_type="continuous"``: ``Box((2,),
+float32)`` from [-turn_rate_max, 0] to [turn_rate_max, world.speed], (turn rate rad/s, speed m/s),
+clipped to those bounds (``env.spaces.check_continuous``); ``hybrid=True`` commits a robot that
+stops for the walling timer. Reward: MODEL.md's per-robot reward.
 
 Infos are numeric only, so that wrappers can turn them into tensors: ``infos[agent]`` =
 ``{"committed": bool (its next action will be ignored), "mode": int (its mode code, named by
@@ -37,7 +41,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from swarmwall.config import Config
-from swarmwall.env.spaces import N_ACTIONS, check_action, observation_space
+from swarmwall.env.spaces import N_ACTIONS, check_action, continuous_space, observation_space
 from swarmwall.env.vector import VecEnv, WorldRenderer
 from swarmwall.world.state import SWARM_LETTERS
 
@@ -49,12 +53,13 @@ class SwarmWallParallelEnv(ParallelEnv):
     def __init__(self, cfg: Config | None = None, *, case: int | str | None = None, controller: str | None = "rl",
                  timer_s: float | None = None, max_cycles: int | None = None, render_mode: str | None = None,
                  overrides: list[str] | None = None, render_size: int = 480, obs_format: str = "dict",
-                 driven_swarm: str | None = None, driver: str = "sm"):
+                 driven_swarm: str | None = None, driver: str = "sm", action_type: str = "modes",
+                 hybrid: bool = False):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self._vec = VecEnv(1, cfg, case=case, controller=controller, timer_s=timer_s, max_steps=max_cycles,
                            autoreset=False, overrides=overrides, obs_format=obs_format,
-                           driven_swarm=driven_swarm, driver=driver)
+                           driven_swarm=driven_swarm, driver=driver, action_type=action_type, hybrid=hybrid)
         self.cfg = self._vec.cfg
         self.obs_format = self._vec.obs_format
         self.metadata = {**type(self).metadata, "mode_names": self._vec.mode_names,
@@ -67,7 +72,8 @@ class SwarmWallParallelEnv(ParallelEnv):
         self.possible_agents = list(self._index)
         self.agents: list[str] = []
         self._obs_space = observation_space(self.obs_format, self._vec.k)
-        self._act_space = spaces.Discrete(N_ACTIONS)
+        self.action_type = self._vec.action_type
+        self._act_space = continuous_space(self.cfg) if self.action_type == "continuous" else spaces.Discrete(N_ACTIONS)
         self.observation_spaces = dict.fromkeys(self.possible_agents, self._obs_space)
         self.action_spaces = dict.fromkeys(self.possible_agents, self._act_space)
         self._renderer: WorldRenderer | None = None
@@ -121,11 +127,19 @@ class SwarmWallParallelEnv(ParallelEnv):
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"actions missing for {len(missing)} agent(s), e.g. {missing[0]}")
-        a = np.zeros((1, self._vec.n_agents), np.int64)
+        cont = self.action_type == "continuous"
+        a = np.zeros((1, self._vec.n_agents, 2) if cont else (1, self._vec.n_agents), np.float64 if cont else np.int64)
         for agent, act in actions.items():
             if agent not in self._index:
                 raise ValueError(f"unknown agent {agent!r}")
-            a[0, self._index[agent]] = check_action(act, agent)
+            if cont:  # checked and clipped for the whole team by the vector env
+                if np.shape(act) != (2,):
+                    raise ValueError(f"the action of {agent} must be (turn rate, speed), got {act!r}")
+                if np.asarray(act).dtype.kind not in "iuf":
+                    raise ValueError(f"the action of {agent} must be real numbers, got {act!r}")
+                a[0, self._index[agent]] = act
+            else:
+                a[0, self._index[agent]] = check_action(act, agent)
         obs, rew, term, trunc, info = self._vec.step(a)
         r = rew[0]
         rewards = {ag: float(r[i]) for ag, i in self._index.items()}
@@ -160,7 +174,7 @@ class SwarmWallParallelEnv(ParallelEnv):
 def parallel_env(cfg: Config | None = None, **kwargs: Any) -> SwarmWallParallelEnv:
     """The PettingZoo ParallelEnv: ``parallel_env(cfg=None, case=, controller="rl", timer_s=,
     max_cycles=, render_mode=, overrides=[...], obs_format="dict" | "flat", driven_swarm=None | "a" | "b",
-    driver="sm" | "crw")``."""
+    driver="sm" | "crw" | "potential", action_type="modes" | "continuous", hybrid=False)``."""
     return SwarmWallParallelEnv(cfg, **kwargs)
 
 

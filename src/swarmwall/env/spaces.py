@@ -7,7 +7,9 @@ Observation formats (``obs_format``), for one robot with K neighbour slots:
 - ``"flat"``: one ``(K, 4)`` float32 array, the three token features plus the mask as a fourth
   channel (1.0 present, 0.0 absent), for libraries and MLP policies that take a single ``Box``.
 
-Both hold exactly the same numbers. Actions: an integer mode 0..3 per robot (see :func:`check_actions`).
+Both hold exactly the same numbers. Actions (``action_type``): ``"modes"``, an integer mode 0..3 per
+robot (see :func:`check_actions`); ``"continuous"``, a (turn rate rad/s, speed m/s) pair per robot,
+clipped to :func:`action_bounds` (see :func:`check_continuous`).
 
 Gymnasium is imported only by the functions that build spaces, so the batched env needs none.
 """
@@ -19,6 +21,7 @@ import numpy as np
 from swarmwall.controllers import rl
 
 OBS_FORMATS = ("dict", "flat")
+ACTION_TYPES = ("modes", "continuous")
 N_ACTIONS = rl.N_ACTIONS
 # Per-channel bounds of a token: d / range >= 0 (noise can push it past 1, so no finite upper
 # bound), AoA / pi in [-1, 1], same-swarm bit; the flat format adds the mask channel in [0, 1].
@@ -30,6 +33,48 @@ def check_obs_format(obs_format: str) -> str:
     if obs_format not in OBS_FORMATS:
         raise ValueError(f"obs_format must be one of {OBS_FORMATS}, got {obs_format!r}")
     return obs_format
+
+
+def check_action_type(action_type: str) -> str:
+    if action_type not in ACTION_TYPES:
+        raise ValueError(f"action_type must be one of {ACTION_TYPES}, got {action_type!r}")
+    return action_type
+
+
+def action_bounds(cfg) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) (2,) float64 of a continuous action (turn rate rad/s, speed m/s):
+    [-continuous.turn_rate_max, 0] to [continuous.turn_rate_max, world.speed]."""
+    t = float(cfg.continuous.turn_rate_max)
+    return np.array([-t, 0.0]), np.array([t, float(cfg.world.speed)])
+
+
+def continuous_space(cfg, lead: tuple[int, ...] = ()):
+    """Gymnasium Box of continuous actions, shape ``lead + (2,)``, float32, :func:`action_bounds`."""
+    from gymnasium import spaces
+
+    low, high = action_bounds(cfg)
+    shape = lead + (2,)
+    return spaces.Box(low=np.broadcast_to(low.astype(np.float32), shape).copy(),
+                      high=np.broadcast_to(high.astype(np.float32), shape).copy(), dtype=np.float32)
+
+
+def check_continuous(actions, shape: tuple[int, ...], low: np.ndarray, high: np.ndarray,
+                     what: str = "actions") -> np.ndarray:
+    """The continuous action rule: ``actions`` of ``shape`` (..., 2), real and finite; each
+    (turn rate, speed) is clipped to [low, high] (out-of-range values are the policy's to make, as
+    a Gaussian policy's are). Booleans, strings, NaN and infinities are refused with a ValueError.
+    Returns float64 of ``shape``."""
+    a = np.asarray(actions)
+    if a.shape != tuple(shape):
+        raise ValueError(f"{what} must have shape {tuple(shape)} (turn rate rad/s, speed m/s), got {a.shape}")
+    if a.dtype.kind not in "iuf":
+        first = _plain(a.flat[0]) if a.size else None
+        raise ValueError(f"{what} must be real numbers (turn rate rad/s, speed m/s), got {first!r} ({a.dtype})")
+    bad = ~np.isfinite(a)
+    if bad.any():
+        where = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise ValueError(f"{what} must be finite, got {_plain(a[bad].flat[0])!r} at {where}")
+    return np.clip(a.astype(np.float64), low, high)
 
 
 def _box(k: int, lead: tuple[int, ...], channels: int):

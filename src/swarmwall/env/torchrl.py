@@ -9,7 +9,9 @@ chosen by name: ``"agents"`` (every robot in one group, the paper's parameter sh
 (one group per swarm, for a policy per swarm) or any dict of group -> agent names. Both observation
 formats work as they come: ``"dict"`` gives ``(group, "observation", "tokens")`` (n, K, 3) and
 ``(group, "observation", "mask")`` (n, K) int8, ``"flat"`` one ``(group, "observation")``
-(n, K, 4). TorchRL is optional (the ``marl`` extra) and imported only when an env is made.
+(n, K, 4). ``action_type="continuous"`` gives each group a bounded ``(group, "action")`` (n, 2) of
+(turn rate rad/s, speed m/s) instead of the modes. TorchRL is optional (the ``marl`` extra) and
+imported only when an env is made.
 """
 
 from __future__ import annotations
@@ -47,7 +49,8 @@ def groups_of(env, groups: str | dict[str, list[str]] = "agents") -> dict[str, l
 def make_env(cfg: Config | None = None, *, group_map: str | dict[str, list[str]] = "agents", seed: int | None = None,
              device: Any = "cpu", categorical_actions: bool = True, **env_kwargs: Any):
     """A TorchRL ``PettingZooWrapper`` of ``parallel_env(cfg, **env_kwargs)`` (``case=``, ``timer_s=``,
-    ``max_cycles=``, ``obs_format=``, ``overrides=[...]``, ``driven_swarm=``, ``driver=``...), grouped
+    ``max_cycles=``, ``obs_format=``, ``overrides=[...]``, ``driven_swarm=``, ``driver=``, ``action_type=``,
+    ``hybrid=``...), grouped
     by ``group_map`` and reset with ``seed`` (replication 0 of it; later resets move on)."""
     pz = require("torchrl.envs.libs.pettingzoo", "swarmwall.env.torchrl")
     penv = parallel_env(cfg, **env_kwargs)

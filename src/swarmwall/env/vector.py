@@ -7,17 +7,26 @@ are zero tokens with mask False): ``Readings.tokens``, exactly what the RL polic
 ``obs_format="flat"`` the same numbers come as one (K, 4) float32 array, the mask as the fourth
 channel (``env.spaces``).
 
-Action of every robot: one of the four RL modes (``controllers.rl.MODES``: 0 avoid nestmate,
-1 avoid non-nestmate, 2 standstill, 3 random walk). A robot committed to a STANDSTILL
-(``info["committed"]`` True: it has standstill steps left) ignores its action, as in the paper's
-hybrid. With ``controller="sm"`` or ``"crw"`` the built-in controller acts and actions are ignored
-(pass None); with ``controller="rl"`` and a ``policy`` callable, ``step(None)`` asks the policy.
-Actions follow ``env.spaces.check_actions``: integer modes, anything else is a ValueError.
+Action of every robot (``action_type="modes"``, the default): one of the four RL modes
+(``controllers.rl.MODES``: 0 avoid nestmate, 1 avoid non-nestmate, 2 standstill, 3 random walk). A
+robot committed to a STANDSTILL (``info["committed"]`` True: it has standstill steps left) ignores
+its action, as in the paper's hybrid. With ``controller="sm"`` or ``"crw"`` the built-in controller
+acts and actions are ignored (pass None); with ``controller="rl"`` and a ``policy`` callable,
+``step(None)`` asks the policy. Actions follow ``env.spaces.check_actions``: integer modes,
+anything else is a ValueError.
+
+``action_type="continuous"``: each robot's action is (turn rate rad/s, speed m/s), (E, N, 2),
+clipped to ``env.spaces.action_bounds`` (``continuous.turn_rate_max``, ``world.speed``) and
+carried out inside the step kernel by the ``continuous`` controller (``controllers.continuous``:
+the heading turns by turn rate x dt, the robot moves at its speed, with the collision-avoidance
+safety layer, the physics and the walls of every controller). ``hybrid=True`` keeps the paper's
+timer: a robot that stops is committed for the walling timer, with the moving-nestmate reset
+(``info["committed"]``). A ``policy`` for ``step(None)`` then maps (tokens, mask) to (E, N, 2).
 
 One swarm can be driven by a built-in controller while the others learn: ``driven_swarm="b"``
-(a swarm letter) with ``driver="sm"`` or ``"crw"`` (``env.drivers``) picks that swarm's modes
-from its readings each step; its entries of ``actions`` are ignored (and a ``policy`` is asked only
-for the learners), and ``learners`` tells which robots act.
+(a swarm letter) with ``driver="sm"``, ``"crw"`` or ``"potential"`` (``env.drivers``); its entries
+of ``actions`` are ignored (and a ``policy`` is asked only for the learners), and ``learners``
+tells which robots act.
 
 Reward: ``world.reward.reward`` (MODEL.md), per robot, evaluated on the state the step leads to.
 
@@ -37,10 +46,18 @@ from typing import Any
 import numpy as np
 
 from swarmwall.config import Config, apply_overrides, load_config, validate
-from swarmwall.controllers import get_controller
-from swarmwall.env.drivers import check_driven, driver_modes
-from swarmwall.env.spaces import check_actions, check_obs_format, format_obs
+from swarmwall.controllers import continuous, get_controller
+from swarmwall.env.drivers import check_driven, driver_modes, in_kernel
+from swarmwall.env.spaces import (
+    action_bounds,
+    check_action_type,
+    check_actions,
+    check_continuous,
+    check_obs_format,
+    format_obs,
+)
 from swarmwall.kernel.columns import metric_columns
+from swarmwall.kernel.rollout import Controller
 from swarmwall.simulation import Policy, Session, free_actions
 from swarmwall.world.reward import reward
 from swarmwall.world.state import Readings, WorldState, swarm_ids
@@ -73,17 +90,32 @@ class VecEnv:
         mode_names: name of each code of ``info["mode"]``. obs_format: "dict" or "flat".
         driven_swarm, driver: the swarm a built-in controller drives (None: none) and that controller.
         learners: (N,) bool, the robots whose actions count (all but the driven swarm's).
+        action_type: "modes" or "continuous"; action_low, action_high: (2,) bounds of a continuous action.
     """
 
     def __init__(self, num_envs: int, cfg: Config | None = None, *, case: int | str | None = None,
                  controller: str | None = "rl", timer_s: float | None = None, max_steps: int | None = None,
                  seed: int | None = None, policy: Policy | None = None, autoreset: bool = True,
                  overrides: list[str] | None = None, obs_format: str = "dict", driven_swarm: str | None = None,
-                 driver: str = "sm"):
+                 driver: str = "sm", action_type: str = "modes", hybrid: bool = False):
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        self.action_type = check_action_type(action_type)
+        if action_type == "continuous" and controller not in ("rl", "continuous"):
+            raise ValueError(f"action_type='continuous' lets the policy act: controller must be 'rl' (the "
+                             f"default), not {controller!r}")
+        if hybrid and action_type != "continuous":
+            raise ValueError("hybrid=True is a setting of continuous control (action_type='continuous')")
         self.cfg = env_config(cfg, case=case, controller=controller, timer_s=timer_s, overrides=overrides)
+        self._driven = check_driven(driven_swarm, driver, self.cfg.n_swarms)
+        self._kernel_drivers = in_kernel(self._driven, driver, action_type)
+        if self._kernel_drivers:
+            if self._driven is not None and self.cfg.controller.name != "rl":
+                raise ValueError(f"driven_swarm needs controller 'rl' (the learners' actions), "
+                                 f"not {self.cfg.controller.name!r}")
+            self.cfg = self.cfg.replace(**{"controller.name": "continuous", "continuous.hybrid": bool(hybrid)})
         self.spec = get_controller(self.cfg.controller.name)
+        self.action_low, self.action_high = action_bounds(self.cfg)
         self.obs_format = check_obs_format(obs_format)
         self.mode_names = self.spec.states
         self.num_envs = int(num_envs)
@@ -101,10 +133,12 @@ class VecEnv:
         self.episode_step = 0
         self.swarm = swarm_ids(*self.cfg.swarm_sizes)
         self.driven_swarm, self.driver = driven_swarm, driver
-        self._driven = check_driven(driven_swarm, driver, self.cfg.n_swarms)
-        if self._driven is not None and not self.spec.needs_policy:
+        if self._driven is not None and not self._kernel_drivers and not self.spec.needs_policy:
             raise ValueError(f"driven_swarm needs controller 'rl' (the learners' modes), not {self.spec.name!r}")
         self.learners = self.swarm != (-1 if self._driven is None else self._driven)
+        self._kind = np.where(self.learners, continuous.LEARN if action_type == "continuous" else continuous.MODES,
+                              continuous.KINDS[driver]).astype(np.int8)
+        self._record: continuous.ContinuousParams | None = None
 
     # --- helpers --------------------------------------------------------------------------------
     @property
@@ -142,8 +176,10 @@ class VecEnv:
         return np.array([metrics[name][row] for name in self.metric_names], np.float64)
 
     def _check_actions(self, actions) -> np.ndarray | None:
+        if self.action_type == "continuous":
+            return self._continuous_actions(actions)
         if actions is None:
-            if self.spec.needs_policy and self.policy is None:
+            if (self.spec.needs_policy or self._kernel_drivers) and self.policy is None:
                 raise ValueError("controller 'rl' needs actions (E, N) or a policy")
             if self._driven is None:
                 return None
@@ -151,10 +187,27 @@ class VecEnv:
             actions = free_actions(self.policy, tokens, mask, (self.state.timer == 0) & self.learners)
         else:
             actions = check_actions(actions, (self.num_envs, self.n_agents))
-        if self._driven is not None:
+        if self._driven is not None and not self._kernel_drivers:
             driven = ~self.learners
             actions[:, driven] = driver_modes(self.driver, self.state, self.readings, self.session.params)[:, driven]
         return actions
+
+    def _continuous_actions(self, actions) -> None:
+        """Continuous actions checked, clipped and written into the controller's record (the kernel
+        reads them; the driven robots' entries are never read); returns None (no modes)."""
+        shape = (self.num_envs, self.n_agents, 2)
+        if actions is None:
+            if self.policy is None:
+                if self.learners.any():
+                    raise ValueError(f"continuous control needs actions {shape} (turn rate, speed) or a policy")
+                return None
+            tokens, mask = self.session.observation()
+            actions = np.asarray(self.policy(tokens, mask))
+            what = "the policy's actions"
+        else:
+            what = "actions"
+        self._record.actions[...] = check_continuous(actions, shape, self.action_low, self.action_high, what)
+        return None
 
     # --- API ------------------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
@@ -169,6 +222,9 @@ class VecEnv:
         self._next_rep += self.num_envs
         cfg = self.cfg if self.seed == self.cfg.run.seed else self.cfg.replace(**{"run.seed": self.seed})
         self.session = Session(cfg, reps, self.policy)
+        if self._kernel_drivers:  # the controller's record: this batch, each robot's kind, actions written in place
+            self._record = continuous.record(cfg, self.num_envs, self._kind)
+            self.session.controller = Controller(self.spec, self._record)
         self.episode_step = 0
         return self._obs(), self._info()
 
@@ -176,7 +232,8 @@ class VecEnv:
         """One step of every world.
 
         Args:
-            actions: (E, N) integer modes (ignored for sm / crw and for committed robots), or None.
+            actions: (E, N) integer modes (ignored for sm / crw and for committed robots), or with
+                continuous control (E, N, 2) (turn rate rad/s, speed m/s), or None.
 
         Returns:
             obs (dict as in ``reset``), rewards (E, N) float32, terminated (E,) bool (always False),
@@ -249,5 +306,6 @@ class WorldRenderer:
 def make_vec(num_envs: int, cfg: Config | None = None, **kwargs: Any) -> VecEnv:
     """E worlds in one batch: ``VecEnv(num_envs, cfg, case=..., controller=..., timer_s=...,
     max_steps=..., seed=..., policy=..., autoreset=..., overrides=[...], obs_format="dict" | "flat",
-    driven_swarm=None | "a" | "b" ..., driver="sm" | "crw")``."""
+    driven_swarm=None | "a" | "b" ..., driver="sm" | "crw" | "potential", action_type="modes" | "continuous",
+    hybrid=False)``."""
     return VecEnv(num_envs, cfg, **kwargs)
