@@ -7,9 +7,10 @@ RLlib's PPO, one policy shared by every robot.
 RLlib's default models take a 1-D ``Box`` (or images), so the observation passes through RLlib's
 ``FlattenObservations`` connector: the flat (7, 4) one into 28 features, the dict one
 (``--obs-format dict``: tokens (7, 3) and mask (7,)) into 21 + 7. Every agent id maps to one
-module ("shared"): parameter sharing, as in the paper. Everything runs in this process
-(``num_env_runners=0``, local learner) on a local Ray instance. A demonstration that the env plugs
-into RLlib, not the paper's training (that is ``swarmwall train``).
+module ("shared"): parameter sharing, as in the paper. ``--action-type continuous`` gives each
+robot a (turn rate, speed) ``Box`` instead of the four modes (RLlib's PPO then learns a Gaussian).
+Everything runs in this process (``num_env_runners=0``, local learner) on a local Ray instance. A
+demonstration that the env plugs into RLlib, not the paper's training (that is ``swarmwall train``).
 
 About the install: ``ray[rllib]`` 2.61.0 pins ``gymnasium==1.2.2`` while the project pins 1.4.0
 (used by PettingZoo 1.28, SuperSuit and SB3), so the ``marl`` extra installs ray and the other
@@ -37,10 +38,12 @@ ENV_NAME = "swarmwall_walling"
 
 
 def make_env(env_config: dict) -> ParallelPettingZooEnv:
-    """RLlib's env creator: ``env_config`` = {"overrides": [...], "max_cycles": int, "obs_format": str}."""
+    """RLlib's env creator: ``env_config`` = {"overrides": [...], "max_cycles": int, "obs_format": str,
+    "action_type": "modes" | "continuous"}."""
     cfg = load_config(None, list(env_config.get("overrides", [])))
     return ParallelPettingZooEnv(parallel_env(cfg, max_cycles=env_config.get("max_cycles", 200),
-                                              obs_format=env_config.get("obs_format", "flat")))
+                                              obs_format=env_config.get("obs_format", "flat"),
+                                              action_type=env_config.get("action_type", "modes")))
 
 
 def flatten(env=None, spaces=None, device=None) -> FlattenObservations:
@@ -51,7 +54,7 @@ def flatten(env=None, spaces=None, device=None) -> FlattenObservations:
 def build(args):
     register_env(ENV_NAME, make_env)
     env_config = {"overrides": [f"run.case={args.case}"] + list(args.set or []), "max_cycles": args.max_cycles,
-                  "obs_format": args.obs_format}
+                  "obs_format": args.obs_format, "action_type": args.action_type}
     return (
         PPOConfig()
         .environment(ENV_NAME, env_config=env_config)
@@ -102,6 +105,7 @@ def parse(argv=None):
     ap.add_argument("--case", type=int, default=3)
     ap.add_argument("--max-cycles", type=int, default=200, help="episode length")
     ap.add_argument("--obs-format", choices=["flat", "dict"], default="flat")
+    ap.add_argument("--action-type", choices=["modes", "continuous"], default="modes")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", action="append", help="config override, e.g. --set world.robots_a=10")
     return ap.parse_args(argv)

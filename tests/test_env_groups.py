@@ -85,7 +85,10 @@ def test_the_pettingzoo_env_has_the_learners_as_agents():
 
 
 @pytest.mark.parametrize(("kwargs", "match"), [
-    ({"driven_swarm": "b", "driver": "potential"}, "velocities"),
+    ({"driven_swarm": "b", "driver": "potential", "controller": "sm"}, "controller 'rl'"),
+    ({"action_type": "continuous", "controller": "sm"}, "controller must be 'rl'"),
+    ({"hybrid": True}, "continuous"),
+    ({"action_type": "velocity"}, "action_type"),
     ({"driven_swarm": "c"}, "driven_swarm"),
     ({"driven_swarm": "b", "controller": "sm"}, "controller 'rl'"),
     ({"driver": "dqn"}, "driver"),

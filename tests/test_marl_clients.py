@@ -178,8 +178,10 @@ def test_benchmarl_task_defaults_and_bad_parameters():
         SwarmWallTask.WALLING.get_task({"robots": 3})
     with pytest.raises(ValueError, match="group_map"):
         SwarmWallTask.WALLING.get_task({"group_map": "pairs"})
-    with pytest.raises(ValueError, match="velocities"):
-        SwarmWallTask.WALLING.get_task({"driven_swarm": "b", "driver": "potential"})
+    with pytest.raises(ValueError, match="driver"):
+        SwarmWallTask.WALLING.get_task({"driven_swarm": "b", "driver": "dqn"})
+    with pytest.raises(ValueError, match="action_type"):
+        SwarmWallTask.WALLING.get_task({"action_type": "velocity"})
 
 
 def test_a_missing_library_is_one_line(monkeypatch):

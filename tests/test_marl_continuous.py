@@ -150,3 +150,25 @@ def test_benchmarl_continuous_task(tmp_path, obs_format, groups, algorithm, driv
     assert any((p.detach() != b).any() for p, b in zip(exp.policy.parameters(), before, strict=True))
     g = next(iter(exp.group_map))
     assert exp.action_spec[g, "action"].shape[-1] == 2
+
+
+@pytest.mark.filterwarnings("ignore")
+def test_rllib_ppo_on_continuous_control():
+    """examples/rllib_ppo.py with ``--action-type continuous``: RLlib's PPO with its defaults (a Gaussian)."""
+    pytest.importorskip("ray.rllib", reason="ray[rllib] dependencies are not installed (the marl extra)")
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "rllib_ppo.py"
+    spec = importlib.util.spec_from_file_location("example_rllib_ppo_continuous", path)
+    ex = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = ex
+    spec.loader.exec_module(ex)
+    env = ex.make_env({"overrides": TINY, "max_cycles": 10, "obs_format": "flat", "action_type": "continuous"})
+    assert env.action_space["a_0"].shape == (2,)
+    results = ex.train(ex.parse(["--iterations", "1", "--batch", "120", "--minibatch", "60", "--epochs", "1",
+                                 "--fragment", "20", "--max-cycles", "20", "--action-type", "continuous",
+                                 *[f"--set={s}" for s in TINY]]))
+    assert len(results) == 1
+    assert results[-1]["env_runners"]["num_env_steps_sampled_lifetime"] >= 120 / 6
