@@ -16,6 +16,9 @@ report (after every run, so a report of the algorithms finished so far is always
 protocol is stored in ``protocol.json``; a rerun with another protocol in the same directory is
 refused. One thread for torch and numba throughout (the machine is shared). An algorithm named
 ``<name>_continuous`` runs on ``action_type="continuous"``, the others on the four modes.
+``--only baselines,mappo_continuous`` makes this process compute only those (the baselines, the
+runs of those algorithms) and read the rest where it is stored: several such processes on
+disjoint parts of one directory share the work.
 """
 
 from __future__ import annotations
@@ -251,6 +254,9 @@ def report(p: dict, runs: dict, base: dict, agg: dict) -> str:
         for case in p["cases"]:
             curves = np.array([[pt["reward"] for pt in runs[(algorithm, case, s)]["curve"]] for s in p["seeds"]])
             lines.append(f"| {label(algorithm)} | {case} | " + " | ".join(f"{v:+.3f}" for v in curves.mean(0)) + " |")
+    imported = sorted({(label(k[0]), r["imported_from"]) for k, r in runs.items() if "imported_from" in r})
+    for name, where in imported:
+        lines += ["", f"The {name} runs are an earlier run's of the same protocol, not retrained here: {where}."]
     missing = [a for a in p["algorithms"] if a not in algorithms]
     if missing:
         lines += ["", f"Not finished yet: {', '.join(label(a) for a in missing)}."]
@@ -288,10 +294,12 @@ def publish(out: Path, p: dict, runs: dict, base: dict, doc: Path | None, result
     return text
 
 
-def run(out: Path, p: dict, doc: Path | None = None, results: Path | None = None) -> str:
-    """Everything of protocol ``p`` under ``out`` that is not there yet, then the report (returned,
-    written to ``out/report.md`` and, with ``doc``, into its marked section; rewritten after every
-    run, so that it always holds the algorithms finished so far)."""
+def run(out: Path, p: dict, doc: Path | None = None, results: Path | None = None,
+        only: set[str] | None = None) -> str:
+    """Everything of protocol ``p`` under ``out`` that is not there yet (with ``only``: of those
+    parts, "baselines" and algorithm names), then the report (returned, written to ``out/report.md``
+    and, with ``doc``, into its marked section; rewritten after every run, so that it always holds
+    the algorithms finished so far; not before every baseline is there)."""
     out.mkdir(parents=True, exist_ok=True)
     stored = out / "protocol.json"
     if stored.exists() and json.loads(stored.read_text()) != p:
@@ -301,6 +309,8 @@ def run(out: Path, p: dict, doc: Path | None = None, results: Path | None = None
     for name in BASELINES:
         for case in p["cases"]:
             f = out / "baselines" / f"{name}-case{case}.json"
+            if not f.exists() and only is not None and "baselines" not in only:
+                continue
             if not f.exists():
                 f.parent.mkdir(exist_ok=True)
                 write_json(f, baseline_scores(p, name, case))
@@ -312,6 +322,8 @@ def run(out: Path, p: dict, doc: Path | None = None, results: Path | None = None
             for seed in p["seeds"]:
                 folder = out / "runs" / f"{algorithm}-case{case}-seed{seed}"
                 f = folder / "scores.json"
+                if not f.exists() and only is not None and algorithm not in only:
+                    continue
                 if not f.exists():
                     folder.mkdir(parents=True, exist_ok=True)
                     result = train_and_evaluate(p, algorithm, case, seed, folder)
@@ -319,9 +331,22 @@ def run(out: Path, p: dict, doc: Path | None = None, results: Path | None = None
                     print(f"{algorithm}, case {case}, seed {seed}: trained in {result['train_s']:.0f} s, "
                           f"evaluated in {result['eval_s']:.0f} s, scores {result['scores']}", flush=True)
                     runs[(algorithm, case, seed)] = json.loads(f.read_text())
-                    publish(out, p, runs, base, doc, results)
+                    base = stored_baselines(out, p)  # another process may have computed them meanwhile
+                    if base is not None:
+                        publish(out, p, runs, base, doc, results)
                 runs[(algorithm, case, seed)] = json.loads(f.read_text())
+    base = stored_baselines(out, p)
+    if base is None:
+        return "baselines missing: no report yet"
     return publish(out, p, runs, base, doc, results)
+
+
+def stored_baselines(out: Path, p: dict) -> dict | None:
+    """(name, case) -> stored scores of every baseline, or None while one is missing."""
+    files = {(name, case): out / "baselines" / f"{name}-case{case}.json" for name in BASELINES for case in p["cases"]}
+    if not all(f.exists() for f in files.values()):
+        return None
+    return {k: json.loads(f.read_text()) for k, f in files.items()}
 
 
 def main(argv=None) -> int:
@@ -330,8 +355,15 @@ def main(argv=None) -> int:
     ap.add_argument("--smoke", action="store_true", help="the same pipeline on a tiny world, in minutes")
     ap.add_argument("--doc", type=Path, help="markdown file whose marked results section is rewritten")
     ap.add_argument("--results", type=Path, help="where a copy of results.json is written (the published data)")
+    ap.add_argument("--only", help="comma-separated parts this process computes: baselines and algorithm names")
     args = ap.parse_args(argv)
-    print(run(args.out, SMOKE if args.smoke else FULL, args.doc, args.results))
+    p = SMOKE if args.smoke else FULL
+    only = None if args.only is None else set(args.only.split(","))
+    unknown = sorted((only or set()) - {"baselines", *p["algorithms"]})
+    if unknown:
+        raise SystemExit(f"error: --only: unknown part(s) {', '.join(unknown)} "
+                         f"(known: baselines, {', '.join(p['algorithms'])})")
+    print(run(args.out, p, args.doc, args.results, only))
     return 0
 
 

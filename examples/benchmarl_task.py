@@ -7,7 +7,11 @@ with any of BenchMARL's discrete-action algorithms (MAPPO by default, IQL, QMIX,
 The task is ``SwarmWallTask.WALLING.get_task({...})`` with its parameters (``TaskConfig``): here
 the flat (7, 4) observation by default (flattened to 28 features for BenchMARL's MLPs), all robots
 in one group so that ``share_policy_params`` gives the paper's one shared network, or one group
-per swarm with ``--group-map swarm``; ``--drive b`` lets the SM drive swarm B while swarm A learns.
+per swarm with ``--group-map swarm``; ``--drive b`` lets the SM drive swarm B while swarm A learns
+(``--driver crw`` or ``potential`` for another); ``--action-type continuous`` gives each robot a
+(turn rate, speed) instead of the four modes (MAPPO and IPPO take either):
+
+    python examples/benchmarl_task.py --action-type continuous --group-map swarm --drive b --driver potential
 """
 
 from __future__ import annotations
@@ -51,7 +55,8 @@ def experiment_config(args, folder: Path) -> ExperimentConfig:
 
 def train(args) -> Experiment:
     config = {"case": args.case, "timer_s": args.timer, "max_cycles": args.max_cycles, "obs_format": args.obs_format,
-              "group_map": args.group_map, "driven_swarm": args.drive, "overrides": list(args.set or [])}
+              "group_map": args.group_map, "driven_swarm": args.drive, "driver": args.driver,
+              "action_type": args.action_type, "overrides": list(args.set or [])}
     task = SwarmWallTask.WALLING.get_task(config=config)
     algorithm = ALGORITHMS[args.algorithm].get_from_yaml()
     model = MlpConfig(num_cells=[args.hidden, args.hidden], activation_class=nn.Tanh, layer_class=nn.Linear)
@@ -79,6 +84,8 @@ def parse(argv=None):
     ap.add_argument("--obs-format", choices=["flat", "dict"], default="flat")
     ap.add_argument("--group-map", choices=["agents", "swarm"], default="agents")
     ap.add_argument("--drive", choices=["a", "b"], help="a swarm the SM drives while the other learns")
+    ap.add_argument("--driver", choices=["sm", "crw", "potential"], default="sm", help="what drives --drive")
+    ap.add_argument("--action-type", choices=["modes", "continuous"], default="modes")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", help="BenchMARL's output folder (default: a new temporary one)")
     ap.add_argument("--set", action="append", help="config override, e.g. --set world.robots_a=10")
