@@ -17,6 +17,7 @@ from swarmwall.env import GYM_ID, parallel_env  # noqa: E402
 
 TINY = ["world.robots_a=3", "world.robots_b=3"]
 FORMATS = ["dict", "flat"]
+ACTIONS = ["modes", "continuous"]  # the four modes; turn rate and speed (tests/test_marl_continuous.py has the rest)
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning", "ignore::UserWarning")
 
 
@@ -38,15 +39,20 @@ def test_gymnasium_and_pettingzoo_checkers(obs_format):
 
 def _one_update(obs: list, actions, rewards) -> float:
     """One policy-gradient step of a small torch network on a rollout's observation leaves (T, n, ...),
-    actions (T, n) and rewards (T, n, 1); returns how far its weights moved (> 0: gradients flowed
-    from the library's tensors)."""
+    actions (T, n) (modes; a categorical policy) or (T, n, 2) floats (continuous; a unit Gaussian)
+    and rewards (T, n, 1); returns how far its weights moved (> 0: gradients flowed from the
+    library's tensors)."""
     import torch
 
     x = torch.cat([o.float().reshape(*o.shape[:2], -1) for o in obs], dim=-1)
-    net = torch.nn.Linear(x.shape[-1], 4)
+    continuous = actions.dtype.is_floating_point
+    net = torch.nn.Linear(x.shape[-1], 2 if continuous else 4)
     before = net.weight.detach().clone()
     opt = torch.optim.SGD(net.parameters(), lr=0.1)
-    logp = torch.log_softmax(net(x), -1).gather(-1, actions.long().unsqueeze(-1)).squeeze(-1)
+    if continuous:
+        logp = torch.distributions.Normal(net(x), 1.0).log_prob(actions.float()).sum(-1)
+    else:
+        logp = torch.log_softmax(net(x), -1).gather(-1, actions.long().unsqueeze(-1)).squeeze(-1)
     loss = -(logp * (rewards.float().squeeze(-1) - rewards.float().mean())).mean() - logp.mean()
     opt.zero_grad()
     loss.backward()
@@ -94,13 +100,14 @@ def test_torchrl_make_env_groups_and_gym_wrapper(obs_format):
     assert _one_update(leaves, td["action"], td["next", "reward"].expand(5, 6).unsqueeze(-1)) > 0
 
 
+@pytest.mark.parametrize("action_type", ACTIONS)
 @pytest.mark.parametrize("obs_format", FORMATS)
-def test_stable_baselines3_on_the_gymnasium_env(obs_format):
+def test_stable_baselines3_on_the_gymnasium_env(obs_format, action_type):
     pytest.importorskip("stable_baselines3", reason="stable-baselines3 is not installed (the examples extra)")
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_checker import check_env
 
-    env = gymnasium.make(GYM_ID, cfg=tiny(), max_steps=20, obs_format=obs_format)
+    env = gymnasium.make(GYM_ID, cfg=tiny(), max_steps=20, obs_format=obs_format, action_type=action_type)
     check_env(env.unwrapped)
     model = PPO("MultiInputPolicy" if obs_format == "dict" else "MlpPolicy", env, n_steps=16, batch_size=16,
                 n_epochs=1, device="cpu", seed=0)
@@ -110,15 +117,17 @@ def test_stable_baselines3_on_the_gymnasium_env(obs_format):
     assert any((p.detach() != b).any() for p, b in zip(model.policy.parameters(), before, strict=True))
 
 
+@pytest.mark.parametrize("action_type", ACTIONS)
 @pytest.mark.parametrize("obs_format", FORMATS)
-def test_supersuit_to_stable_baselines3(obs_format):
+def test_supersuit_to_stable_baselines3(obs_format, action_type):
     ss = pytest.importorskip("supersuit", reason="supersuit is not installed (the marl extra)")
     pytest.importorskip("stable_baselines3", reason="stable-baselines3 is not installed (the examples extra)")
     from stable_baselines3 import PPO
 
-    robots = ss.pettingzoo_env_to_vec_env_v1(parallel_env(tiny(), max_cycles=20, obs_format=obs_format))
+    robots = ss.pettingzoo_env_to_vec_env_v1(parallel_env(tiny(), max_cycles=20, obs_format=obs_format,
+                                                          action_type=action_type))
     vec = ss.concat_vec_envs_v1(robots, 2, num_cpus=0, base_class="stable_baselines3")
-    assert vec.num_envs == 12
+    assert vec.num_envs == 12 and vec.action_space.shape == ((2,) if action_type == "continuous" else ())
     # no seed=: SB3's seed() does not reach through SuperSuit's concatenated env (examples/supersuit_sb3_ppo.py)
     model = PPO("MultiInputPolicy" if obs_format == "dict" else "MlpPolicy", vec, n_steps=8, batch_size=24,
                 n_epochs=1, device="cpu")
@@ -127,20 +136,23 @@ def test_supersuit_to_stable_baselines3(obs_format):
     vec.close()
 
 
-BENCHMARL_RUNS = [("dict", "swarm", "mappo", None), ("flat", "agents", "iql", "b")]
+BENCHMARL_RUNS = [("dict", "swarm", "mappo", None, "sm", "modes"), ("flat", "agents", "iql", "b", "sm", "modes"),
+                  ("dict", "swarm", "mappo", None, "sm", "continuous"),
+                  ("flat", "agents", "ippo", "b", "potential", "continuous")]
 
 
-@pytest.mark.parametrize(("obs_format", "groups", "algorithm", "driven"), BENCHMARL_RUNS)
-def test_benchmarl_task_from_the_package(tmp_path, obs_format, groups, algorithm, driven):
+@pytest.mark.parametrize(("obs_format", "groups", "algorithm", "driven", "driver", "action_type"), BENCHMARL_RUNS)
+def test_benchmarl_task_from_the_package(tmp_path, obs_format, groups, algorithm, driven, driver, action_type):
     pytest.importorskip("benchmarl", reason="benchmarl is not installed (the marl extra)")
-    from benchmarl.algorithms import IqlConfig, MappoConfig
+    from benchmarl.algorithms import IppoConfig, IqlConfig, MappoConfig
     from benchmarl.experiment import Experiment, ExperimentConfig
     from benchmarl.models.mlp import MlpConfig
 
     from swarmwall.env.benchmarl import SwarmWallTask
 
     task = SwarmWallTask.WALLING.get_task({"obs_format": obs_format, "group_map": groups, "max_cycles": 30,
-                                           "driven_swarm": driven, "overrides": TINY})
+                                           "driven_swarm": driven, "driver": driver, "action_type": action_type,
+                                           "overrides": TINY})
     c = ExperimentConfig.get_from_yaml()
     c.sampling_device = c.train_device = c.buffer_device = "cpu"
     c.max_n_frames = c.on_policy_collected_frames_per_batch = c.off_policy_collected_frames_per_batch = 30
@@ -150,9 +162,10 @@ def test_benchmarl_task_from_the_package(tmp_path, obs_format, groups, algorithm
     c.evaluation = c.render = c.create_json = c.checkpoint_at_end = False
     c.loggers = []
     c.save_folder = str(tmp_path)
-    algo = {"mappo": MappoConfig, "iql": IqlConfig}[algorithm].get_from_yaml()
+    algo = {"mappo": MappoConfig, "iql": IqlConfig, "ippo": IppoConfig}[algorithm].get_from_yaml()
     mlp = MlpConfig.get_from_yaml()
     exp = Experiment(task=task, algorithm_config=algo, model_config=mlp, critic_model_config=mlp, seed=0, config=c)
+    assert exp.continuous_actions == (action_type == "continuous")
     before = [p.detach().clone() for p in exp.policy.parameters()]
     exp.run()
     assert exp.n_iters_performed == 1 and exp.total_frames == 30
@@ -165,6 +178,8 @@ def test_benchmarl_task_from_the_package(tmp_path, obs_format, groups, algorithm
         assert spec.shape == (want[g], 28)
     else:
         assert spec["tokens"].shape == (want[g], 21) and spec["mask"].shape == (want[g], 7)
+    if action_type == "continuous":
+        assert exp.action_spec[g, "action"].shape == (want[g], 2)
 
 
 def test_benchmarl_task_defaults_and_bad_parameters():

@@ -305,9 +305,9 @@ class ContinuousConfig(_Section):
     """Continuous control in the environments (``action_type="continuous"``, docs/env.md): each
     robot's action is a turn rate and a speed, clipped to these limits and ``world.speed``."""
 
-    turn_rate_max: float = Field(2.0, gt=0, le=1e3, description="continuous control: the robots' top turn rate "
-                                 "(ours: a differential drive of wheel base 0.2 m spinning in place at world.speed, "
-                                 "2 x 0.2 / 0.2; 0.2 rad per 0.1 s step; docs/env.md), rad/s")
+    turn_rate_max: float = Field(2.0, gt=0, le=1e3, description="continuous control: the robots' top turn rate, "
+                                 "rad/s, 0 < turn_rate_max <= 1000 (ours: a differential drive of wheel base "
+                                 "0.2 m spinning in place at world.speed, 2 x 0.2 / 0.2; 0.2 rad per 0.1 s step)")
     hybrid: bool = Field(False, description="continuous control: a robot that stops (speed 0 after clipping) is "
                          "committed for max(1, round(timer_s / dt)) steps with the moving-nestmate reset, as the "
                          "RL controller's STANDSTILL; false: the policy decides every step")
