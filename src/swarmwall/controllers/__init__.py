@@ -14,12 +14,12 @@ from __future__ import annotations
 from typing import Any
 
 from swarmwall.config import PLUGIN_GROUP, Config, validate_section
-from swarmwall.controllers import crw, minimal, potential, rl, sm
+from swarmwall.controllers import continuous, crw, minimal, potential, rl, sm
 from swarmwall.controllers.spec import MAX_STATES, ControllerSpec
 from swarmwall.errors import ControllerError, UnknownControllerError
 from swarmwall.plugins import add, load_once
 
-_BUILT_IN = (sm, rl, crw, potential, minimal)
+_BUILT_IN = (sm, rl, crw, potential, minimal, continuous)
 
 CONTROLLERS: dict[str, ControllerSpec] = {m.SPEC.name: m.SPEC for m in _BUILT_IN}
 _loaded_plugins = False
