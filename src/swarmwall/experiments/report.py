@@ -30,7 +30,7 @@ from swarmwall.errors import ExperimentError
 from swarmwall.experiments.analysis import HULL, LABELS, complete_cells, find_cell, load_manifest
 from swarmwall.experiments.plan import GRID, SWEEP, Cell
 from swarmwall.experiments.results import cell_array
-from swarmwall.io import atomic_write_bytes, write_json
+from swarmwall.io import atomic_write_bytes, read_manifest, write_json
 from swarmwall.metrics.settling import bootstrap_mean_ci, settled_level, settling_rows
 
 SUMMARY_STEPS = (300, 1000, 5000)
@@ -135,7 +135,8 @@ def system_settling(vals: np.ndarray, tol: float, tail: float, n_boot: int, seed
     """Settling step of the whole system -- the latest of the settling steps of the replication-mean
     curves of coverage A, coverage B and mixing -- and its bootstrap distribution (n_boot,).
 
-    ``vals`` is (R, T + 1, 3); the curve index is the step. The three metrics share each resample.
+    ``vals`` is (R, T + 1, M), the report's M = 3 metrics (any other set of metrics gives the latest
+    settling step of those); the curve index is the step. The metrics share each resample.
     """
     r = vals.shape[0]
     idx = _draws(r, n_boot, seed) if idx is None else idx
@@ -143,15 +144,16 @@ def system_settling(vals: np.ndarray, tol: float, tail: float, n_boot: int, seed
     counts = np.zeros((len(idx), r))
     np.add.at(counts, (np.arange(len(idx))[:, None], idx), 1.0)
     boots = np.zeros(len(idx), np.int64)
-    for k in range(3):
+    for k in range(vals.shape[2]):
         means = counts @ vals[:, :, k] / r
         boots = np.maximum(boots, settling_rows(means, tol, tail))
     return point, boots
 
 
 def per_metric_settling(vals: np.ndarray, tol: float, tail: float) -> list[int]:
-    """Settling step of the replication-mean curve of each of coverage A, coverage B, mixing."""
-    return [int(settling_rows(vals[:, :, k].mean(axis=0)[None], tol, tail)[0]) for k in range(3)]
+    """Settling step of the replication-mean curve of each metric of ``vals`` (R, T + 1, M): coverage A,
+    coverage B, mixing in the report."""
+    return [int(settling_rows(vals[:, :, k].mean(axis=0)[None], tol, tail)[0]) for k in range(vals.shape[2])]
 
 
 def _m(label: str, value: float, lo: float, hi: float, unit: str) -> dict[str, Any]:
@@ -478,6 +480,7 @@ def render_markdown(rep: dict[str, Any], manifest: dict[str, Any], figures: list
     L += ["", "Verdict rule: *reproduced* = every condition holds; *partly* = some hold (or all measured ones "
           "hold but some could not be measured); *not reproduced* = none holds; *not measured* = no "
           "condition could be evaluated.", ""]
+    L += calibration_lines([c["id"] for c in rep["claims"]])
     if rep["vs_crw"]:
         L += ["### Mixing against the no-walling baseline (mean over the run, %)", "",
               "| controller | case | timer | CRW | controller | CRW - controller [95% CI] | holds |",
@@ -547,6 +550,57 @@ def seed_study_lines(path: Path | None = None) -> list[str]:
     return L
 
 
+# The calibration summary (docs/calibration.md) the report reads when the repository has one.
+CALIBRATION_SUMMARY = Path("docs") / "results" / "paper-calibrated" / "summary.json"
+
+
+def _repo_root() -> Path:
+    """The checkout this package runs from (src/swarmwall/experiments/report.py -> the repository)."""
+    return Path(__file__).resolve().parents[3]
+
+
+def calibration_lines(claim_ids: list[str], path: Path | None = None) -> list[str]:
+    """The section "Beyond this world": per claim, in the report's order, one line on what the
+    calibrated world and the 300-step bound show, from the summary written by
+    ``python -m swarmwall.experiments.readings --summary`` (``path`` overrides the repository's
+    CALIBRATION_SUMMARY); nothing when there is none (an installed package, a checkout without it)."""
+    path = _repo_root() / CALIBRATION_SUMMARY if path is None else Path(path)
+    try:
+        st = json.loads(path.read_text())
+        lines = st["lines"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+    if not isinstance(lines, dict):
+        return []
+    L = ["### Beyond this world: the calibrated world and the 300-step bound", "",
+         f"From {st.get('document', 'docs/calibration.md')} and {st.get('readings', 'docs/calibration-readings.md')} "
+         "(`python -m swarmwall.experiments.readings ... --summary`), not from this run; numbered as the claims "
+         "above.", ""]
+    for i, cid in enumerate(claim_ids, 1):
+        if isinstance(lines.get(cid), str):
+            L.append(f"{i}. {lines[cid]}")
+    return L + [""]
+
+
+def rerender(dest: Path) -> Path:
+    """Render ``report.md`` and ``report.html`` of a publication (or a run directory) again from its
+    own ``report.json`` and ``manifest.json``: every number as computed when the report was written,
+    the sections that read shipped summaries (the seed study, the calibration) as they are now.
+    Needs no Parquet file; ``report.json`` is not touched."""
+    dest = Path(dest)
+    try:
+        rep = json.loads((dest / "report.json").read_text())
+    except (OSError, ValueError) as err:
+        raise ExperimentError(f"cannot read {dest / 'report.json'} ({err})") from None
+    manifest = read_manifest(dest)
+    if manifest is None:
+        raise ExperimentError(f"{dest} holds no manifest.json (not a report directory)")
+    md = render_markdown(rep, manifest, _figures(dest))
+    atomic_write_bytes(dest / "report.md", md.encode())
+    atomic_write_bytes(dest / "report.html", render_html(md, dest).encode())
+    return dest / "report.md"
+
+
 def _timing_lines(rep: dict[str, Any]) -> list[str]:
     """Wall time, CPU time and CPU utilisation (CPU time / wall time) per part and per run."""
     parts = rep.get("parts") or {}
@@ -600,16 +654,42 @@ def render_html(markdown: str, out: Path) -> str:
             f"report</title><style>{style}</style></head><body>\n{body}</body></html>\n")
 
 
+def _figures(out: Path) -> list[str]:
+    """The report's figures (relative paths), in the report's order."""
+    order = ["panels_case", "snapshots", "baseline_mixing", "sweep_heatmaps"]
+    return sorted((f"figures/{p.name}" for p in (out / "figures").glob("*.png")),
+                  key=lambda f: ([i for i, o in enumerate(order) if Path(f).name.startswith(o)] or [9], f))
+
+
 def write_report(out: Path, n_boot: int = 1000, seed: int = 0) -> Path:
     """Write ``report.json``, ``report.md`` and ``report.html`` into ``out``; return the .md path."""
     out = Path(out)
     rep = compute(out, n_boot, seed)
     manifest, _ = load_manifest(out)
-    order = ["panels_case", "snapshots", "baseline_mixing", "sweep_heatmaps"]
-    figs = sorted((f"figures/{p.name}" for p in (out / "figures").glob("*.png")),
-                  key=lambda f: ([i for i, o in enumerate(order) if Path(f).name.startswith(o)] or [9], f))
-    md = render_markdown(rep, manifest, figs)
+    md = render_markdown(rep, manifest, _figures(out))
     write_json(out / "report.json", rep)
     atomic_write_bytes(out / "report.md", md.encode())
     atomic_write_bytes(out / "report.html", render_html(md, out).encode())
     return out / "report.md"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m swarmwall.experiments.report rerender DIR``: :func:`rerender`."""
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(prog="python -m swarmwall.experiments.report",
+                                 description="render report.md/.html of DIR again from its report.json and manifest")
+    ap.add_argument("action", choices=("rerender",))
+    ap.add_argument("dir", type=Path, help="a publication (docs/results/paper) or a reproduce directory")
+    args = ap.parse_args(argv)
+    try:
+        print(rerender(args.dir))
+    except ExperimentError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
