@@ -4,6 +4,7 @@ and the calibration summary the claims report reads."""
 
 from __future__ import annotations
 
+import difflib
 import json
 
 import numpy as np
@@ -107,14 +108,16 @@ def test_the_reports_readings_come_out_as_the_report_computes_them(tiny_world, t
     assert [100 * x for x in red["reduction"]] == pytest.approx([rep_red["value"], rep_red["lo"], rep_red["hi"]])
     # the command: tables, a doc between markers, the summary and the report's lines from it
     doc = tmp_path / "page.md"
-    doc.write_text(f"head\n{rd.BEGIN}\nOLD TABLE\n{rd.END}\ntail\n")
+    doc.write_text(f"head\n{rd.BEGIN}\nOLD TABLE\n{rd.END}\nmid\n{rd.HOLD_BEGIN}\n{rd.HOLD_END}\ntail\n")
     (tmp_path / "report.json").write_text(json.dumps(rep))
     args = ["--world", f"default={tiny_world}", "--world", f"calibrated={tiny_world}", "--out", str(tmp_path / "o"),
             "--doc", str(doc), "--summary", str(tmp_path / "summary.json"), "--n-boot", "50",
             "--report", f"calibrated={tmp_path / 'report.json'}"]
     assert rd.main(args) == 0
     text = doc.read_text()
-    assert text.startswith("head\n") and text.endswith("tail\n") and "OLD TABLE" not in text and "### calibrated" in text
+    assert text.startswith("head\n") and text.endswith("tail\n")
+    assert "OLD TABLE" not in text and "### calibrated world" in text
+    assert "| claim 1 (settling) |" in text.split("mid\n")[1]  # the short table between the other markers
     assert len((tmp_path / "o" / "readings.csv").read_text().splitlines()) == 1 + 2 * (6 + 8)
     lines = calibration_lines([c["id"] for c in rep["claims"]], tmp_path / "summary.json")
     assert len([x for x in lines if x[:2] in {f"{i}." for i in range(1, 6)}]) == 5
@@ -137,9 +140,11 @@ def test_rerender_keeps_every_number_and_adds_only_the_summary_lines(tiny_world,
     plain = render_markdown(rep, manifest, []).splitlines()
     monkeypatch.setattr(report, "calibration_lines", lambda ids, path=None: old(ids, summary))
     with_lines = render_markdown(rep, manifest, []).splitlines()
-    added = [x for x in with_lines if x not in plain]
-    assert "1. one line" in added and "2. another" in added and len(added) == 4  # heading, source, 2 lines
-    assert [x for x in with_lines if x in plain] == plain
+    ops = difflib.SequenceMatcher(a=plain, b=with_lines, autojunk=False).get_opcodes()
+    assert {op for op, *_ in ops} == {"equal", "insert"}  # nothing of the report changes or goes
+    added = [x for op, _, _, j1, j2 in ops if op == "insert" for x in with_lines[j1:j2]]
+    assert "1. one line" in added and "2. another" in added
+    assert len([x for x in added if x]) == 4  # the heading, its source, the two lines
 
 
 def test_bad_input_is_one_line_exit_2(tmp_path, capsys):

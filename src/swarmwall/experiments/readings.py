@@ -74,7 +74,8 @@ SM_BAND = (400, 500)    # claim 1: the SM needs 400-500 steps
 REDUCTION = (0.40, 0.50)  # claim 2: 40-50% lower
 EARLY = 300             # claim 2: within the first 300 steps
 CLAIM_IDS = ("settling", "case3_mixing", "small_swarm_spike", "timer_case2", "vs_no_walling")
-BEGIN, END = "<!-- readings:begin -->", "<!-- readings:end -->"
+BEGIN, END = "<!-- readings:begin -->", "<!-- readings:end -->"  # the tables
+HOLD_BEGIN, HOLD_END = "<!-- readings:holding:begin -->", "<!-- readings:holding:end -->"  # which hold
 
 
 class ReadingsError(SwarmwallError, ValueError):
@@ -418,6 +419,24 @@ def held_text(held: list[dict[str, Any]]) -> str:
                      for k, v in by.items())
 
 
+def holding_table(res: dict[str, Any]) -> str:
+    """Which readings hold, per claim and world (the short form for docs/calibration.md)."""
+    worlds = res["worlds"]
+    L = ["| claim 1 or 2 holds under | " + " | ".join(f"{w['world']} world" for w in worlds) + " |",
+         "|---|" + "---|" * len(worlds)]
+    for claim, label in (("claim1", "claim 1 (settling)"), ("claim2", "claim 2 (case-3 reduction)")):
+        L.append(f"| {label} | " + " | ".join(held_text(w["holding"][claim]) for w in worlds) + " |")
+    n1 = {w["world"]: len(w["claim1"]) + sum(len(g["claim1"]) for g in w.get("across", [])) for w in worlds}
+    n2 = {w["world"]: len(w["claim2"]) + sum(len(g["claim2"]) for g in w.get("across", [])) for w in worlds}
+    L.append("| readings computed (claim 1 / claim 2, every source and timer) | "
+             + " | ".join(f"{n1[w['world']]} / {n2[w['world']]}" for w in worlds) + " |")
+    return "\n".join(L) + "\n"
+
+
+def _splice(text: str, begin: str, end: str, body: str) -> str:
+    return text[:text.index(begin)] + f"{begin}\n{body}{end}" + text[text.index(end) + len(end):]
+
+
 def _csv_row(world: str, claim: int, r: dict[str, Any], source: str, timer: float, reps: int) -> dict[str, Any]:
     def num(v, k):
         return "" if v is None or k >= len(v) else round(float(v[k]), 6)
@@ -503,7 +522,7 @@ def summary(res: dict[str, Any], reports: dict[str, dict[str, Any]], default: st
     seeds = [f"{src}: RL {_steps(r['rl'])} against the SM's {r['sm'][0]:.0f} (1,000-step runs, 3 s)"
              for src, r in _across(c, "claim1", "system@1000")]
     lines["settling"] = (
-        f"Calibrated world (docs/calibration.md): **{_verdict(rc, 'settling')}**"
+        f"Calibrated world (docs/results/paper-calibrated/report.md): **{_verdict(rc, 'settling')}**"
         + (f" (settling steps, timers 0 / 3 s: {'; '.join(parts)})" if parts else "")
         + (f"; across training seeds, {'; '.join(seeds)}" if seeds else "")
         + f". The claim, {every}, holds in the default world under: {held_text(d['holding']['claim1'])}; in the "
@@ -526,7 +545,7 @@ def summary(res: dict[str, Any], reports: dict[str, dict[str, Any]], default: st
               + ": 40-50% is physically "
               + ("reachable in both worlds." if reach else "out of reach in at least one world."))
     lines["case3_mixing"] = (
-        f"Calibrated world: **{_verdict(rc, 'case3_mixing')}**"
+        f"Calibrated world (its report): **{_verdict(rc, 'case3_mixing')}**"
         + (f" (RL's reduction of the SM's mean mixing over steps 1-{EARLY}, timers 0 / 3 s: {' / '.join(red)}%)"
            if red else "")
         + (f"; across training seeds (3 s), {'; '.join(seeds)}" if seeds else "") + "." + b2
@@ -534,7 +553,7 @@ def summary(res: dict[str, Any], reports: dict[str, dict[str, Any]], default: st
         f"calibrated world under: {held_text(c['holding']['claim2'])}.")
     for cid in CLAIM_IDS[2:]:
         failed = _failed(rc, cid)
-        lines[cid] = (f"Calibrated world: **{_verdict(rc, cid)}**"
+        lines[cid] = (f"Calibrated world (its report): **{_verdict(rc, cid)}**"
                       + (f" (not shown there: {'; '.join(failed)})" if failed else "")
                       + f"; default world: {_verdict(rd, cid)}. The 300-step bound does not bear on this claim.")
     return {"document": "docs/calibration.md", "readings": "docs/calibration-readings.md",
@@ -597,11 +616,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     write_csv(args.out / "readings.csv", csv_rows(res))
     md = markdown(res)
     write_text(args.out / "readings.md", md)
-    if args.doc is not None:
-        text = args.doc.read_text()
-        if BEGIN not in text or END not in text:
-            raise ReadingsError(f"{args.doc} has no {BEGIN} ... {END} markers")
-        write_text(args.doc, text[:text.index(BEGIN)] + f"{BEGIN}\n{md}{END}" + text[text.index(END) + len(END):])
+    for doc in args.doc:
+        text = doc.read_text()
+        pairs = [(b, e, body) for b, e, body in ((BEGIN, END, md), (HOLD_BEGIN, HOLD_END, holding_table(res)))
+                 if b in text and e in text]
+        if not pairs:
+            raise ReadingsError(f"{doc} has neither {BEGIN} ... {END} nor {HOLD_BEGIN} ... {HOLD_END} markers")
+        for b, e, body in pairs:
+            text = _splice(text, b, e, body)
+        write_text(doc, text)
     if args.summary is not None:
         write_json(args.summary, summary(res, reports))
     return res
@@ -620,7 +643,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--oracle", action="append", default=[], help="NAME=FILE: oracle_bound.csv/.json of that world")
     ap.add_argument("--report", action="append", default=[], help="NAME=FILE: the world's report.json (summary)")
     ap.add_argument("--out", type=Path, required=True, help="directory for readings.csv/.json/.md")
-    ap.add_argument("--doc", type=Path, help="Markdown page whose readings markers get the tables")
+    ap.add_argument("--doc", type=Path, action="append", default=[],
+                    help="Markdown page whose readings markers get the tables (readings:begin/end) or the short "
+                    "table of what holds (readings:holding:begin/end); repeatable")
     ap.add_argument("--summary", type=Path, help="write the calibration summary the claims report reads here")
     ap.add_argument("--n-boot", type=int, default=1000, help="bootstrap resamples (default 1000, the report's)")
     args = ap.parse_args(argv)
