@@ -351,6 +351,9 @@ def markdown(res: dict[str, Any]) -> str:
               f"{RL_BELOW} and the SM's CI overlapping {SM_BAND[0]}-{SM_BAND[1]} (each half in brackets); holds "
               "(claim 2) = the reduction's CI overlapping 40-50 (% or points). Neighbour measure: the "
               "cross-swarm share of each robot's 7 nearest (1 - `knn_same`).", ""]
+        if not w["dirs"]:
+            L += ["**One policy**: this world's report cells are not part of these readings (not run when they "
+                  "were computed); its RL readings are across training seeds only.", ""]
         if w["claim1"]:
             L += [f"**Claim 1, one policy** (the report's cells, {w['claim1'][0]['reps']} replications; "
                   f"{', '.join(f'`{d}`' for d in w['dirs'])}): settling step [95% CI].", ""]
@@ -394,7 +397,13 @@ def markdown(res: dict[str, Any]) -> str:
 
 def holding(w: dict[str, Any]) -> dict[str, list[dict[str, Any]]]:
     """The readings of each claim that hold: {reading, source, timer_s} each."""
-    out: dict[str, list[dict[str, Any]]] = {"claim1": [], "claim2": []}
+    out: dict[str, list[dict[str, Any]]] = {"claim1": [], "claim2": [], "claim1_sm": [], "claim1_rl": []}
+    for half in ("sm", "rl"):  # claim 1's halves: where the SM's 400-500 and RL's < 250 hold on their own
+        out[f"claim1_{half}"] += [{"reading": r["reading"], "source": "one policy", "timer_s": r["timer_s"]}
+                                  for r in w["claim1"] if r[f"{half}_holds"]]
+        for g in w.get("across", []):
+            out[f"claim1_{half}"] += [{"reading": r["reading"], "source": f"{g['label']}, {g['seeds']} seeds",
+                                       "timer_s": r["timer_s"]} for r in g["claim1"] if r[f"{half}_holds"]]
     for claim in ("claim1", "claim2"):
         out[claim] += [{"reading": r["reading"], "source": "one policy", "timer_s": r["timer_s"]}
                        for r in w[claim] if r["holds"]]
@@ -409,14 +418,13 @@ def holding(w: dict[str, Any]) -> dict[str, list[dict[str, Any]]]:
 
 
 def held_text(held: list[dict[str, Any]]) -> str:
-    """'none', or each reading that holds with its sources and timers: 'mixing@1000 (one policy: 0 s, 3 s)'."""
+    """'none', or per source the readings that hold with their timers: 'one policy: mixing@1000 (0/3 s)'."""
     if not held:
         return "none"
     by: dict[str, dict[str, list[str]]] = {}
     for h in held:
-        by.setdefault(h["reading"], {}).setdefault(h["source"], []).append(f"{h['timer_s']:g} s")
-    return "; ".join(f"{k} (" + "; ".join(f"{src}: {', '.join(t)}" for src, t in v.items()) + ")"
-                     for k, v in by.items())
+        by.setdefault(h["source"], {}).setdefault(h["reading"], []).append(f"{h['timer_s']:g}")
+    return "; ".join(f"{src}: " + ", ".join(f"{k} ({'/'.join(t)} s)" for k, t in v.items()) for src, v in by.items())
 
 
 def holding_table(res: dict[str, Any]) -> str:
@@ -424,7 +432,9 @@ def holding_table(res: dict[str, Any]) -> str:
     worlds = res["worlds"]
     L = ["| claim 1 or 2 holds under | " + " | ".join(f"{w['world']} world" for w in worlds) + " |",
          "|---|" + "---|" * len(worlds)]
-    for claim, label in (("claim1", "claim 1 (settling)"), ("claim2", "claim 2 (case-3 reduction)")):
+    for claim, label in (("claim1", "claim 1 (settling)"), ("claim1_rl", "claim 1, RL's half alone (< 250 steps)"),
+                         ("claim1_sm", "claim 1, the SM's half alone (400-500 steps)"),
+                         ("claim2", "claim 2 (case-3 reduction)")):
         L.append(f"| {label} | " + " | ".join(held_text(w["holding"][claim]) for w in worlds) + " |")
     n1 = {w["world"]: len(w["claim1"]) + sum(len(g["claim1"]) for g in w.get("across", [])) for w in worlds}
     n2 = {w["world"]: len(w["claim2"]) + sum(len(g["claim2"]) for g in w.get("across", [])) for w in worlds}
@@ -526,7 +536,9 @@ def summary(res: dict[str, Any], reports: dict[str, dict[str, Any]], default: st
         + (f" (settling steps, timers 0 / 3 s: {'; '.join(parts)})" if parts else "")
         + (f"; across training seeds, {'; '.join(seeds)}" if seeds else "")
         + f". The claim, {every}, holds in the default world under: {held_text(d['holding']['claim1'])}; in the "
-        f"calibrated world under: {held_text(c['holding']['claim1'])}.")
+        f"calibrated world under: {held_text(c['holding']['claim1'])}. RL's half alone holds in the default world "
+        f"under: {held_text(d['holding']['claim1_rl'])}; in the calibrated world under: "
+        f"{held_text(c['holding']['claim1_rl'])}.")
     bd = _bound(d.get("oracle", []), d["speed"])
     bc = _bound(c.get("oracle", []), c["speed"])
     red = [x for x in (_measure(rc, "case3_mixing", f"mixing reduction RL vs SM, steps 1-{EARLY}, timer {t} s")
@@ -546,6 +558,7 @@ def summary(res: dict[str, Any], reports: dict[str, dict[str, Any]], default: st
               + ("reachable in both worlds." if reach else "out of reach in at least one world."))
     lines["case3_mixing"] = (
         f"Calibrated world (its report): **{_verdict(rc, 'case3_mixing')}**"
+        + (" (its report has no RL cells yet)" if _verdict(rc, "case3_mixing") == "not measured" else "")
         + (f" (RL's reduction of the SM's mean mixing over steps 1-{EARLY}, timers 0 / 3 s: {' / '.join(red)}%)"
            if red else "")
         + (f"; across training seeds (3 s), {'; '.join(seeds)}" if seeds else "") + "." + b2
@@ -597,13 +610,23 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     res: dict[str, Any] = {"command": "python -m swarmwall.experiments.readings " + " ".join(args.argv),
                            "worlds": []}
     for name, dirs in worlds.items():
-        w = world_readings(World(name, [Path(d) for d in dirs.split(",")]), args.n_boot)
+        groups = []
         for item in across.get(name, []):
             label, sep, dirs_ = item.partition(":")
             if not sep or not dirs_:
                 raise ReadingsError(f"--across {name}={item!r}: expected NAME=LABEL:DIR,DIR,...")
             per = [world_readings(World(f"{name}/{d}", [Path(d)]), args.n_boot) for d in dirs_.split(",")]
-            w.setdefault("across", []).append({"label": label, **across_seeds(per)})
+            groups.append((per[0], {"label": label, **across_seeds(per)}))
+        if dirs == "-":  # no report cells of this world (yet): its setting from its across-seed directories
+            if not groups:
+                raise ReadingsError(f"--world {name}=-: a world without report cells needs an --across")
+            first = groups[0][0]
+            w = {"world": name, "dirs": [], "claim1": [], "claim2": [],
+                 **{k: first[k] for k in ("settle_tol", "settle_tail", "speed")}}
+        else:
+            w = world_readings(World(name, [Path(d) for d in dirs.split(",")]), args.n_boot)
+        if groups:
+            w["across"] = [g for _, g in groups]
         if name in seeds:
             w["seeds"] = [seed_readings(Path(p)) for p in seeds[name].split(",")]
         if name in oracles:  # the rows at the world's own speed
@@ -634,7 +657,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     ap = argparse.ArgumentParser(prog="python -m swarmwall.experiments.readings",
                                  description=__doc__.split("\n")[0])
-    ap.add_argument("--world", action="append", default=[], help="NAME=DIR[,DIR]: reproduce directories of a world")
+    ap.add_argument("--world", action="append", default=[],
+                    help="NAME=DIR[,DIR]: reproduce directories of a world (its report's cells); NAME=- for none")
     ap.add_argument("--seeds", action="append", default=[],
                     help="NAME=FILE: an evaluate_seeds.json of that world (swarmwall evaluate of train --seeds)")
     ap.add_argument("--across", action="append", default=[],
@@ -654,11 +678,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.n_boot < 10:
             raise ReadingsError("--n-boot must be >= 10")
         run(args)
+        return 0
     except SwarmwallError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())
