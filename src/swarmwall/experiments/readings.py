@@ -536,9 +536,7 @@ def summary(res: dict[str, Any], reports: dict[str, dict[str, Any]], default: st
         + (f" (settling steps, timers 0 / 3 s: {'; '.join(parts)})" if parts else "")
         + (f"; across training seeds, {'; '.join(seeds)}" if seeds else "")
         + f". The claim, {every}, holds in the default world under: {held_text(d['holding']['claim1'])}; in the "
-        f"calibrated world under: {held_text(c['holding']['claim1'])}. RL's half alone holds in the default world "
-        f"under: {held_text(d['holding']['claim1_rl'])}; in the calibrated world under: "
-        f"{held_text(c['holding']['claim1_rl'])}.")
+        f"calibrated world under: {held_text(c['holding']['claim1'])}.")
     bd = _bound(d.get("oracle", []), d["speed"])
     bc = _bound(c.get("oracle", []), c["speed"])
     red = [x for x in (_measure(rc, "case3_mixing", f"mixing reduction RL vs SM, steps 1-{EARLY}, timer {t} s")
