@@ -131,6 +131,8 @@ def test_rerender_keeps_every_number_and_adds_only_the_summary_lines(tiny_world,
     report.write_report(tiny_world, n_boot=50)
     before = (tiny_world / "report.md").read_text()
     assert rerender(tiny_world).read_text() == before  # from report.json and the manifest alone
+    # the report finds the repository's calibration summary wherever it runs (make run's path)
+    assert ("Beyond this world" in before) == (report._repo_root() / report.CALIBRATION_SUMMARY).is_file()
     rep = json.loads((tiny_world / "report.json").read_text())
     manifest = json.loads((tiny_world / "manifest.json").read_text())
     summary = tmp_path / "summary.json"
