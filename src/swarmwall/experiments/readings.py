@@ -494,6 +494,19 @@ def _failed(report: dict[str, Any] | None, cid: str) -> list[str]:
     return [x["text"] for x in c["conditions"] if x["holds"] is False] if c else []
 
 
+def _status(report: dict[str, Any] | None, cid: str) -> str:
+    """'**verdict**' and, from the report's conditions, which fail and how many could not be measured."""
+    c = _claim(report, cid) if report else None
+    text = f"**{_verdict(report, cid)}**"
+    failed = _failed(report, cid)
+    unmeasured = [x["text"] for x in (c or {}).get("conditions", []) if x["holds"] is None]
+    if failed:
+        text += f" (not shown there: {'; '.join(failed)})"
+    if unmeasured:
+        text += f" ({len(unmeasured)} of its conditions not measured there, e.g. {unmeasured[0]})"
+    return text
+
+
 def _bound(rows: list[dict[str, Any]], speed: float) -> dict[str, dict[str, Any]]:
     return {r["who"]: r for r in rows if math.isclose(float(r["speed_m_s"]), speed)}
 
@@ -532,7 +545,7 @@ def summary(res: dict[str, Any], reports: dict[str, dict[str, Any]], default: st
     seeds = [f"{src}: RL {_steps(r['rl'])} against the SM's {r['sm'][0]:.0f} (1,000-step runs, 3 s)"
              for src, r in _across(c, "claim1", "system@1000")]
     lines["settling"] = (
-        f"Calibrated world (docs/results/paper-calibrated/report.md): **{_verdict(rc, 'settling')}**"
+        f"Calibrated world (docs/results/paper-calibrated/report.md): {_status(rc, 'settling')}"
         + (f" (settling steps, timers 0 / 3 s: {'; '.join(parts)})" if parts else "")
         + (f"; across training seeds, {'; '.join(seeds)}" if seeds else "")
         + f". The claim, {every}, holds in the default world under: {held_text(d['holding']['claim1'])}; in the "
@@ -555,18 +568,15 @@ def summary(res: dict[str, Any], reports: dict[str, dict[str, Any]], default: st
               + ": 40-50% is physically "
               + ("reachable in both worlds." if reach else "out of reach in at least one world."))
     lines["case3_mixing"] = (
-        f"Calibrated world (its report): **{_verdict(rc, 'case3_mixing')}**"
-        + (" (its report has no RL cells yet)" if _verdict(rc, "case3_mixing") == "not measured" else "")
+        f"Calibrated world (its report): {_status(rc, 'case3_mixing')}"
         + (f" (RL's reduction of the SM's mean mixing over steps 1-{EARLY}, timers 0 / 3 s: {' / '.join(red)}%)"
            if red else "")
         + (f"; across training seeds (3 s), {'; '.join(seeds)}" if seeds else "") + "." + b2
         + f" The claim, {every}, holds in the default world under: {held_text(d['holding']['claim2'])}; in the "
         f"calibrated world under: {held_text(c['holding']['claim2'])}.")
     for cid in CLAIM_IDS[2:]:
-        failed = _failed(rc, cid)
-        lines[cid] = (f"Calibrated world (its report): **{_verdict(rc, cid)}**"
-                      + (f" (not shown there: {'; '.join(failed)})" if failed else "")
-                      + f"; default world: {_verdict(rd, cid)}. The 300-step bound does not bear on this claim.")
+        lines[cid] = (f"Calibrated world (its report): {_status(rc, cid)}; default world: {_verdict(rd, cid)}. "
+                      "The 300-step bound does not bear on this claim.")
     return {"document": "docs/calibration.md", "readings": "docs/calibration-readings.md",
             "command": res.get("command", ""),
             "worlds": {k: {"dirs": w["dirs"], "speed": w["speed"], "holding": w["holding"]} for k, w in worlds.items()},
