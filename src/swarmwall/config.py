@@ -209,6 +209,12 @@ class RewardConfig(_Section):
 
 
 class RLConfig(_Section):
+    _omit_at_default = ("controller",)
+
+    controller: Literal["rl", "rl_seek"] = Field(
+        "rl", description="the mode set the network learns to pick from, i.e. the controller it drives in "
+        "training and evaluation: rl = the paper's four modes; rl_seek = those plus seek_nestmate "
+        "(docs/seek-modes.md); the network has one output per mode")
     total_steps: int = Field(500_000, ge=1, le=10**10)
     episode_steps: int = Field(1000, ge=1, le=MAX_STEPS)
     num_envs: int = Field(1, ge=1, le=4096, description="parallel training worlds (each 2 x 30 robots)")

@@ -108,14 +108,28 @@ def make_state(cfg: Config, reps: np.ndarray | int, case: int | str | None = Non
 
 
 class PolicyOutputError(SwarmwallError, ValueError):
-    """A policy returned something other than one integer mode 0..3 per free robot."""
+    """A policy returned something other than one integer mode 0..n-1 per free robot, or has
+    another number of modes than its controller."""
 
 
-def free_actions(policy: Policy, tokens: np.ndarray, mask: np.ndarray, free: np.ndarray) -> np.ndarray:
+def check_modes(policy: Policy | None, spec: ControllerSpec) -> None:
+    """:class:`PolicyOutputError` (one line) when ``policy`` declares a number of modes
+    (``n_actions``, as loaded policies do) other than controller ``spec``'s: a five-mode network
+    driving the four-mode controller, or the reverse, which the in-kernel policy path would not see."""
+    n = getattr(policy, "n_actions", None)
+    if policy is not None and n is not None and n != spec.n_modes:
+        raise PolicyOutputError(f"the policy picks from {n} modes, controller {spec.name!r} has {spec.n_modes} "
+                                f"({', '.join(spec.states)}): run it with the controller it was trained for, its "
+                                "manifest's rl.controller (--controller to simulate, --set rl.controller= to "
+                                "evaluate)")
+
+
+def free_actions(policy: Policy, tokens: np.ndarray, mask: np.ndarray, free: np.ndarray,
+                 n_actions: int = N_ACTIONS) -> np.ndarray:
     """Modes (B, N) int8 of ``policy`` for the robots ``free`` (B, N) bool, from their tokens
     (B, N, K, 3) and mask (B, N, K), and 0 for the others (a committed robot ignores its mode). The
     policy is asked once, for the free robots alone, or not at all when none is free. Its outputs
-    must be integer modes 0..3 (exact-integer floats pass), one per free robot, else
+    must be integer modes 0..n_actions-1 (exact-integer floats pass), one per free robot, else
     :class:`PolicyOutputError` names the first robot that got a bad one."""
     actions = np.zeros(free.shape, np.int8)
     if free.any():
@@ -123,16 +137,16 @@ def free_actions(policy: Policy, tokens: np.ndarray, mask: np.ndarray, free: np.
         n = int(free.sum())
         if out.size != n or out.dtype.kind not in "iuf":
             raise PolicyOutputError(f"the policy returned {out.size} value(s) of type {out.dtype} for {n} free "
-                                    f"robot(s); it must return one integer mode 0..{N_ACTIONS - 1} per robot")
+                                    f"robot(s); it must return one integer mode 0..{n_actions - 1} per robot")
         out = out.reshape(-1)
-        bad = (out < 0) | (out > N_ACTIONS - 1)
+        bad = (out < 0) | (out > n_actions - 1)
         if out.dtype.kind == "f":
             bad |= ~np.isfinite(out) | (out != np.round(out))
         if bad.any():
             j = int(np.argmax(bad))
             row, robot = (int(x) for x in np.argwhere(free)[j])
             raise PolicyOutputError(f"the policy chose mode {out[j].item()!r} for robot {robot} of world {row}; "
-                                    f"modes are integers 0..{N_ACTIONS - 1}")
+                                    f"modes are integers 0..{n_actions - 1}")
         actions[free] = out
     return actions
 
@@ -163,6 +177,7 @@ class Session:
         self.params = kernel_params(cfg)
         self.controller = bind(self.spec, cfg)
         self.policy = policy if self.spec.needs_policy else None
+        check_modes(self.policy, self.spec)
         self.extra = bool(extra)
         self.task = cfg.task.kind != "crw"
         columns = metric_columns(self.spec.name, extra=self.extra, n_swarms=cfg.n_swarms, task=self.task)
@@ -211,7 +226,7 @@ class Session:
         tokens, mask = self.observation()
         # one world: one torch thread (a pool of them would only spin against the kernels)
         with runtime.threads(torch=runtime.POLICY_THREADS if self.batch == 1 else None):
-            return free_actions(self.policy, tokens, mask, self.state.timer == 0)
+            return free_actions(self.policy, tokens, mask, self.state.timer == 0, self.spec.n_modes)
 
     def _advance(self, actions: np.ndarray | None) -> np.ndarray:
         """Step once; returns (and keeps) the step's (B, M) metric row in ``names`` order."""

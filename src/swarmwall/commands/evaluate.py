@@ -131,8 +131,8 @@ def register(app: typer.Typer) -> None:
         with progress_bar(TextColumn("[bold]{task.description}"), BarColumn(),
                           TextColumn("{task.completed}/{task.total}"), TimeRemainingColumn(), console=console,
                           transient=True) as bar:
-            for name in ("rl", "sm"):
-                c = cfg.replace(**{"controller.name": name})
+            for name in ("rl", "sm"):  # "rl": the RL controller rl.controller (rl, or rl_seek's five modes)
+                c = cfg.replace(**{"controller.name": cfg.rl.controller if name == "rl" else name})
                 task = bar.add_task(f"{name} case {cfg.run.case}", total=cfg.run.steps)
                 t0 = time.perf_counter()
                 rolls[name] = run(c, reps=np.arange(rep_start, rep_start + cfg.run.reps),

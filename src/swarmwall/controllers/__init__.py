@@ -17,11 +17,11 @@ from types import ModuleType
 from typing import Any
 
 from swarmwall.config import PLUGIN_GROUP, Config, register_section, validate_section
-from swarmwall.controllers import crw, minimal, potential, rl, sm
+from swarmwall.controllers import crw, minimal, potential, rl, rl_seek, sm
 from swarmwall.controllers.spec import MAX_STATES, ControllerSpec
 from swarmwall.errors import ControllerError, UnknownControllerError
 
-_BUILT_IN = (sm, rl, crw, potential, minimal)
+_BUILT_IN = (sm, rl, crw, potential, minimal, rl_seek)
 
 CONTROLLERS: dict[str, ControllerSpec] = {m.SPEC.name: m.SPEC for m in _BUILT_IN}
 _loaded_plugins = False

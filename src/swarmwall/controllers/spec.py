@@ -67,6 +67,11 @@ class ControllerSpec:
         if self.python is not None and (self.decide is not None or self.needs_policy):
             raise ValueError(f"controller {self.name}: a python controller has no numba decide and no policy")
 
+    @property
+    def n_modes(self) -> int:
+        """The modes a policy picks from (controllers with ``needs_policy``): its state codes 0..n-1."""
+        return len(self.states)
+
     def config_keys(self) -> list[str]:
         """``section.key`` of each of its own config values."""
         if self.config is None:

@@ -9,7 +9,11 @@ SM run on exactly these. Per seed and case (means over the replications; fractio
 - ``mixing``: mean mixing ratio over steps 1..T;
 - ``mixing_early``: mean mixing ratio over steps 1..min(300, T);
 - ``settling``: the later of the settling times (steps) of the replication-mean coverage A and
-  coverage B curves (MODEL.md's settling time; the swarms are settled when both are).
+  coverage B curves (MODEL.md's settling time; the swarms are settled when both are);
+- ``share_<state>`` and ``share_early_<state>``: the mean fraction of the robots in each state (for
+  the RL controllers: each mode) over steps 1..T and over steps 1..min(300, T) (the mode usage).
+
+The RL side runs the controller ``rl.controller`` (the paper's four modes, or ``rl_seek``'s five).
 
 Across seeds: ``settling`` of case 1, ``mixing_reduction`` of case 3 = 1 - RL mixing_early / SM
 mixing_early (the paper's "40-50% lower within the first 300 steps"), and ``coverage`` and
@@ -50,8 +54,14 @@ def rollout_scores(cfg: Config, roll) -> dict[str, float]:
     m = cfg.metrics
     settle = max(settling_time(a.mean(axis=0), m.settle_tol, m.settle_tail),
                  settling_time(b.mean(axis=0), m.settle_tol, m.settle_tail))
-    return {"coverage": float(((a[:, 1:] + b[:, 1:]) / 2).mean()), "mixing": float(mix[:, 1:].mean()),
-            "mixing_early": float(mix[:, 1:min(EARLY_STEPS, t) + 1].mean()), "settling": float(settle)}
+    out = {"coverage": float(((a[:, 1:] + b[:, 1:]) / 2).mean()), "mixing": float(mix[:, 1:].mean()),
+           "mixing_early": float(mix[:, 1:min(EARLY_STEPS, t) + 1].mean()), "settling": float(settle)}
+    for name in getattr(roll, "names", ()):  # the per-state robot counts n_<state>: the mode usage
+        if name.startswith("n_"):
+            share = roll.metric(name) / cfg.n_robots
+            out[f"share_{name[2:]}"] = float(share[:, 1:].mean())
+            out[f"share_early_{name[2:]}"] = float(share[:, 1:min(EARLY_STEPS, t) + 1].mean())
+    return out
 
 
 def protocol(cfg: Config, cases: tuple[int, ...], rep_ids: np.ndarray) -> dict:
@@ -85,7 +95,7 @@ def evaluate_seeds(cfg: Config, policies: dict[int, Path], cases: tuple[int, ...
         sm[case] = rollout_scores(c, Session(c, rep_ids, extra=False).run())
         progress(f"case {case}: SM")
         for s, pol in loaded.items():
-            c = cfg.replace(**{"run.case": case, "controller.name": "rl"})
+            c = cfg.replace(**{"run.case": case, "controller.name": cfg.rl.controller})
             with runtime.torch_threads(1):
                 per_seed[s][case] = rollout_scores(c, Session(c, rep_ids, pol, extra=False).run())
             progress(f"case {case}: RL seed {s}")

@@ -7,7 +7,8 @@ and its ops are the ones the folded torch code runs:
 
     inputs   tokens (batch, k, 3) float32 = (d / UWB range, AoA / pi, same-swarm bit)
              mask   (batch, k) bool, True where a neighbour is present (any count 0..k)
-    outputs  q      (batch, 4) float32 Q-values of the modes (``controllers.rl.MODES``)
+    outputs  q      (batch, A) float32 Q-values of the modes (``controllers.rl.MODES``, A = 4; or those of
+                    the controller it was trained for, ``rl.controller``, named in the metadata)
              action (batch,) int64 = argmax q (the first of equal maxima, as torch and NumPy)
 
 The graph follows ``rl.greedy._folded_q`` op for op (per-head products and accumulation in the
@@ -26,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmwall.controllers import rl as rl_modes
+from swarmwall.controllers import get_controller
 from swarmwall.errors import UserError
 from swarmwall.io import atomic_write_bytes
 from swarmwall.robot.onnx_policy import FORMAT
@@ -137,7 +138,7 @@ def build_model(folded: dict, metadata: dict[str, str]):
         nodes, "swarmwall_greedy_policy",
         [helper.make_tensor_value_info("tokens", TensorProto.FLOAT, ["batch", "k", 3]),
          helper.make_tensor_value_info("mask", TensorProto.BOOL, ["batch", "k"])],
-        [helper.make_tensor_value_info("q_values", TensorProto.FLOAT, ["batch", len(rl_modes.MODES)]),
+        [helper.make_tensor_value_info("q_values", TensorProto.FLOAT, ["batch", len(metadata["modes"].split(","))]),
          helper.make_tensor_value_info("action", TensorProto.INT64, ["batch"])],
         initializer=consts)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)], producer_name="swarmwall",
@@ -161,13 +162,17 @@ def export(policy: str | Path | None, out: Path) -> dict[str, str]:
     net, meta = load_network(policy)
     # what the robot reads from the metadata comes from the file's config, validated as any config
     trained = valid_config(meta["config"], src) if "config" in meta else load_config()
+    modes = get_controller(trained.rl.controller).states
+    if len(modes) != net.head.out_features:
+        raise UserError(f"{src}: {net.head.out_features} Q-values, but its controller "
+                              f"{trained.rl.controller!r} has {len(modes)} modes")
     metadata = {
         "format": FORMAT, "version": str(VERSION), "source": src.name,
         "source_sha256": hashlib.sha256(src.read_bytes()).hexdigest(),
         "k": str(trained.sensing.k), "uwb_range": repr(trained.sensing.uwb_range),
-        "hidden": str(net.hidden), "heads": str(net.heads), "modes": ",".join(rl_modes.MODES),
+        "hidden": str(net.hidden), "heads": str(net.heads), "modes": ",".join(modes),
         "inputs": "tokens (batch, k, 3) float32 = (d / uwb_range, AoA / pi, same-swarm bit); mask (batch, k) bool",
-        "outputs": "q_values (batch, 4) float32; action (batch,) int64 = argmax",
+        "outputs": f"q_values (batch, {len(modes)}) float32; action (batch,) int64 = argmax",
     }
     model = build_model(_fold(net, torch.float32), metadata)
     atomic_write_bytes(Path(out), model.SerializeToString())
@@ -255,13 +260,15 @@ def record_observations(policy: str | Path | None, cases=(1, 3, 5), reps: int = 
     """Observations (tokens (M, K, 3) float32, mask (M, K) bool) of every robot every ``every``
     steps of rollouts of the RL controller driven by ``policy``, one per case in ``cases``."""
     from swarmwall.config import load_config
-    from swarmwall.rl.policy import load_policy
+    from swarmwall.rl.policy import load_network, load_policy
     from swarmwall.simulation import Session
 
     greedy = load_policy(policy, precision="fp32")
+    stored = load_network(policy)[1].get("config", {})
+    controller = stored.get("rl", {}).get("controller", "rl")  # the controller it was trained for
     toks, masks = [], []
     for case in cases:
-        sets = [f"run.case={case}", 'controller.name="rl"', f"run.seed={seed}"] + list(overrides or [])
+        sets = [f"run.case={case}", f'controller.name="{controller}"', f"run.seed={seed}"] + list(overrides or [])
         cfg = load_config(None, sets)
         s = Session(cfg, reps, greedy, extra=False)
         for t in range(steps + 1):

@@ -276,6 +276,11 @@ class FusedPolicy:
         self._views = None
         self.refold()
 
+    @property
+    def n_actions(self) -> int:
+        """The modes it picks from: the network's outputs (``Session`` checks them against the controller's)."""
+        return int(self.net.head.out_features)
+
     def refold(self) -> None:
         """Fold the network's current weights (and BatchNorm running statistics) again, whatever
         its train/eval mode: what training's acting step does after every update (with

@@ -50,9 +50,14 @@ class GreedyPolicy:
         if fold:
             self._folded = _fold(self.net, self._qk_dtype or torch.float32)
 
+    @property
+    def n_actions(self) -> int:
+        """The modes it picks from: the network's outputs (``Session`` checks them against the controller's)."""
+        return int(self.net.head.out_features)
+
     @torch.inference_mode()
     def q_values(self, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        """Q-values (..., 4) float32."""
+        """Q-values (..., A) float32, one per mode."""
         tok = torch.from_numpy(np.ascontiguousarray(tokens, np.float32))
         msk = torch.from_numpy(np.ascontiguousarray(mask, bool))
         lead = tok.shape[:-2]

@@ -132,5 +132,9 @@ def _flatten(tokens: torch.Tensor, mask: torch.Tensor):
 
 
 def build_network(rl_cfg) -> QNetwork:
-    """The network of an ``RLConfig`` (hidden width, heads, dropout)."""
-    return QNetwork(hidden=rl_cfg.hidden, heads=rl_cfg.heads, dropout=rl_cfg.dropout)
+    """The network of an ``RLConfig`` (hidden width, heads, dropout; one output per mode of the
+    controller it drives, ``rl.controller``)."""
+    from swarmwall.controllers import get_controller
+
+    return QNetwork(hidden=rl_cfg.hidden, heads=rl_cfg.heads, dropout=rl_cfg.dropout,
+                    n_actions=get_controller(rl_cfg.controller).n_modes)

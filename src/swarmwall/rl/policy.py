@@ -16,6 +16,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from swarmwall.config import RLConfig
+from swarmwall.controllers.spec import MAX_STATES
 from swarmwall.rl import require_torch
 
 torch = require_torch()  # the entry point of `simulate --controller rl`: a one-line error without torch
@@ -53,7 +54,11 @@ def network_from_payload(data: dict, source: str) -> QNetwork:
         raise CheckpointError(f"{source}: implausible network shape: {where}: "
                               f"{e['msg'].removeprefix('Value error, ')}") from None
     try:
-        net = QNetwork(hidden=rl.hidden, heads=rl.heads, dropout=rl.dropout)
+        # one output per mode of the controller it was trained for (4: rl, 5: rl_seek)
+        n_actions = int(data["net"]["head.weight"].shape[0])
+        if not 1 <= n_actions <= MAX_STATES:
+            raise ValueError(f"{n_actions} outputs, not 1..{MAX_STATES} modes")
+        net = QNetwork(hidden=rl.hidden, heads=rl.heads, dropout=rl.dropout, n_actions=n_actions)
         net.load_state_dict(data["net"])
     except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as err:
         raise CheckpointError(f"{source}: network weights do not match the Q-network "

@@ -42,7 +42,6 @@ from torch.nn import functional as F
 
 from swarmwall import rng, runtime
 from swarmwall.config import Config
-from swarmwall.controllers.rl import N_ACTIONS
 from swarmwall.errors import CheckpointError, UserError
 from swarmwall.io import write_csv
 from swarmwall.rl.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_NAME, POLICY_FORMAT, POLICY_NAME, VERSION
@@ -115,14 +114,14 @@ def _explore_draws(seed, reps, step, n, u_explore, u_action):
             u_action[b, i] = rng.uniform(seed, reps[b], step, i, rng.POLICY, _SUB_RANDOM_ACTION)
 
 
-def explore(seed: int, state: WorldState, greedy: np.ndarray, eps: float) -> np.ndarray:
-    """Epsilon-greedy actions (B, N) int8 from greedy ones; the draws are keyed by
-    (seed, replication, step, robot)."""
+def explore(seed: int, state: WorldState, greedy: np.ndarray, eps: float, n_actions: int) -> np.ndarray:
+    """Epsilon-greedy actions (B, N) int8 from greedy ones, random ones uniform over ``n_actions``
+    modes; the draws are keyed by (seed, replication, step, robot)."""
     b, n = greedy.shape
     u_explore = np.empty((b, n))
     u_action = np.empty((b, n))
     _explore_draws(np.int64(seed), state.reps, np.int64(state.step), n, u_explore, u_action)
-    random_action = np.minimum((u_action * N_ACTIONS).astype(np.int8), N_ACTIONS - 1)
+    random_action = np.minimum((u_action * n_actions).astype(np.int8), n_actions - 1)
     return np.where(u_explore < eps, random_action, greedy).astype(np.int8)
 
 
@@ -222,7 +221,7 @@ def reproduction_check(cfg: Config, policy: Callable) -> dict:
     """A short, exactly reproducible evaluation recorded in a policy's manifest (a test replays it):
     CHECK's case, replications 0..reps-1, seed ``run.seed``; final and mean metrics as float64."""
     case = CHECK["case"] if cfg.task.kind == "crw" else cfg.rl.cases[0]  # the task needs its sites
-    c = cfg.replace(**{"controller.name": "rl", "run.case": case, "run.steps": CHECK["steps"],
+    c = cfg.replace(**{"controller.name": cfg.rl.controller, "run.case": case, "run.steps": CHECK["steps"],
                        "run.reps": CHECK["reps"]})
     with runtime.torch_threads(1):
         roll = run(c, policy=policy)
@@ -440,14 +439,14 @@ def _check_arrays(arrays: dict[str, np.ndarray], fresh: dict[str, np.ndarray]) -
 
 
 def training_config(cfg: Config) -> Config:
-    """``cfg`` with the RL controller (the training worlds always run the hybrid); with a task, on
-    its one training layout (whose sites the kernels take)."""
+    """``cfg`` with the RL controller ``rl.controller`` (the training worlds always run the hybrid);
+    with a task, on its one training layout (whose sites the kernels take)."""
     if cfg.task.kind == "crw":
-        return cfg.replace(**{"controller.name": "rl"})
+        return cfg.replace(**{"controller.name": cfg.rl.controller})
     if len(set(cfg.rl.cases)) != 1:
         raise UserError(f"training on the task takes one layout (its nest and food sites): set rl.cases = [N], "
                         f"got {cfg.rl.cases}")
-    return cfg.replace(**{"controller.name": "rl", "run.case": cfg.rl.cases[0]})
+    return cfg.replace(**{"controller.name": cfg.rl.controller, "run.case": cfg.rl.cases[0]})
 
 
 def gradient_update(ts: TrainState, rl_cfg) -> float:
@@ -513,7 +512,7 @@ def act(ts: TrainState, tokens: np.ndarray, mask: np.ndarray, free: np.ndarray, 
     else:
         ts.acting.refold()
     with runtime.row_threads(tokens.shape[0]):
-        return free_actions(ts.acting, tokens, mask, free)
+        return free_actions(ts.acting, tokens, mask, free, ts.net.head.out_features)
 
 
 def _no_mark(part: str) -> None:
@@ -535,7 +534,7 @@ def training_step(cfg: Config, ts: TrainState, mark: Callable[[str], None] = _no
     eps = epsilon(rl, ts.step)
     greedy = act(ts, tokens, mask, free, own_gemm=rl.update == "simd")
     mark("act: refold + fused greedy actions")
-    actions = explore(cfg.run.seed, session.state, greedy, eps)
+    actions = explore(cfg.run.seed, session.state, greedy, eps, ts.net.head.out_features)
     ts.open.start(free, tokens, mask, actions)
     mark("explore, open transitions")
 
@@ -638,7 +637,7 @@ def train(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | 
                 if ts.step % rl.eval_every == 0 or (ts.step == rl.total_steps and rl.eval_every <= rl.total_steps):
                     if not ts.evals or ts.evals[-1]["step"] != ts.step:
                         ts.net.eval()
-                        ev = evaluate_controller(cfg, "rl", make_policy(ts.net, rl.eval_precision))
+                        ev = evaluate_controller(cfg, rl.controller, make_policy(ts.net, rl.eval_precision))
                         last_ev = (ts.step, ev)
                         ts.evals.append(eval_row(ts.step, ev, sm_eval))
                         e = ts.evals[-1]
@@ -659,7 +658,7 @@ def train(cfg: Config, out: Path, resume: dict | None = None, stop_after: int | 
         final_eval = final_eval and not stop["flag"]  # a signal means stop now: the rerun evaluates
         if final_eval and (last_ev is None or last_ev[0] != ts.step):
             ts.net.eval()
-            last_ev = (ts.step, evaluate_controller(cfg, "rl", make_policy(ts.net, rl.eval_precision)))
+            last_ev = (ts.step, evaluate_controller(cfg, rl.controller, make_policy(ts.net, rl.eval_precision)))
         check = reproduction_check(cfg, GreedyPolicy(ts.net)) if final_eval else None
         return {"final_eval": last_ev[1] if final_eval else None, "check": check,
                 "step": ts.step, "total_steps": rl.total_steps, "finished": ts.step >= rl.total_steps,
