@@ -168,7 +168,7 @@ class SensingConfig(_Section):
 class ControllerConfig(_Section):
     _omit_at_default = ("nestmate_reset",)
 
-    name: str = Field("sm", description="controller: sm, crw, rl, potential, minimal")
+    name: str = Field("sm", description="controller: sm, crw, rl, rl_seek, potential, minimal")
     # with dt >= 1e-4 s the timer is at most 3.6e7 steps, an int64 for the kernels
     timer_s: float = Field(3.0, ge=0, le=3600, description="walling timer, s")
     nestmate_reset: bool = Field(

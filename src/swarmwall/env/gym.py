@@ -27,7 +27,7 @@ import numpy as np
 from gymnasium import spaces
 
 from swarmwall.config import Config
-from swarmwall.env.spaces import N_ACTIONS, check_actions, observation_space
+from swarmwall.env.spaces import check_actions, observation_space
 from swarmwall.env.vector import VecEnv, WorldRenderer
 
 ENV_ID = "swarmwall/MultiRobotWalling-v0"
@@ -48,7 +48,7 @@ class MultiRobotWallingEnv(gymnasium.Env):
         self.metadata = {**type(self).metadata, "mode_names": self._vec.mode_names,
                          "metric_names": tuple(self._vec.metric_names)}
         self.observation_space = observation_space(self.obs_format, self._vec.k, (n,))
-        self.action_space = spaces.MultiDiscrete(np.full(n, N_ACTIONS, np.int64))
+        self.action_space = spaces.MultiDiscrete(np.full(n, self._vec.n_actions, np.int64))
         self.render_mode = render_mode
         self._renderer = None
 
@@ -77,7 +77,7 @@ class MultiRobotWallingEnv(gymnasium.Env):
         return self._obs(obs), self._info(info)
 
     def step(self, action):
-        a = check_actions(action, (self._vec.n_agents,), "action")
+        a = check_actions(action, (self._vec.n_agents,), "action", self._vec.n_actions)
         obs, rew, term, trunc, info = self._vec.step(a[None])
         out = self._info(info)
         out["rewards"] = rew[0]

@@ -37,7 +37,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from swarmwall.config import Config
-from swarmwall.env.spaces import N_ACTIONS, check_action, observation_space
+from swarmwall.env.spaces import check_action, observation_space
 from swarmwall.env.vector import VecEnv, WorldRenderer
 from swarmwall.world.state import SWARM_LETTERS
 
@@ -67,7 +67,7 @@ class SwarmWallParallelEnv(ParallelEnv):
         self.possible_agents = list(self._index)
         self.agents: list[str] = []
         self._obs_space = observation_space(self.obs_format, self._vec.k)
-        self._act_space = spaces.Discrete(N_ACTIONS)
+        self._act_space = spaces.Discrete(self._vec.n_actions)
         self.observation_spaces = dict.fromkeys(self.possible_agents, self._obs_space)
         self.action_spaces = dict.fromkeys(self.possible_agents, self._act_space)
         self._renderer: WorldRenderer | None = None
@@ -125,7 +125,7 @@ class SwarmWallParallelEnv(ParallelEnv):
         for agent, act in actions.items():
             if agent not in self._index:
                 raise ValueError(f"unknown agent {agent!r}")
-            a[0, self._index[agent]] = check_action(act, agent)
+            a[0, self._index[agent]] = check_action(act, agent, self._vec.n_actions)
         obs, rew, term, trunc, info = self._vec.step(a)
         r = rew[0]
         rewards = {ag: float(r[i]) for ag, i in self._index.items()}

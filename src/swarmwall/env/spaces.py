@@ -80,15 +80,16 @@ def format_obs(tokens: np.ndarray, mask: np.ndarray, obs_format: str):
     return {"tokens": tokens, "mask": mask}
 
 
-def check_actions(actions, shape: tuple[int, ...], what: str = "actions") -> np.ndarray:
+def check_actions(actions, shape: tuple[int, ...], what: str = "actions", n_actions: int = N_ACTIONS) -> np.ndarray:
     """The action rule of every front end: ``actions`` of ``shape``, each an integer mode
-    0..N_ACTIONS-1. Integer dtypes are accepted, and floats only when every value is exactly an
-    integer (2.0, not 2.7); booleans, strings, NaN and out-of-range values are refused with a
-    ValueError naming the first bad value. Returns int8 modes of ``shape``."""
+    0..n_actions-1 (the controller's modes: 4 for ``rl``, 5 for ``rl_seek``). Integer dtypes are
+    accepted, and floats only when every value is exactly an integer (2.0, not 2.7); booleans,
+    strings, NaN and out-of-range values are refused with a ValueError naming the first bad value.
+    Returns int8 modes of ``shape``."""
     a = np.asarray(actions)
     if a.shape != tuple(shape):
         raise ValueError(f"{what} must have shape {tuple(shape)}, got {a.shape}")
-    top = N_ACTIONS - 1
+    top = n_actions - 1
     rule = f"{what} must be {'an integer mode' if a.ndim == 0 else 'integer modes'} 0..{top}"
     if a.dtype.kind == "f":
         bad = ~np.isfinite(a) | (a != np.round(a)) | (a < 0) | (a > top)
@@ -109,9 +110,9 @@ def _plain(x):
     return x.item() if isinstance(x, np.generic) else x
 
 
-def check_action(value, agent: str) -> int:
+def check_action(value, agent: str, n_actions: int = N_ACTIONS) -> int:
     """One agent's action under the same rule (``agent`` names it in the error): a scalar."""
     what = f"the action of {agent}"
     if np.shape(value) != ():
-        raise ValueError(f"{what} must be an integer mode 0..{N_ACTIONS - 1}, got {value!r}")
-    return int(check_actions(value, (), what))
+        raise ValueError(f"{what} must be an integer mode 0..{n_actions - 1}, got {value!r}")
+    return int(check_actions(value, (), what, n_actions))

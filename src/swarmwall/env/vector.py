@@ -39,7 +39,7 @@ import numpy as np
 from swarmwall.config import Config, apply_overrides, load_config, validate
 from swarmwall.controllers import get_controller
 from swarmwall.env.drivers import check_driven, driver_modes
-from swarmwall.env.spaces import check_actions, check_obs_format, format_obs
+from swarmwall.env.spaces import N_ACTIONS, check_actions, check_obs_format, format_obs
 from swarmwall.kernel.columns import metric_columns
 from swarmwall.simulation import Policy, Session, free_actions
 from swarmwall.world.reward import reward
@@ -86,6 +86,8 @@ class VecEnv:
         self.spec = get_controller(self.cfg.controller.name)
         self.obs_format = check_obs_format(obs_format)
         self.mode_names = self.spec.states
+        # the modes an action picks from: the controller's (rl 4, rl_seek 5); 4 where actions are ignored
+        self.n_actions = self.spec.n_modes if self.spec.needs_policy else N_ACTIONS
         self.num_envs = int(num_envs)
         self.n_agents = self.cfg.n_robots
         self.k = self.cfg.sensing.k
@@ -148,9 +150,9 @@ class VecEnv:
             if self._driven is None:
                 return None
             tokens, mask = self.session.observation()
-            actions = free_actions(self.policy, tokens, mask, (self.state.timer == 0) & self.learners)
+            actions = free_actions(self.policy, tokens, mask, (self.state.timer == 0) & self.learners, self.n_actions)
         else:
-            actions = check_actions(actions, (self.num_envs, self.n_agents))
+            actions = check_actions(actions, (self.num_envs, self.n_agents), n_actions=self.n_actions)
         if self._driven is not None:
             driven = ~self.learners
             actions[:, driven] = driver_modes(self.driver, self.state, self.readings, self.session.params)[:, driven]
