@@ -138,7 +138,7 @@ def build_model(folded: dict, metadata: dict[str, str]):
         nodes, "swarmwall_greedy_policy",
         [helper.make_tensor_value_info("tokens", TensorProto.FLOAT, ["batch", "k", 3]),
          helper.make_tensor_value_info("mask", TensorProto.BOOL, ["batch", "k"])],
-        [helper.make_tensor_value_info("q_values", TensorProto.FLOAT, ["batch", len(metadata["modes"].split(","))]),
+        [helper.make_tensor_value_info("q_values", TensorProto.FLOAT, ["batch", int(folded["b_head"].shape[0])]),
          helper.make_tensor_value_info("action", TensorProto.INT64, ["batch"])],
         initializer=consts)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)], producer_name="swarmwall",
