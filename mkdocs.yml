@@ -77,6 +77,7 @@ nav:
       - The RL seed and reward study: rl-study.md
       - Calibrating what the paper leaves out: calibration.md
       - The claims read more than one way: calibration-readings.md
+      - A nestmate-seeking mode set: seek-modes.md
       - Walling as a MARL benchmark: marl-benchmark.md
       - Baseline controllers: baselines.md
       - Walling while working: tasks.md

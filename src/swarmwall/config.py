@@ -168,7 +168,7 @@ class SensingConfig(_Section):
 class ControllerConfig(_Section):
     _omit_at_default = ("nestmate_reset",)
 
-    name: str = Field("sm", description="controller: sm, crw, rl, potential, minimal, continuous")
+    name: str = Field("sm", description="controller: sm, crw, rl, rl_seek, potential, minimal, continuous")
     # with dt >= 1e-4 s the timer is at most 3.6e7 steps, an int64 for the kernels
     timer_s: float = Field(3.0, ge=0, le=3600, description="walling timer, s")
     nestmate_reset: bool = Field(
@@ -209,6 +209,12 @@ class RewardConfig(_Section):
 
 
 class RLConfig(_Section):
+    _omit_at_default = ("controller",)
+
+    controller: Literal["rl", "rl_seek"] = Field(
+        "rl", description="the mode set the network learns to pick from, i.e. the controller it drives in "
+        "training and evaluation: rl = the paper's four modes; rl_seek = those plus seek_nestmate "
+        "(docs/seek-modes.md); the network has one output per mode")
     total_steps: int = Field(500_000, ge=1, le=10**10)
     episode_steps: int = Field(1000, ge=1, le=MAX_STEPS)
     num_envs: int = Field(1, ge=1, le=4096, description="parallel training worlds (each 2 x 30 robots)")

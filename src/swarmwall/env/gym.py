@@ -29,7 +29,7 @@ import numpy as np
 from gymnasium import spaces
 
 from swarmwall.config import Config
-from swarmwall.env.spaces import N_ACTIONS, check_actions, continuous_space, observation_space
+from swarmwall.env.spaces import check_actions, continuous_space, observation_space
 from swarmwall.env.vector import VecEnv, WorldRenderer
 
 ENV_ID = "swarmwall/MultiRobotWalling-v0"
@@ -55,7 +55,7 @@ class MultiRobotWallingEnv(gymnasium.Env):
         if self.action_type == "continuous":
             self.action_space = continuous_space(self._vec.cfg, (n,))
         else:
-            self.action_space = spaces.MultiDiscrete(np.full(n, N_ACTIONS, np.int64))
+            self.action_space = spaces.MultiDiscrete(np.full(n, self._vec.n_actions, np.int64))
         self.render_mode = render_mode
         self._renderer = None
 
@@ -89,7 +89,7 @@ class MultiRobotWallingEnv(gymnasium.Env):
             if a.shape != (self._vec.n_agents, 2):
                 raise ValueError(f"action must have shape {(self._vec.n_agents, 2)} (turn rate, speed), got {a.shape}")
         else:
-            a = check_actions(action, (self._vec.n_agents,), "action")
+            a = check_actions(action, (self._vec.n_agents,), "action", self._vec.n_actions)
         obs, rew, term, trunc, info = self._vec.step(a[None])
         out = self._info(info)
         out["rewards"] = rew[0]

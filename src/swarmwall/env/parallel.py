@@ -41,7 +41,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from swarmwall.config import Config
-from swarmwall.env.spaces import N_ACTIONS, check_action, continuous_space, observation_space
+from swarmwall.env.spaces import check_action, continuous_space, observation_space
 from swarmwall.env.vector import VecEnv, WorldRenderer
 from swarmwall.world.state import SWARM_LETTERS
 
@@ -73,7 +73,8 @@ class SwarmWallParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         self._obs_space = observation_space(self.obs_format, self._vec.k)
         self.action_type = self._vec.action_type
-        self._act_space = continuous_space(self.cfg) if self.action_type == "continuous" else spaces.Discrete(N_ACTIONS)
+        self._act_space = (continuous_space(self.cfg) if self.action_type == "continuous"
+                           else spaces.Discrete(self._vec.n_actions))
         self.observation_spaces = dict.fromkeys(self.possible_agents, self._obs_space)
         self.action_spaces = dict.fromkeys(self.possible_agents, self._act_space)
         self._renderer: WorldRenderer | None = None
@@ -139,7 +140,7 @@ class SwarmWallParallelEnv(ParallelEnv):
                     raise ValueError(f"the action of {agent} must be real numbers, got {act!r}")
                 a[0, self._index[agent]] = act
             else:
-                a[0, self._index[agent]] = check_action(act, agent)
+                a[0, self._index[agent]] = check_action(act, agent, self._vec.n_actions)
         obs, rew, term, trunc, info = self._vec.step(a)
         r = rew[0]
         rewards = {ag: float(r[i]) for ag, i in self._index.items()}

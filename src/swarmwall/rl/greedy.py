@@ -52,9 +52,14 @@ class GreedyPolicy:
         self.precision = precision
         self._folded = _fold(self.net, torch.bfloat16 if precision == "bf16" else torch.float32)
 
+    @property
+    def n_actions(self) -> int:
+        """The modes it picks from: the network's outputs (``Session`` checks them against the controller's)."""
+        return int(self.net.head.out_features)
+
     @torch.inference_mode()
     def q_values(self, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        """Q-values (..., A) float32."""
+        """Q-values (..., A) float32, one per mode."""
         tok = torch.from_numpy(np.ascontiguousarray(tokens, np.float32))
         msk = torch.from_numpy(np.ascontiguousarray(mask, bool))
         lead = tok.shape[:-2]
