@@ -93,6 +93,7 @@ class Recorded:
 
     def __init__(self, rows: list[dict[str, np.ndarray]]):
         self._m = {name: np.stack([r[name] for r in rows], axis=1) for name in rows[0]}
+        self.names = list(self._m)  # as a Rollout's: rollout_scores reads the n_<state> counts from them
 
     def metric(self, name: str) -> np.ndarray:
         return self._m[name]
@@ -121,7 +122,7 @@ def greedy_rollout(p: dict, case: int, act, actions: str = "modes") -> dict:
     for _ in range(cfg.run.steps):
         obs, _, _, _, info = vec.step(act(obs))
         rows.append(info["metrics"])
-    return rollout_scores(cfg, Recorded(rows))
+    return rollout_scores(vec.cfg, Recorded(rows))  # the config the env ran (its controller)
 
 
 def baseline_scores(p: dict, name: str, case: int) -> dict:

@@ -47,6 +47,7 @@ AGGREGATES = {
 
 def rollout_scores(cfg: Config, roll) -> dict[str, float]:
     """The per-case scores of one rollout (see the module docstring)."""
+    from swarmwall.controllers import get_controller
     from swarmwall.metrics.settling import settling_time
 
     a, b, mix = roll.metric("coverage_a"), roll.metric("coverage_b"), roll.metric("mixing")
@@ -56,11 +57,12 @@ def rollout_scores(cfg: Config, roll) -> dict[str, float]:
                  settling_time(b.mean(axis=0), m.settle_tol, m.settle_tail))
     out = {"coverage": float(((a[:, 1:] + b[:, 1:]) / 2).mean()), "mixing": float(mix[:, 1:].mean()),
            "mixing_early": float(mix[:, 1:min(EARLY_STEPS, t) + 1].mean()), "settling": float(settle)}
-    for name in getattr(roll, "names", ()):  # the per-state robot counts n_<state>: the mode usage
-        if name.startswith("n_"):
-            share = roll.metric(name) / cfg.n_robots
-            out[f"share_{name[2:]}"] = float(share[:, 1:].mean())
-            out[f"share_early_{name[2:]}"] = float(share[:, 1:min(EARLY_STEPS, t) + 1].mean())
+    names = set(getattr(roll, "names", ()))
+    for state in get_controller(cfg.controller.name).states:  # the robots in each state: the mode usage
+        if f"n_{state}" in names:  # (not the extra metrics n_clusters, n_contacts)
+            share = roll.metric(f"n_{state}") / cfg.n_robots
+            out[f"share_{state}"] = float(share[:, 1:].mean())
+            out[f"share_early_{state}"] = float(share[:, 1:min(EARLY_STEPS, t) + 1].mean())
     return out
 
 
