@@ -131,6 +131,29 @@ def test_the_layout_interleaves_the_swarms_from_seed_and_replication(plugin):
     assert layouts.get_layout("stripes").number == 101
 
 
+def test_the_viewer_steps_through_to_the_plug_in_layout(plugin, tmp_path):
+    pytest.importorskip("pygame")
+    from swarmwall.viz.viewer import Viewer
+
+    v = Viewer(load_config(None, ["run.case=5", "world.robots_a=6", "world.robots_b=6"]), size=240, panel=160,
+               max_fps=0, shots_dir=tmp_path)
+    try:
+        numbers = sorted(lay.number for lay in layouts.all_layouts().values())
+        assert 101 in numbers
+        seen = []
+        v.tick(["space"])  # paused: each switch shows its initial layout
+        for _ in range(len(numbers)):  # every layout by number from 5 on, then round to the first
+            v.tick(["l"])
+            seen.append(v.cfg.run.case)
+            if v.cfg.run.case == 101:
+                assert v.world.step_index == 0
+                stripe = (v.world.state.pos[0, :, 0] // (v.cfg.world.arena / 6)).astype(int)
+                assert ((stripe % 2) == v.world.state.swarm).all()
+        assert seen == [n for n in numbers if n > 5] + [n for n in numbers if n <= 5]
+    finally:
+        v.close()
+
+
 def test_a_layout_that_overlaps_its_robots_is_refused(plugin):
     def overlapping(seed, reps, swarm, arena, radius, obstacles):
         return np.full((len(reps), len(swarm), 2), arena / 2), np.zeros((len(reps), len(swarm)))

@@ -122,3 +122,13 @@ def test_the_five_mode_controller_trains_and_evaluates(tmp_path):
 
     with pytest.raises(PolicyOutputError):
         evaluate_seeds(ev.replace(**{"rl.controller": "rl"}), {0: tmp_path / "t" / "seed-0"}, (3,), np.arange(2))
+    # exported, it carries its five modes to the robot-side controller
+    pytest.importorskip("onnxruntime")
+    from swarmwall.rl.export import export
+    from swarmwall.robot import RL_SEEK_MODES, OnnxPolicy, RLController, RobotParams
+
+    export(tmp_path / "t" / "seed-0", tmp_path / "seek.onnx")
+    onnx_policy = OnnxPolicy(tmp_path / "seek.onnx")
+    assert onnx_policy.modes == RL_SEEK_MODES
+    robot = RLController(RobotParams.from_config(cfg), onnx_policy)
+    assert robot.step([(1.0, 0.5, 1, 1)], 0.0).name in RL_SEEK_MODES

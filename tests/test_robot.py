@@ -16,8 +16,8 @@ import pytest
 
 from swarmwall import rng as sim_rng
 from swarmwall.config import load_config
-from swarmwall.controllers import rl, sm
-from swarmwall.robot import RL_MODES, SM_STATES, OnnxPolicy, RLController, RobotParams, SMController
+from swarmwall.controllers import rl, rl_seek, sm
+from swarmwall.robot import RL_MODES, RL_SEEK_MODES, SM_STATES, OnnxPolicy, RLController, RobotParams, SMController
 from swarmwall.robot import controllers as robot_ctrl
 from swarmwall.robot import rng as robot_rng
 from swarmwall.robot.behaviours import wrap_angle
@@ -40,7 +40,8 @@ def test_counter_generator_is_the_simulators_bit_for_bit():
 
 
 def test_codes_and_params_match_the_simulator(tmp_path):
-    assert SM_STATES == sm.STATES and RL_MODES == rl.MODES
+    assert SM_STATES == sm.STATES and RL_MODES == rl.MODES and RL_SEEK_MODES == rl_seek.MODES
+    assert robot_ctrl.SEEK_NESTMATE == rl_seek.SEEK_NESTMATE
     assert (robot_ctrl.SM_MOVING, robot_ctrl.SM_WALLING, robot_ctrl.SM_AVOIDING) == (sm.MOVING, sm.WALLING,
                                                                                      sm.AVOIDING)
     assert (robot_ctrl.AVOID_NESTMATE, robot_ctrl.AVOID_NON_NESTMATE, robot_ctrl.STANDSTILL,
@@ -135,12 +136,36 @@ def test_rl_replay_robot_by_robot_with_the_onnx_policy(tmp_path):
     policy = OnnxPolicy(tmp_path / "policy.onnx")
     cfg = load_config(None, ["run.case=3", 'controller.name="rl"', "run.seed=5"])
     params = RobotParams.from_config(cfg)
-    assert (policy.k, policy.uwb_range) == (params.k, params.uwb_range)
+    assert (policy.k, policy.uwb_range, policy.modes) == (params.k, params.uwb_range, RL_MODES)
     frames = record(cfg, rep=1, steps=200, policy=load_policy(None, precision="fp32"))  # the exact fp32 torch path
     ctrls = [RLController(params, policy, robot=i, seed=5, rep=1) for i in range(cfg.n_robots)]
     seen = replay(frames, ctrls, cfg)  # the robots run onnxruntime
     assert seen["decisions"] == 200 * cfg.n_robots
     assert {"standstill", "avoid_non_nestmate"} <= seen["modes"]
+
+
+def seek_standin(tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """A deterministic five-mode policy: seek the nestmates when no non-nestmate is sensed, else
+    walls or avoids as ``helpers.standin_policy``; alone, seek too (the random walk then)."""
+    other = mask & (tokens[..., 2] < 0.5)
+    near = (other & (tokens[..., 0] < 0.3)).any(axis=-1)
+    act = np.where(other.any(axis=-1), rl.AVOID_NON_NESTMATE, rl_seek.SEEK_NESTMATE)
+    return np.where(near, rl.STANDSTILL, act).astype(np.int8)
+
+
+def test_rl_seek_replay_robot_by_robot():
+    cfg = load_config(None, ["run.case=3", 'controller.name="rl_seek"', "run.seed=5", 'rl.controller="rl_seek"'])
+    frames = record(cfg, rep=0, steps=120, policy=seek_standin)
+    params = RobotParams.from_config(cfg)
+    one = lambda tokens, mask: int(seek_standin(tokens, mask)[0])  # noqa: E731
+    ctrls = [RLController(params, one, robot=i, seed=5, rep=0, modes=RL_SEEK_MODES) for i in range(cfg.n_robots)]
+    seen = replay(frames, ctrls, cfg)
+    assert seen["decisions"] == 120 * cfg.n_robots
+    assert {"seek_nestmate", "standstill", "avoid_non_nestmate"} <= seen["modes"]
+    with pytest.raises(ValueError, match=r"not a mode 0\.\.3"):  # the paper's four: mode 4 is refused
+        RLController(params, lambda t, m: 4).step([], 0.0)
+    with pytest.raises(robot_ctrl.ConfigError, match="not avoid_nestmate, walk"):
+        RLController(params, one, modes=("avoid_nestmate", "walk"))
 
 
 def test_rl_controller_rules():
@@ -165,7 +190,7 @@ def test_rl_controller_rules():
     c.step([(0.5, 0.0, 1, 1)], 0.2)  # a moving nestmate within r_enc holds the standstill
     assert c.timer == 4
     c2 = RLController(params, lambda t, m: 7)
-    with pytest.raises(ValueError, match="not a mode"):
+    with pytest.raises(ValueError, match=r"not a mode 0\.\.3"):
         c2.step([], 0.0)
     many = [(d, 0.0, 1, 1) for d in (2.9, 2.8, 0.4, 1.0, 2.5, 2.0, 1.5, 2.2, 0.9)]
     c3 = RLController(params, policy)

@@ -22,7 +22,6 @@ from swarmwall.controllers import rl
 
 OBS_FORMATS = ("dict", "flat")
 ACTION_TYPES = ("modes", "continuous")
-N_ACTIONS = rl.N_ACTIONS
 # Per-channel bounds of a token: d / range >= 0 (noise can push it past 1, so no finite upper
 # bound), AoA / pi in [-1, 1], same-swarm bit; the flat format adds the mask channel in [0, 1].
 _LOW = (0.0, -1.0, 0.0, 0.0)
@@ -125,7 +124,7 @@ def format_obs(tokens: np.ndarray, mask: np.ndarray, obs_format: str):
     return {"tokens": tokens, "mask": mask}
 
 
-def check_actions(actions, shape: tuple[int, ...], what: str = "actions", n_actions: int = N_ACTIONS) -> np.ndarray:
+def check_actions(actions, shape: tuple[int, ...], what: str = "actions", n_actions: int = rl.N_ACTIONS) -> np.ndarray:
     """The action rule of every front end: ``actions`` of ``shape``, each an integer mode
     0..n_actions-1 (the controller's modes: 4 for ``rl``, 5 for ``rl_seek``). Integer dtypes are
     accepted, and floats only when every value is exactly an integer (2.0, not 2.7); booleans,
@@ -155,7 +154,7 @@ def _plain(x):
     return x.item() if isinstance(x, np.generic) else x
 
 
-def check_action(value, agent: str, n_actions: int = N_ACTIONS) -> int:
+def check_action(value, agent: str, n_actions: int = rl.N_ACTIONS) -> int:
     """One agent's action under the same rule (``agent`` names it in the error): a scalar."""
     what = f"the action of {agent}"
     if np.shape(value) != ():

@@ -46,10 +46,9 @@ from typing import Any
 import numpy as np
 
 from swarmwall.config import Config, apply_overrides, load_config, validate
-from swarmwall.controllers import continuous, get_controller
+from swarmwall.controllers import continuous, get_controller, rl
 from swarmwall.env.drivers import check_driven, driver_modes, in_kernel
 from swarmwall.env.spaces import (
-    N_ACTIONS,
     action_bounds,
     check_action_type,
     check_actions,
@@ -120,7 +119,7 @@ class VecEnv:
         self.obs_format = check_obs_format(obs_format)
         self.mode_names = self.spec.states
         # the modes an action picks from: the controller's (rl 4, rl_seek 5); 4 where actions are ignored
-        self.n_actions = self.spec.n_modes if self.spec.needs_policy else N_ACTIONS
+        self.n_actions = self.spec.n_modes if self.spec.needs_policy else rl.N_ACTIONS
         self.num_envs = int(num_envs)
         self.n_agents = self.cfg.n_robots
         self.k = self.cfg.sensing.k

@@ -22,8 +22,9 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from swarmwall.controllers.rl import N_ACTIONS  # the paper's four modes; rl_seek's net has 5 (n_actions)
+
 TOKEN_DIM = 3
-N_ACTIONS = 4
 
 
 class SeededDropout(nn.Module):

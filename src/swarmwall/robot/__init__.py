@@ -14,9 +14,9 @@ run it at 10 Hz and what a ROS 2 node would wrap.
 """
 
 from swarmwall.robot.behaviours import Reading
-from swarmwall.robot.controllers import RL_MODES, SM_STATES, Decision, RLController, SMController
+from swarmwall.robot.controllers import RL_MODES, RL_SEEK_MODES, SM_STATES, Decision, RLController, SMController
 from swarmwall.robot.onnx_policy import OnnxPolicy
 from swarmwall.robot.params import RobotParams
 
-__all__ = ["Decision", "OnnxPolicy", "RL_MODES", "RLController", "Reading", "RobotParams", "SMController",
-           "SM_STATES"]
+__all__ = ["Decision", "OnnxPolicy", "RL_MODES", "RL_SEEK_MODES", "RLController", "Reading", "RobotParams",
+           "SMController", "SM_STATES"]

@@ -35,8 +35,10 @@ SM_STATES = ("moving", "walling", "avoiding")  # swarmwall.controllers.sm.STATES
 SM_MOVING, SM_WALLING, SM_AVOIDING = 0, 1, 2
 RL_MODES = ("avoid_nestmate", "avoid_non_nestmate", "standstill", "random_walk")  # controllers.rl.MODES
 AVOID_NESTMATE, AVOID_NON_NESTMATE, STANDSTILL, RANDOM_WALK = 0, 1, 2, 3
+RL_SEEK_MODES = (*RL_MODES, "seek_nestmate")  # controllers.rl_seek.MODES (docs/seek-modes.md)
+SEEK_NESTMATE = 4
 
-# (tokens (1, K, 3) float32, mask (1, K) bool) -> the mode 0..3 the robot should take
+# (tokens (1, K, 3) float32, mask (1, K) bool) -> the mode the robot should take (0..3, or 0..4 with RL_SEEK_MODES)
 Policy = Callable[[np.ndarray, np.ndarray], int]
 
 
@@ -138,11 +140,20 @@ class SMController(_Controller):
 
 class RLController(_Controller):
     """The RL-FSM hybrid (``controllers.rl``): a free robot asks ``policy`` for its mode; a
-    STANDSTILL commits it for max(1, timer_steps) steps, reset by moving nestmates."""
+    STANDSTILL commits it for max(1, timer_steps) steps, reset by moving nestmates.
 
-    _names = RL_MODES
+    ``modes``: the policy's mode set, :data:`RL_MODES` (the paper's four) or :data:`RL_SEEK_MODES`
+    (``controllers.rl_seek``: SEEK_NESTMATE heads along the mean bearing of the sensed nestmates,
+    the random walk when none is sensed); None takes the ``modes`` an :class:`OnnxPolicy` read from
+    its metadata, else the paper's four."""
 
-    def __init__(self, params: RobotParams, policy: Policy, robot: int = 0, seed: int = 0, rep: int = 0):
+    def __init__(self, params: RobotParams, policy: Policy, robot: int = 0, seed: int = 0, rep: int = 0,
+                 modes: Sequence[str] | None = None):
+        modes = tuple(modes if modes is not None else getattr(policy, "modes", None) or RL_MODES)
+        if modes not in (RL_MODES, RL_SEEK_MODES):
+            raise ConfigError(f"the robot's RL controller runs the modes {', '.join(RL_MODES)} (and optionally "
+                              f"seek_nestmate), not {', '.join(modes)}")
+        self._names = modes
         for name in ("k", "uwb_range"):  # what an OnnxPolicy's metadata says it was trained with
             trained = getattr(policy, name, None)
             if trained is not None and trained != getattr(params, name):
@@ -174,8 +185,8 @@ class RLController(_Controller):
             timer = hold if any_within(rd, SAME, p.r_enc, True) else self.timer
             return STANDSTILL, timer - 1, heading, 0.0
         action = int(self.policy(*self.observation(rd)))
-        if not 0 <= action <= RANDOM_WALK:
-            raise ValueError(f"the policy returned {action}, not a mode 0..3")
+        if not 0 <= action < len(self._names):
+            raise ValueError(f"the policy returned {action}, not a mode 0..{len(self._names) - 1}")
         if action == STANDSTILL:
             return STANDSTILL, hold - 1, heading, 0.0
         h = math.nan
@@ -183,7 +194,9 @@ class RLController(_Controller):
             h = away_heading(rd, heading, SAME, math.inf)
         elif action == AVOID_NON_NESTMATE:
             h = away_heading(rd, heading, OTHER, math.inf)
-        if math.isnan(h):  # RANDOM_WALK, or nobody of that kind sensed
+        elif action == SEEK_NESTMATE:  # towards the nestmates: the opposite of away from them
+            h = away_heading(rd, heading, SAME, math.inf) + math.pi
+        if math.isnan(h):  # RANDOM_WALK, or nobody of that kind sensed (NaN + pi is NaN)
             h = self._crw(heading)
         ca = collision_heading(rd, heading, p.r_avoid)
         if not math.isnan(ca):

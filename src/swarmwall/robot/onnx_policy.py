@@ -14,9 +14,10 @@ FORMAT = "swarmwall-onnx-policy"  # the ``format`` of ``rl.export``'s metadata
 
 
 class OnnxPolicy:
-    """Greedy mode of an exported ONNX policy. ``k`` and ``uwb_range`` are read from the model's
-    metadata (checked: an exported swarmwall policy, values in the config's ranges), and
-    ``RLController`` refuses robot parameters that disagree with them."""
+    """Greedy mode of an exported ONNX policy. ``k``, ``uwb_range`` and ``modes`` (the mode names
+    of the controller it was trained for) are read from the model's metadata (checked: an exported
+    swarmwall policy, values in the config's ranges); ``RLController`` refuses robot parameters
+    that disagree with them and runs the policy's mode set."""
 
     def __init__(self, path: str | Path, threads: int = 1):
         try:
@@ -37,9 +38,10 @@ class OnnxPolicy:
                               f"{self.metadata.get('format')!r})")
         self.k = _meta_number(self.metadata, "k", int, path)
         self.uwb_range = _meta_number(self.metadata, "uwb_range", float, path)
+        self.modes = tuple(self.metadata.get("modes", "").split(",")) if self.metadata.get("modes") else None
 
     def q_values(self, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        """(B, 4) Q-values of tokens (B, K, 3) float32 and mask (B, K) bool."""
+        """(B, len(modes)) Q-values of tokens (B, K, 3) float32 and mask (B, K) bool."""
         return self.session.run(["q_values"], {"tokens": tokens, "mask": mask})[0]
 
     def __call__(self, tokens: np.ndarray, mask: np.ndarray) -> int:

@@ -27,13 +27,13 @@ from swarmwall.controllers import all_controllers, get_controller
 from swarmwall.errors import SwarmwallError
 from swarmwall.io import atomic_write_bytes
 from swarmwall.viz.scene import DrawOptions, LiveWorld, Scene, png_bytes
-from swarmwall.world.layouts import LAYOUTS, LayoutError
+from swarmwall.world.layouts import LayoutError, all_layouts
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")  # no banner on stdout
 
 SPEEDS = (1, 2, 4, 8, 16, 32, 64)  # steps per frame
 
-HELP = ("space pause | . step | r reset | n new seed | +/- speed | 1-5 case | c controller | "
+HELP = ("space pause | . step | r reset | n new seed | +/- speed | 1-5 case | l next layout | c controller | "
         "h hulls | s sensing | p screenshot | q quit")
 
 
@@ -181,10 +181,16 @@ class Viewer:
             self.world.reset()
 
     def set_case(self, case: int) -> None:
-        if not any(lay.number == case for lay in LAYOUTS.values()):
+        if not any(lay.number == case for lay in all_layouts().values()):
             self.opts.message = f"no layout {case}"
             return
         self._reconfigure(**{"run.case": case})
+
+    def next_layout(self) -> None:
+        """The layout with the next number, the installed plug-in ones included (after the last: the first)."""
+        numbers = sorted(lay.number for lay in all_layouts().values())
+        later = [n for n in numbers if n > self.cfg.run.case]
+        self.set_case(later[0] if later else numbers[0])
 
     def cycle_controller(self) -> None:
         names = list(all_controllers())
@@ -241,6 +247,8 @@ class Viewer:
                 self.speed = max(self.speed - 1, 0)
             elif ch and ch in "12345":
                 self.set_case(int(ch))
+            elif key == pygame.K_l:
+                self.next_layout()
             elif key == pygame.K_c:
                 self.cycle_controller()
             elif key == pygame.K_h:
