@@ -317,25 +317,25 @@ def run(out: Path, p: dict, doc: Path | None = None, results: Path | None = None
                 write_json(f, baseline_scores(p, name, case))
                 print(f"baseline {name}, case {case}: done", flush=True)
             base[(name, case)] = json.loads(f.read_text())
-    runs = {}
-    for algorithm in p["algorithms"]:
-        for case in p["cases"]:
-            for seed in p["seeds"]:
-                folder = out / "runs" / f"{algorithm}-case{case}-seed{seed}"
-                f = folder / "scores.json"
-                if not f.exists() and only is not None and algorithm not in only:
-                    continue
-                if not f.exists():
-                    folder.mkdir(parents=True, exist_ok=True)
-                    result = train_and_evaluate(p, algorithm, case, seed, folder)
-                    write_json(f, result)
-                    print(f"{algorithm}, case {case}, seed {seed}: trained in {result['train_s']:.0f} s, "
-                          f"evaluated in {result['eval_s']:.0f} s, scores {result['scores']}", flush=True)
-                    runs[(algorithm, case, seed)] = json.loads(f.read_text())
-                    base = stored_baselines(out, p)  # another process may have computed them meanwhile
-                    if base is not None:
-                        publish(out, p, runs, base, doc, results)
-                runs[(algorithm, case, seed)] = json.loads(f.read_text())
+    keys = [(a, c, s) for a in p["algorithms"] for c in p["cases"] for s in p["seeds"]]
+    folders = {k: out / "runs" / f"{k[0]}-case{k[1]}-seed{k[2]}" for k in keys}
+    # every stored run first, so that a report written after a new run shows all the finished ones
+    runs = {k: json.loads((f / "scores.json").read_text()) for k, f in folders.items() if (f / "scores.json").exists()}
+    for algorithm, case, seed in keys:
+        folder = folders[(algorithm, case, seed)]
+        f = folder / "scores.json"
+        if not f.exists() and only is not None and algorithm not in only:
+            continue
+        if not f.exists():
+            folder.mkdir(parents=True, exist_ok=True)
+            result = train_and_evaluate(p, algorithm, case, seed, folder)
+            write_json(f, result)
+            print(f"{algorithm}, case {case}, seed {seed}: trained in {result['train_s']:.0f} s, "
+                  f"evaluated in {result['eval_s']:.0f} s, scores {result['scores']}", flush=True)
+            runs[(algorithm, case, seed)] = json.loads(f.read_text())
+            base = stored_baselines(out, p)  # another process may have computed them meanwhile
+            if base is not None:
+                publish(out, p, runs, base, doc, results)
     base = stored_baselines(out, p)
     if base is None:
         return "baselines missing: no report yet"

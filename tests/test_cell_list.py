@@ -10,7 +10,6 @@ from hypothesis import strategies as st
 
 from helpers import noiseless_params
 from swarmwall.config import load_config
-from swarmwall.controllers import CONTROLLERS
 from swarmwall.kernel import sense as step_module
 from swarmwall.kernel.rollout import step
 from swarmwall.simulation import make_state
@@ -107,7 +106,10 @@ def test_dense_random_overlaps_identical():
     assert not np.array_equal(a, pos)  # there was work to do
 
 
-@pytest.mark.parametrize("controller", sorted(n for n, spec in CONTROLLERS.items() if not spec.needs_policy))
+# The wide kernels differ between controllers only in the decide stage they bind: the SM (headings,
+# walling), the potential field (velocities) and continuous control (the actions of its record)
+# stand for the others; each controller more would add its compile to the suite, not a new path.
+@pytest.mark.parametrize("controller", ["continuous", "potential", "sm"])
 def test_robot_parallel_kernels_match_the_row_kernels(controller, monkeypatch):
     # one replication of many robots runs the robot-parallel (wide) kernels when there are spare
     # threads; the same replication inside a larger batch runs one thread per row

@@ -21,11 +21,8 @@ from swarmwall.config import load_config
 from swarmwall.controllers import CONTROLLERS, register
 from swarmwall.controllers.api import ControllerSpec, go
 from swarmwall.errors import LayoutError, MetricError, StateCodeError
-from swarmwall.kernel.rollout import advance, bind
-from swarmwall.kernel.sense import sense
 from swarmwall.simulation import Session, make_state
 from swarmwall.world import layouts
-from swarmwall.world.params import kernel_params
 
 PLUGIN = Path(__file__).resolve().parents[1] / "examples" / "metric-layout-plugin"
 runner = CliRunner()
@@ -221,13 +218,11 @@ def bad_controller():
 
 
 def test_a_state_code_out_of_range_is_reported(bad_controller, tmp_path):
+    # the block loop (the per-step kernels share its counting stage and check; compiling them for
+    # this controller too would only add to the suite's time)
     cfg = tiny_config('controller.name="badcodes"')
-    p, ctl = kernel_params(cfg), bind("badcodes", cfg)
-    s = make_state(cfg, 1)
-    for _ in range(3):  # steps 0..2 are fine
-        s, _ = advance(s, sense(s, p), p, ctl)
     with pytest.raises(StateCodeError, match=r"outside 0..1 at step 4 of replication 0 \(codes 2 remain\)"):
-        advance(s, sense(s, p), p, ctl)
+        Session(cfg, 1).run(4)
     with pytest.raises(StateCodeError, match=r"outside 0..1 at step 4 of replication 0 \(codes -1, 2 remain\)"):
         Session(cfg, 1).run(10)
     res = invoke("simulate", "--controller", "badcodes", "--reps", 1, "--steps", 10, "--out", tmp_path / "b",

@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ from swarmwall import config as config_module
 from swarmwall import controllers as registry
 from swarmwall.cli import build_app
 from swarmwall.config import ConfigError, load_config
+from swarmwall.errors import StateCodeError
 from swarmwall.kernel.columns import N_METRICS
 from swarmwall.kernel.rollout import advance, bind, run_block
 from swarmwall.kernel.sense import sense
@@ -209,8 +211,15 @@ def test_a_plain_python_controller_steps_like_its_kernel_twin():
         np.testing.assert_array_equal(python.metrics, kernel.metrics)
         for f in ("pos", "heading", "vel", "ctrl", "moving", "still"):
             np.testing.assert_array_equal(getattr(python.final, f), getattr(kernel.final, f))
+        # a state code out of range stops the run with the step it came at (the CLI: one line, exit 2)
+        registry.register(replace(spec, name="bad_py", python=lambda r, s, wp, cp: (
+            np.where(s.step >= 2, 3, 0), 0, s.heading, 0.0, 0)))
+        with pytest.raises(StateCodeError, match=r"'bad_py': its python decisions .* outside 0\.\.2 at step 3 "
+                                                 r"\(codes 3\)"):
+            Session(cfg.replace(**{"controller.name": "bad_py"}), 3).run(5)
     finally:
         registry.CONTROLLERS.pop("minimal_py", None)
+        registry.CONTROLLERS.pop("bad_py", None)
 
 
 def test_a_plug_in_chunk_is_bound_to_its_code_and_resolved_section(plugin):

@@ -5,9 +5,13 @@ its workers. Without it every worker compiles the same kernels at the same time 
 (a cache entry only helps a process that looks for it after it was written), which on a fresh clone
 doubles the largest compile of the suite. With warm caches each part only loads them (seconds).
 
-- ``core``: the SM's multi-step rollout and the per-step kernels a session starts with;
+- ``core``: the SM's multi-step rollout, the per-step kernels a session starts with and the SM's
+  per-step step, then the RL controller's rollout with the in-kernel table policy;
 - ``rest``: the robot-parallel kernels of one wide world, then a few training steps (the fused
   policy and update, the per-step RL path), then the fused policy's table path.
+
+Each of these kernels is used by tests in both workers and by the subprocesses some tests start
+(the CLI, the tutorials); compiled here, none of them compiles it again.
 """
 
 from __future__ import annotations
@@ -24,7 +28,16 @@ from swarmwall.simulation import run  # noqa: E402
 
 
 def core() -> None:
-    run(tiny_config("run.steps=2"))
+    from swarmwall.simulation import Session
+
+    cfg = tiny_config("run.steps=2")
+    run(cfg)
+    Session(cfg, 2).step()
+    try:
+        from swarmwall.rl.policy import load_policy
+    except ImportError:  # no torch: no RL tests either
+        return
+    Session(cfg.replace(**{"controller.name": "rl"}), 2, load_policy(None, "table")).run(2)
 
 
 def rest() -> None:

@@ -37,6 +37,7 @@ from swarmwall.controllers.behaviours import (
     task_steer,
 )
 from swarmwall.controllers.spec import AWAY_OTHER, AWAY_SAME, EXTRA, MAX_STATES, STILL, ControllerSpec, no_params
+from swarmwall.errors import StateCodeError
 from swarmwall.world.sensing import wrap_angle
 
 
@@ -82,7 +83,10 @@ def python_decisions(spec: ControllerSpec, readings, state, wp, cp) -> tuple:
     arrays = tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(a, k), shape))
                    for a, k in zip(out, kinds, strict=True))
     if arrays[0].size and not (0 <= arrays[0].min() and arrays[0].max() < len(spec.states)):
-        raise ValueError(f"controller {spec.name}: state codes must be 0..{len(spec.states) - 1}")
+        bad = sorted({int(c) for c in np.unique(arrays[0]) if not 0 <= c < len(spec.states)})
+        raise StateCodeError(f"controller {spec.name!r}: its python decisions returned a state code outside "
+                             f"0..{len(spec.states) - 1} at step {int(state.step) + 1} (codes "
+                             f"{', '.join(map(str, bad))}); a state code indexes ControllerSpec.states")
     return arrays
 
 
