@@ -16,6 +16,8 @@ report (after every run, so a report of the algorithms finished so far is always
 protocol is stored in ``protocol.json``; a rerun with another protocol in the same directory is
 refused. One thread for torch and numba throughout (the machine is shared). An algorithm named
 ``<name>_continuous`` runs on ``action_type="continuous"``, the others on the four modes.
+``--group-map swarm`` trains one policy per swarm (BenchMARL's groups "a" and "b"; a protocol of its
+own, so its own ``--out``), scored on the same replications as the table's runs.
 ``--only baselines,mappo_continuous`` makes this process compute only those (the baselines, the
 runs of those algorithms) and read the rest where it is stored: several such processes on
 disjoint parts of one directory share the work.
@@ -83,9 +85,10 @@ class Curve(Callback):
         self.points: list[dict] = []
 
     def on_batch_collected(self, batch):
-        group = next(iter(self.experiment.group_map))
-        self.points.append({"frames": int(self.experiment.total_frames),
-                            "reward": float(batch["next", group, "reward"].mean())})
+        rewards = [batch["next", g, "reward"] for g in self.experiment.group_map]  # every group's robots
+        mean = (float(rewards[0].mean()) if len(rewards) == 1
+                else sum(float(r.sum()) for r in rewards) / sum(r.numel() for r in rewards))
+        self.points.append({"frames": int(self.experiment.total_frames), "reward": mean})
 
 
 class Recorded:
@@ -157,7 +160,7 @@ def train_and_evaluate(p: dict, algorithm: str, case: int, seed: int, folder: Pa
     kind = action_type(algorithm)
     task = SwarmWallTask.WALLING.get_task({"case": case, "timer_s": p["timer_s"], "max_cycles": p["max_cycles"],
                                            "obs_format": "flat", "overrides": list(p["overrides"]),
-                                           "action_type": kind})
+                                           "action_type": kind, "group_map": p.get("group_map", "agents")})
     c = ExperimentConfig.get_from_yaml()
     c.sampling_device = c.train_device = c.buffer_device = "cpu"
     c.max_n_frames = p["frames"]
@@ -178,15 +181,24 @@ def train_and_evaluate(p: dict, algorithm: str, case: int, seed: int, folder: Pa
                          config=c, callbacks=[curve])
         exp.run()
     took = time.perf_counter() - t0
-    group = next(iter(exp.group_map))
     policy = exp.policy
     torch.save(policy.state_dict(), folder / "policy_state.pt")
+    # each group's robots, by index: the agents are named <swarm letter>_<i> in robot order
+    names = [a for agents in exp.group_map.values() for a in agents]
+    order = {a: i for i, a in enumerate(sorted(names, key=lambda a: (a.split("_")[0], int(a.split("_")[1]))))}
+    members = {g: np.array([order[a] for a in agents]) for g, agents in exp.group_map.items()}
 
     def act(obs: np.ndarray) -> np.ndarray:
         x = torch.from_numpy(obs.reshape(*obs.shape[:2], -1))
-        td = TensorDict({group: TensorDict({"observation": x}, batch_size=x.shape[:2])}, batch_size=x.shape[:1])
+        td = TensorDict({g: TensorDict({"observation": x[:, idx]}, batch_size=(x.shape[0], len(idx)))
+                         for g, idx in members.items()}, batch_size=x.shape[:1])
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-            return policy(td)[group, "action"].numpy()
+            out = policy(td)
+        first = out[next(iter(members)), "action"].numpy()
+        actions = np.zeros((x.shape[0], x.shape[1], *first.shape[2:]), first.dtype)
+        for g, idx in members.items():
+            actions[:, idx] = out[g, "action"].numpy()
+        return actions
 
     t1 = time.perf_counter()
     scores = greedy_rollout(p, case, act, kind)
@@ -357,8 +369,12 @@ def main(argv=None) -> int:
     ap.add_argument("--doc", type=Path, help="markdown file whose marked results section is rewritten")
     ap.add_argument("--results", type=Path, help="where a copy of results.json is written (the published data)")
     ap.add_argument("--only", help="comma-separated parts this process computes: baselines and algorithm names")
+    ap.add_argument("--group-map", choices=["agents", "swarm"], default="agents",
+                    help="BenchMARL groups: one of all robots (the published table) or one per swarm")
     args = ap.parse_args(argv)
     p = SMOKE if args.smoke else FULL
+    if args.group_map != "agents":  # the published protocol has no such key: its directories stay valid
+        p = {**p, "group_map": args.group_map}
     only = None if args.only is None else set(args.only.split(","))
     unknown = sorted((only or set()) - {"baselines", *p["algorithms"]})
     if unknown:

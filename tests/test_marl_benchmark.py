@@ -82,3 +82,14 @@ def test_the_continuous_evaluation_runs_the_actions_it_is_given(bench):
     got = bench.greedy_rollout(p, 3, lambda obs: np.zeros((*obs.shape[:2], 2)), "continuous")
     cfg = bench.eval_config(p, 3).replace(**{"controller.name": "continuous"})
     assert got == bench.rollout_scores(cfg, Session(cfg, bench.rep_ids(p), extra=False).run())
+
+
+def test_one_policy_per_swarm(bench, tmp_path):
+    """``--group-map swarm``: BenchMARL's groups "a" and "b", each robot acting by its group's policy."""
+    p = {**tiny(bench), "seeds": [0], "group_map": "swarm"}
+    bench.run(tmp_path, p)
+    (run,) = json.loads((tmp_path / "results.json").read_text())["runs"]
+    assert run["frames"] == 20 and len(run["curve"]) == 2 and np.isfinite([pt["reward"] for pt in run["curve"]]).all()
+    assert 0 <= run["scores"]["mixing"] <= 1
+    with pytest.raises(SystemExit, match="another protocol"):  # the one-group protocol is another
+        bench.run(tmp_path, {**p, "group_map": "agents"})
