@@ -25,7 +25,6 @@ from swarmwall.controllers.rl import RANDOM_WALK, STANDSTILL, execute
 SEEK_NESTMATE = 4
 MODES = (*PAPER_MODES, "seek_nestmate")
 STATES = MODES
-N_ACTIONS = len(MODES)
 TOWARDS = EXTRA[1]  # the mark of SEEK_NESTMATE
 
 
