@@ -29,7 +29,7 @@ import numpy as np
 from gymnasium import spaces
 
 from swarmwall.config import Config
-from swarmwall.env.spaces import check_actions, continuous_space, observation_space
+from swarmwall.env.spaces import check_actions, check_continuous, continuous_space, observation_space
 from swarmwall.env.vector import VecEnv, WorldRenderer
 
 ENV_ID = "swarmwall/MultiRobotWalling-v0"
@@ -85,9 +85,7 @@ class MultiRobotWallingEnv(gymnasium.Env):
 
     def step(self, action):
         if self.action_type == "continuous":
-            a = np.asarray(action)  # checked and clipped by the vector env
-            if a.shape != (self._vec.n_agents, 2):
-                raise ValueError(f"action must have shape {(self._vec.n_agents, 2)} (turn rate, speed), got {a.shape}")
+            a = check_continuous(action, (self._vec.n_agents, 2), self._vec.action_low, self._vec.action_high, "action")
         else:
             a = check_actions(action, (self._vec.n_agents,), "action", self._vec.n_actions)
         obs, rew, term, trunc, info = self._vec.step(a[None])

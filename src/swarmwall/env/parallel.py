@@ -41,7 +41,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from swarmwall.config import Config
-from swarmwall.env.spaces import check_action, continuous_space, observation_space
+from swarmwall.env.spaces import check_action, check_continuous, continuous_space, observation_space
 from swarmwall.env.vector import VecEnv, WorldRenderer
 from swarmwall.world.state import SWARM_LETTERS
 
@@ -133,12 +133,9 @@ class SwarmWallParallelEnv(ParallelEnv):
         for agent, act in actions.items():
             if agent not in self._index:
                 raise ValueError(f"unknown agent {agent!r}")
-            if cont:  # checked and clipped for the whole team by the vector env
-                if np.shape(act) != (2,):
-                    raise ValueError(f"the action of {agent} must be (turn rate, speed), got {act!r}")
-                if np.asarray(act).dtype.kind not in "iuf":
-                    raise ValueError(f"the action of {agent} must be real numbers, got {act!r}")
-                a[0, self._index[agent]] = act
+            if cont:
+                a[0, self._index[agent]] = check_continuous(act, (2,), self._vec.action_low, self._vec.action_high,
+                                                            f"the action of {agent}")
             else:
                 a[0, self._index[agent]] = check_action(act, agent, self._vec.n_actions)
         obs, rew, term, trunc, info = self._vec.step(a)

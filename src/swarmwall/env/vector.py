@@ -109,10 +109,11 @@ class VecEnv:
         self.cfg = env_config(cfg, case=case, controller=controller, timer_s=timer_s, overrides=overrides)
         self._driven = check_driven(driven_swarm, driver, self.cfg.n_swarms)
         self._kernel_drivers = in_kernel(self._driven, driver, action_type)
+        name = self.cfg.controller.name  # the learners' controller: rl (in the kernel), or any with a policy
+        learners_act = name == "rl" if self._kernel_drivers else get_controller(name).needs_policy
+        if self._driven is not None and not learners_act:
+            raise ValueError(f"driven_swarm needs controller 'rl' (the learners' actions), not {name!r}")
         if self._kernel_drivers:
-            if self._driven is not None and self.cfg.controller.name != "rl":
-                raise ValueError(f"driven_swarm needs controller 'rl' (the learners' actions), "
-                                 f"not {self.cfg.controller.name!r}")
             self.cfg = self.cfg.replace(**{"controller.name": "continuous", "continuous.hybrid": bool(hybrid)})
         self.spec = get_controller(self.cfg.controller.name)
         self.action_low, self.action_high = action_bounds(self.cfg)
@@ -135,8 +136,6 @@ class VecEnv:
         self.episode_step = 0
         self.swarm = swarm_ids(*self.cfg.swarm_sizes)
         self.driven_swarm, self.driver = driven_swarm, driver
-        if self._driven is not None and not self._kernel_drivers and not self.spec.needs_policy:
-            raise ValueError(f"driven_swarm needs controller 'rl' (the learners' modes), not {self.spec.name!r}")
         self.learners = self.swarm != (-1 if self._driven is None else self._driven)
         self._kind = np.where(self.learners, continuous.LEARN if action_type == "continuous" else continuous.MODES,
                               continuous.KINDS[driver]).astype(np.int8)
