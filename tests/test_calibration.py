@@ -69,6 +69,21 @@ def test_the_grid_holds_todays_world_and_ties_safedist_to_r_enc():
     c = Candidate(0.6, 0.5, 0.4).config(base)
     assert (c.world.speed, c.sensing.r_enc, c.sensing.safe_dist, c.world.crw_sigma) == (0.6, 0.5, 0.75, 0.4)
     assert Candidate(1.0, 1.0, 0.2).budget(base) == pytest.approx(3.0)
+    assert all("sensing.uwb_range" not in c.changes(base) for c in g)
+
+
+def test_the_second_stage_adds_one_radius_and_keeps_the_range_above_safedist():
+    base = load_config(PAPER)
+    first, both = cal.grid(), cal.grid(cal.STAGES[2])
+    new = [c for c in both if c not in first]
+    assert len(both) == 40 and set(first) < set(both)
+    assert {c.r_enc for c in new} == {2.0} and len(new) == 10
+    c = Candidate(0.35, 2.0, 0.2).config(base)
+    assert (c.sensing.safe_dist, c.sensing.uwb_range) == (3.0, 3.75)
+    # a base whose range is already enough keeps it
+    assert Candidate(0.35, 2.0, 0.2).config(base.replace(**{"sensing.uwb_range": 5.0})).sensing.uwb_range == 5.0
+    text = cal.calibrated_toml(PAPER.read_text(), Candidate(0.35, 2.0, 0.2), base)
+    assert "uwb_range = 3.75  # calibrated" in text
 
 
 def test_tiny_grid_runs_resumes_and_publishes(tmp_path, monkeypatch):
@@ -115,6 +130,14 @@ def test_tiny_grid_runs_resumes_and_publishes(tmp_path, monkeypatch):
     written = load_config(tmp_path / "calibrated.toml")
     chosen_c = next(c for c in cands if c.id == sel["chosen"])
     assert written.to_dict() == chosen_c.config(base).to_dict()
+    # another stage's table goes between its own markers, its image named relative to the page
+    (tmp_path / "docs").mkdir()
+    doc2 = tmp_path / "docs" / "stage2.md"
+    doc2.write_text("<!-- calibration:results:begin -->\nKEEP\n<!-- calibration:results:end -->\n"
+                    "<!-- calibration:stage2:begin -->\nSTALE\n<!-- calibration:stage2:end -->\n")
+    cal.publish(full, pub, doc2, None, None, cal.MARKERS[2])
+    text = doc2.read_text()
+    assert "KEEP" in text and "STALE" not in text and "](../pub/calibration_heatmap.png)" in text
 
 
 def test_another_protocol_in_the_same_directory_is_refused(tmp_path):

@@ -19,6 +19,7 @@ import argparse
 import itertools
 import json
 import math
+import os
 import re
 import sys
 import time
@@ -41,7 +42,12 @@ HULL = ["coverage_a", "coverage_b", "mixing"]
 SPEED, R_ENC, SIGMA = "world.speed", "sensing.r_enc", "world.crw_sigma"
 # the grid of docs/calibration.md; today's values (configs/paper.toml) are in it
 GRID: dict[str, tuple[float, ...]] = {SPEED: (0.2, 0.35, 0.6, 1.0, 1.6), R_ENC: (0.5, 1.0, 1.5), SIGMA: (0.2, 0.4)}
+# each stage's whole grid: the second (docs/calibration-stage2.md) adds one encounter radius to the first
+STAGES: dict[int, dict[str, tuple[float, ...]]] = {1: GRID, 2: {**GRID, R_ENC: (*GRID[R_ENC], 2.0)}}
+# where each stage's table goes in its page
+MARKERS = {1: "calibration:results", 2: "calibration:stage2"}
 SAFE_OVER_ENC = 1.5  # SafeDist = this x r_enc (MODEL.md's ratio)
+RANGE_MARGIN = 0.75  # the UWB range is at least SafeDist + this (15 sigma_d): the SM decides as with any range
 CONSTRAINTS = ("C1", "C2", "C3", "C4")
 SMALL_SIZES = ((10, 30), (30, 10))
 MID_SIZES = ((20, 30), (30, 20))
@@ -85,11 +91,16 @@ class Candidate:
     def safe_dist(self) -> float:
         return round(SAFE_OVER_ENC * self.r_enc, 10)
 
-    def changes(self) -> dict[str, float]:
-        return {SPEED: self.speed, R_ENC: self.r_enc, "sensing.safe_dist": self.safe_dist, SIGMA: self.sigma}
+    def changes(self, base: Config) -> dict[str, float]:
+        """The config keys this candidate sets on ``base``: its three values, SafeDist, and the UWB
+        range where ``base``'s is less than SafeDist + RANGE_MARGIN."""
+        out = {SPEED: self.speed, R_ENC: self.r_enc, "sensing.safe_dist": self.safe_dist, SIGMA: self.sigma}
+        if base.sensing.uwb_range < self.safe_dist + RANGE_MARGIN:
+            out["sensing.uwb_range"] = round(self.safe_dist + RANGE_MARGIN, 10)
+        return out
 
     def config(self, base: Config) -> Config:
-        return base.replace(**self.changes())
+        return base.replace(**self.changes(base))
 
     def budget(self, base: Config, steps: int = 300) -> float:
         """Arena widths a robot travels in ``steps`` steps at full speed."""
@@ -347,7 +358,7 @@ def heatmap(rows: list[dict[str, Any]], path: Path) -> Path:
 
 def calibrated_toml(paper_toml: str, c: Candidate, base: Config) -> str:
     """``configs/paper.toml``'s text with the chosen candidate's values and a header saying so."""
-    values = {"speed": c.speed, "crw_sigma": c.sigma, "r_enc": c.r_enc, "safe_dist": c.safe_dist}
+    values = {key.rsplit(".", 1)[1]: v for key, v in c.changes(base).items()}
     text = paper_toml
     for key, v in values.items():
         text, n = re.subn(rf"^{key}\s*=\s*([0-9.eE+-]+).*$",
@@ -361,9 +372,10 @@ def calibrated_toml(paper_toml: str, c: Candidate, base: Config) -> str:
 
 
 def publish(cal: Calibration, dest: Path, doc: Path | None, config_out: Path | None,
-            paper_toml: Path | None) -> dict[str, Any] | None:
+            paper_toml: Path | None, marker: str = MARKERS[1]) -> dict[str, Any] | None:
     """Write results.csv, selection.json and the heat map into ``dest``, the table into ``doc``
-    (between its calibration markers) and, once every candidate is stored, the chosen config."""
+    (between its ``<!-- marker:begin -->`` and ``<!-- marker:end -->`` lines) and, once every
+    candidate is stored, the chosen config."""
     cal._check_dir(create=False)
     rows, chosen = table_rows(cal)
     if not rows:
@@ -375,9 +387,12 @@ def publish(cal: Calibration, dest: Path, doc: Path | None, config_out: Path | N
     if chosen is not None:
         c = chosen["candidate"]
         default = _default(cal.base)
-        sel = {"chosen": c.id, "changes": c.changes(), "loss": chosen["loss"],
+        values = {key: sorted({getattr(x, attr) for x in cal.candidates})
+                  for key, attr in ((SPEED, "speed"), (R_ENC, "r_enc"))}
+        sel = {"chosen": c.id, "changes": c.changes(cal.base), "loss": chosen["loss"],
                "tied": [r["id"] for r in rows if r["loss"] <= min(x["loss"] for x in rows) + cal.proto.tie],
-               "at_speed_edge": c.speed in (min(GRID[SPEED]), max(GRID[SPEED])),
+               "at_speed_edge": c.speed in (values[SPEED][0], values[SPEED][-1]),
+               "at_r_enc_edge": c.r_enc in (values[R_ENC][0], values[R_ENC][-1]),
                "nearness_to_default": nearness(c, default), "protocol": asdict(cal.proto)}
         write_json(dest / "calibration_selection.json", sel)
         if config_out is not None and paper_toml is not None:
@@ -387,7 +402,8 @@ def publish(cal: Calibration, dest: Path, doc: Path | None, config_out: Path | N
                 raise CalibrationError("the written calibrated config differs from the chosen candidate's")
             write_text(config_out, text)
     if doc is not None:
-        begin, end = "<!-- calibration:results:begin -->", "<!-- calibration:results:end -->"
+        begin, end = f"<!-- {marker}:begin -->", f"<!-- {marker}:end -->"
+        image = Path(os.path.relpath(dest / "calibration_heatmap.png", doc.parent)).as_posix()
         text = doc.read_text()
         if begin not in text or end not in text:
             raise CalibrationError(f"{doc} has no {begin} ... {end} markers")
@@ -395,7 +411,7 @@ def publish(cal: Calibration, dest: Path, doc: Path | None, config_out: Path | N
                   if sel else f"{len(rows)} of {len(cal.candidates)} candidates stored; no selection yet.")
         body = (f"{begin}\n{len(rows)} candidates, every one (bold: the chosen one). Settling in steps "
                 "[95% bootstrap CI]; mixing in %; C1-C4: y = holds.\n\n" + markdown(rows) + f"\n{status}\n\n"
-                f"![calibration heat map](results/paper-calibrated/calibration_heatmap.png)\n{end}")
+                f"![calibration heat map]({image})\n{end}")
         write_text(doc, text[:text.index(begin)] + body + text[text.index(end) + len(end):])
     return sel
 
@@ -405,17 +421,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("phase", choices=("run", "table"), help="run: simulate the missing candidates; table: "
                     "write the table, selection and heat map from the stored results")
     ap.add_argument("--out", type=Path, required=True, help="calibration directory")
+    ap.add_argument("--stage", type=int, choices=sorted(STAGES), default=1, help="1: the grid of "
+                    "docs/calibration.md; 2: it and the larger encounter radius of docs/calibration-stage2.md")
     ap.add_argument("--config", type=Path, default=Path("configs/paper.toml"), help="base config")
     ap.add_argument("--publish", type=Path, help="table: directory for calibration.csv, selection, heat map")
     ap.add_argument("--doc", type=Path, help="table: Markdown page whose calibration markers get the table")
     ap.add_argument("--config-out", type=Path, help="table: write the chosen config here (all candidates stored)")
     args = ap.parse_args(argv)
     try:
-        cal = Calibration(args.out, load_config(args.config))
+        cal = Calibration(args.out, load_config(args.config), candidates=grid(STAGES[args.stage]))
         if args.phase == "run":
             cal.run(lambda s: print(time.strftime("%H:%M:%S"), s, flush=True))
         else:
-            sel = publish(cal, args.publish or args.out, args.doc, args.config_out, args.config)
+            sel = publish(cal, args.publish or args.out, args.doc, args.config_out, args.config, MARKERS[args.stage])
             print(json.dumps(sel, indent=2) if sel else "not every candidate is stored yet")
     except SwarmwallError as err:
         print(f"error: {err}", file=sys.stderr)
