@@ -187,6 +187,29 @@ def test_force_reuses_chunks_that_still_match(tmp_path):
     assert all(p.stat().st_mtime_ns == t for p, t in stamp.items())
 
 
+def test_a_policy_path_is_not_part_of_a_chunks_identity(tmp_path):
+    out = tmp_path / "o"
+    Runner(out, tiny_plan(controllers=("sm",), cases=(1,))).run(LocalExecutor())
+    sm_stamp = {p: p.stat().st_mtime_ns for p in (out / "cells").rglob("*.parquet")}
+
+    def with_rl(path: str) -> Plan:
+        return build_plan(tiny_config(f'controller.policy="{path}"'), controllers=("sm", "rl"), cases=(1,),
+                          n_reps=4, steps=30, chunk_reps=2)
+
+    # adding a policy: only the RL chunks are new, the SM ones are reused
+    first = Runner(out, with_rl(str(tmp_path / "a.pt")), policy=standin_policy, force=True)
+    done, pending = first.prepare()
+    assert {ch.cell.controller for ch in pending} == {"rl"} and len(done) == len(sm_stamp)
+    first.run(LocalExecutor())
+    assert all(p.stat().st_mtime_ns == t for p, t in sm_stamp.items())
+    # the same policy under another path: every chunk is reused; another policy: the RL ones are redone
+    moved = Runner(out, with_rl(str(tmp_path / "b.pt")), policy=standin_policy, force=True)
+    assert moved.prepare()[1] == []
+    other = Runner(out, with_rl(str(tmp_path / "b.pt")), policy=lambda t, m: np.zeros(t.shape[:-2], np.int8),
+                   force=True)
+    assert {ch.cell.controller for ch in other.prepare()[1]} == {"rl"}
+
+
 def test_full_disk_keeps_completed_chunks(tmp_path, monkeypatch):
     out, ref = tmp_path / "o", tmp_path / "ref"
     args = ["reproduce", "--out", str(out), "--reps", "4", "--steps", "20", "--cases", "1", "--controllers", "sm",

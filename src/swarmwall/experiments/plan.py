@@ -231,13 +231,16 @@ def chunk_identity(plan: Plan, chunk: Chunk, policy_fingerprint: str | None) -> 
     """What determines one chunk's rows (stored in its meta; a stored chunk is reused only when
     :func:`identity_difference` finds none): the cell's config (the seed is ``run.seed``), the
     replications, the policy's fingerprint where the controller needs one, the snapshot frames
-    where the chunk stores them, and the model revision."""
+    where the chunk stores them, and the model revision. The policy's path is left out of the
+    config (the fingerprint is what identifies a policy, and a chunk of the SM is the same with any):
+    adding ``--policy`` to a run reuses its SM and CRW chunks."""
     from swarmwall.controllers import get_controller
 
     fp = policy_fingerprint if get_controller(chunk.cell.controller).needs_policy else None
     snap = list(plan.snapshot_frames(chunk.cell.steps)) if chunk.has_snapshot else None
     cfg = chunk.cell.config(plan.base)
-    identity = {"config": cfg.to_dict(), "reps": [chunk.start, chunk.stop], "policy": fp, "snapshot": snap}
+    identity = {"config": _without_policy_path(cfg.to_dict()), "reps": [chunk.start, chunk.stop], "policy": fp,
+                "snapshot": snap}
     if MODEL_REVISION != 1:  # left out at 1, so the digests of chunks stored before it stay
         identity["model"] = MODEL_REVISION
     plugin = plugin_identity(cfg, chunk.cell.controller)
@@ -250,6 +253,16 @@ def chunk_identity(plan: Plan, chunk: Chunk, policy_fingerprint: str | None) -> 
     if layout is not None:
         identity["layout"] = layout
     return identity
+
+
+def _without_policy_path(config: dict[str, Any]) -> dict[str, Any]:
+    """A config dump with ``controller.policy`` at its default, None (a dump without it is unchanged,
+    so is one that has it at None: the identity, and the digest, of every chunk of a run without
+    ``--policy`` stay as they were)."""
+    controller = config.get("controller")
+    if not isinstance(controller, dict) or controller.get("policy") is None:
+        return config
+    return {**config, "controller": {**controller, "policy": None}}
 
 
 def code_hash(fn: Any) -> str:
@@ -359,7 +372,8 @@ def identity_difference(old: Any, new: dict[str, Any]) -> str | None:
             return f"other {what}"
     if (old.get("model") or 1) != new.get("model", 1):
         return f"model revision {old.get('model') or 1}, not {new.get('model', 1)}"
-    diff = config_diff(old["config"], new["config"])
+    # a chunk stored before the policy's path left the identity still records it
+    diff = config_diff(_without_policy_path(old["config"]), new["config"])
     if diff:
         return "config differs in " + ", ".join(diff[:4]) + (" ..." if len(diff) > 4 else "")
     return None
