@@ -76,7 +76,7 @@ nav:
       - The policy's arithmetic: rl-arithmetic.md
       - The RL seed and reward study: rl-study.md
       - Calibrating what the paper leaves out: calibration.md
-      - Calibration, second stage: calibration-stage2.md
+      - Calibration, later stages: calibration-stages.md
       - The claims read more than one way: calibration-readings.md
       - A nestmate-seeking mode set: seek-modes.md
       - Walling as a MARL benchmark: marl-benchmark.md

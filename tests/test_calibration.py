@@ -80,6 +80,9 @@ def test_the_second_stage_adds_one_radius_and_keeps_the_range_above_safedist():
     assert {c.r_enc for c in new} == {2.0} and len(new) == 10
     c = Candidate(0.35, 2.0, 0.2).config(base)
     assert (c.sensing.safe_dist, c.sensing.uwb_range) == (3.0, 3.75)
+    third = cal.grid(cal.STAGES[3])
+    assert len(third) == 50 and set(both) < set(third)
+    assert Candidate(0.35, 2.5, 0.2).config(base).sensing.uwb_range == 4.5
     # a base whose range is already enough keeps it
     assert Candidate(0.35, 2.0, 0.2).config(base.replace(**{"sensing.uwb_range": 5.0})).sensing.uwb_range == 5.0
     text = cal.calibrated_toml(PAPER.read_text(), Candidate(0.35, 2.0, 0.2), base)

@@ -42,10 +42,11 @@ HULL = ["coverage_a", "coverage_b", "mixing"]
 SPEED, R_ENC, SIGMA = "world.speed", "sensing.r_enc", "world.crw_sigma"
 # the grid of docs/calibration.md; today's values (configs/paper.toml) are in it
 GRID: dict[str, tuple[float, ...]] = {SPEED: (0.2, 0.35, 0.6, 1.0, 1.6), R_ENC: (0.5, 1.0, 1.5), SIGMA: (0.2, 0.4)}
-# each stage's whole grid: the second (docs/calibration-stage2.md) adds one encounter radius to the first
-STAGES: dict[int, dict[str, tuple[float, ...]]] = {1: GRID, 2: {**GRID, R_ENC: (*GRID[R_ENC], 2.0)}}
+# each stage's whole grid: each later one (docs/calibration-stages.md) adds one encounter radius
+STAGES: dict[int, dict[str, tuple[float, ...]]] = {
+    1: GRID, 2: {**GRID, R_ENC: (*GRID[R_ENC], 2.0)}, 3: {**GRID, R_ENC: (*GRID[R_ENC], 2.0, 2.5)}}
 # where each stage's table goes in its page
-MARKERS = {1: "calibration:results", 2: "calibration:stage2"}
+MARKERS = {1: "calibration:results", 2: "calibration:stage2", 3: "calibration:stage3"}
 SAFE_OVER_ENC = 1.5  # SafeDist = this x r_enc (MODEL.md's ratio)
 RANGE_MARGIN = 0.75  # the UWB range is at least SafeDist + this (15 sigma_d): the SM decides as with any range
 CONSTRAINTS = ("C1", "C2", "C3", "C4")
@@ -422,7 +423,7 @@ def main(argv: list[str] | None = None) -> int:
                     "write the table, selection and heat map from the stored results")
     ap.add_argument("--out", type=Path, required=True, help="calibration directory")
     ap.add_argument("--stage", type=int, choices=sorted(STAGES), default=1, help="1: the grid of "
-                    "docs/calibration.md; 2: it and the larger encounter radius of docs/calibration-stage2.md")
+                    "docs/calibration.md; 2, 3: it and the larger encounter radii of docs/calibration-stages.md")
     ap.add_argument("--config", type=Path, default=Path("configs/paper.toml"), help="base config")
     ap.add_argument("--publish", type=Path, help="table: directory for calibration.csv, selection, heat map")
     ap.add_argument("--doc", type=Path, help="table: Markdown page whose calibration markers get the table")
