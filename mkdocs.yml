@@ -79,6 +79,7 @@ nav:
       - Calibration, later stages: calibration-stages.md
       - The claims read more than one way: calibration-readings.md
       - A nestmate-seeking mode set: seek-modes.md
+      - The seeking mode set at full length: seek-modes-long.md
       - Walling as a MARL benchmark: marl-benchmark.md
       - Baseline controllers: baselines.md
       - Walling while working: tasks.md
