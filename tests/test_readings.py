@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import difflib
 import json
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -155,3 +157,14 @@ def test_bad_input_is_one_line_exit_2(tmp_path, capsys):
     assert rd.main(["--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 3 and all(e.startswith("error: ") for e in err)
+
+
+@pytest.mark.parametrize("name", ["paper", "paper-calibrated"])
+def test_each_published_report_is_current_with_the_shipped_summaries(name, tmp_path):
+    # a published report's sections that read shipped summaries (the calibration, the seed study)
+    # go stale when a summary changes and the report is not rendered again (`report.rerender`)
+    src = Path(__file__).resolve().parents[1] / "docs" / "results" / name
+    copy = tmp_path / name
+    shutil.copytree(src, copy, ignore=shutil.ignore_patterns("train", "calibration-grid", "readings", "stage*"))
+    assert rerender(copy).read_text() == (src / "report.md").read_text(), (
+        f"docs/results/{name}/report.md is stale: python -m swarmwall.experiments.report rerender docs/results/{name}")
