@@ -24,12 +24,10 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 import swarmwall  # noqa: E402, F401  (the package's thread policy before torch is imported)
 from helpers import tiny_config, tiny_rl  # noqa: E402
-from swarmwall.simulation import run  # noqa: E402
+from swarmwall.simulation import Session, run  # noqa: E402
 
 
 def core() -> None:
-    from swarmwall.simulation import Session
-
     cfg = tiny_config("run.steps=2")
     run(cfg)
     Session(cfg, 2).step()
